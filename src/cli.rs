@@ -1,0 +1,306 @@
+//! The command line (DESIGN.md section 1), parsed in two stages as ripgrep
+//! does: clap turns arguments into raw values, then each command resolves
+//! and validates them (files loaded, names looked up) before any work runs.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use clap::{Args, Parser, Subcommand};
+
+use crate::config::Config;
+use crate::diag::SourceErrors;
+use crate::eval::{self, ClassicalFactory, EvalPlan, PolicyFactory, RandomFactory};
+use crate::formation::{Formation, FormationSet, SetName, SlotTrack};
+use crate::sensors::SensorKind;
+
+/// Errors the binary maps to exit codes: 2 for usage and config, 1 for the rest.
+#[derive(Debug, thiserror::Error)]
+pub enum CliError {
+    #[error("{0}")]
+    Config(#[from] SourceErrors),
+    #[error("{0}")]
+    Usage(String),
+    #[error(transparent)]
+    Runtime(#[from] anyhow::Error),
+}
+
+impl CliError {
+    pub fn exit_code(&self) -> i32 {
+        match self {
+            CliError::Config(_) | CliError::Usage(_) => 2,
+            CliError::Runtime(_) => 1,
+        }
+    }
+}
+
+#[derive(Parser, Debug)]
+#[command(name = "swarmgate", version, about = "UAV swarm formations with deep-Q-network agents, over MAVLink 2")]
+pub struct Cli {
+    /// Log filter (error, warn, info, debug, trace, or a tracing directive).
+    #[arg(long, global = true, default_value = "info")]
+    pub log_level: String,
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// List, validate and plot formation files.
+    Formations(FormationsArgs),
+    /// Run policies (random, classical, oracle, models) on a formation set; write JSON/CSV tables and trajectory PNGs.
+    Eval(EvalArgs),
+    /// Train an agent offline (arrives with the DQN agent, issue #3).
+    Train(PendingArgs),
+    /// Run the SITL swarm service (arrives with the MAVLink service, issue #4).
+    Sitl(PendingArgs),
+    /// Gateway mode: agents for external vehicles (arrives with issue #5).
+    Agent(PendingArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PendingArgs {
+    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
+    rest: Vec<String>,
+}
+
+#[derive(Args, Debug)]
+pub struct FormationSource {
+    /// Formation library directory holding train/ and test/ (default: the shipped library, compiled in).
+    #[arg(long, value_name = "DIR")]
+    pub formations: Option<PathBuf>,
+}
+
+impl FormationSource {
+    /// `set` is `train`, `test`, or a directory of formation files.
+    pub fn load(&self, set: &str) -> Result<FormationSet, CliError> {
+        if let Ok(name) = set.parse::<SetName>() {
+            return Ok(match &self.formations {
+                Some(dir) => FormationSet::load_dir(&dir.join(name.dir()))?,
+                None => FormationSet::embedded(name)?,
+            });
+        }
+        let p = Path::new(set);
+        if p.is_dir() {
+            Ok(FormationSet::load_dir(p)?)
+        } else if p.is_file() {
+            Ok(FormationSet::load_files(&[p.to_path_buf()])?)
+        } else {
+            Err(CliError::Usage(format!("--set `{set}`: use train, test, a directory or a formation file")))
+        }
+    }
+}
+
+#[derive(Args, Debug)]
+pub struct FormationsArgs {
+    #[command(subcommand)]
+    pub action: FormationsAction,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum FormationsAction {
+    /// List the formations of a set (name, vehicles, kind, feasibility, description).
+    List {
+        /// train, test, all, or a directory.
+        #[arg(long, default_value = "all")]
+        set: String,
+        #[command(flatten)]
+        source: FormationSource,
+    },
+    /// Validate formation files or directories (default: the shipped library). Exit code 2 on any error.
+    Check {
+        paths: Vec<PathBuf>,
+    },
+    /// Draw every slot's path to a PNG.
+    Plot {
+        /// A formation name from the library, or a formation file.
+        formation: String,
+        /// Output PNG (default: <name>.png).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Seconds of formation time to draw.
+        #[arg(long, default_value_t = 40.0)]
+        duration: f64,
+        #[command(flatten)]
+        source: FormationSource,
+    },
+}
+
+#[derive(Args, Debug)]
+pub struct EvalArgs {
+    /// Comma-separated policies: random, classical, oracle (the oracle grid).
+    #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
+    pub policy: Vec<String>,
+    /// Formation set: train, test, a directory, or one formation file.
+    #[arg(long, default_value = "test")]
+    pub set: String,
+    /// Only this formation of the set.
+    #[arg(long)]
+    pub formation: Option<String>,
+    /// Episodes per formation and policy (default: the config's eval.seeds).
+    #[arg(long)]
+    pub seeds: Option<usize>,
+    /// Master seed (default: the config's eval.seed).
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Sensor whose state the agents see (baselines read the true state).
+    #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
+    pub sensor: SensorKind,
+    /// TOML configuration (default: the shipped config/eval.toml, compiled in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Output directory for eval.json, eval.csv, oracle_grid.csv and PNGs.
+    #[arg(long, default_value = "eval-out")]
+    pub out: PathBuf,
+    /// Worker threads (default: all cores).
+    #[arg(long)]
+    pub jobs: Option<usize>,
+    /// Do not write trajectory PNGs.
+    #[arg(long)]
+    pub no_plots: bool,
+    #[command(flatten)]
+    pub source: FormationSource,
+}
+
+pub fn run(cli: Cli) -> Result<(), CliError> {
+    match cli.command {
+        Command::Formations(a) => formations(a),
+        Command::Eval(a) => eval_cmd(a),
+        Command::Train(_) => Err(pending("train", 3)),
+        Command::Sitl(_) => Err(pending("sitl", 4)),
+        Command::Agent(_) => Err(pending("agent", 5)),
+    }
+}
+
+fn pending(cmd: &str, issue: u32) -> CliError {
+    CliError::Runtime(anyhow::anyhow!(
+        "`swarmgate {cmd}` is not built yet (tracked in issue #{issue}); `swarmgate formations` and `swarmgate eval` work today"
+    ))
+}
+
+fn load_config(path: &Option<PathBuf>) -> Result<Config, CliError> {
+    Ok(match path {
+        Some(p) => Config::load(p)?,
+        None => Config::embedded(),
+    })
+}
+
+fn formations(a: FormationsArgs) -> Result<(), CliError> {
+    match a.action {
+        FormationsAction::List { set, source } => {
+            let sets: Vec<(String, FormationSet)> = if set == "all" {
+                vec![("train".into(), source.load("train")?), ("test".into(), source.load("test")?)]
+            } else {
+                vec![(set.clone(), source.load(&set)?)]
+            };
+            println!("{:<6} {:<22} {:>8} {:<11} {:<10} description", "set", "name", "vehicles", "kind", "feasible");
+            for (name, s) in sets {
+                for f in &s.formations {
+                    let feas = match f.feasible {
+                        Some(true) => "yes",
+                        Some(false) => "no",
+                        None => "?",
+                    };
+                    println!("{:<6} {:<22} {:>8} {:<11} {:<10} {}", name, f.name, f.vehicles, f.kind_name(), feas, f.description);
+                }
+            }
+            Ok(())
+        }
+        FormationsAction::Check { paths } => {
+            let mut errs = Vec::new();
+            let mut ok = 0usize;
+            let mut check_set = |r: Result<FormationSet, SourceErrors>| match r {
+                Ok(s) => ok += s.len(),
+                Err(e) => errs.extend(e.0),
+            };
+            if paths.is_empty() {
+                check_set(FormationSet::embedded(SetName::Train));
+                check_set(FormationSet::embedded(SetName::Test));
+            }
+            for p in &paths {
+                if p.is_dir() {
+                    check_set(FormationSet::load_dir(p));
+                } else {
+                    check_set(Formation::load(p).map(|f| FormationSet { formations: vec![Arc::new(f)] }));
+                }
+            }
+            if errs.is_empty() {
+                println!("{ok} formation(s) OK");
+                Ok(())
+            } else {
+                Err(CliError::Config(SourceErrors(errs)))
+            }
+        }
+        FormationsAction::Plot { formation, out, duration, source } => {
+            if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
+                return Err(CliError::Usage(format!("--duration {duration}: give 0 < seconds <= 3600")));
+            }
+            let f: Arc<Formation> = if Path::new(&formation).is_file() {
+                Arc::new(Formation::load(Path::new(&formation))?)
+            } else {
+                let train = source.load("train")?;
+                let test = source.load("test")?;
+                train.get(&formation).or_else(|| test.get(&formation)).cloned().ok_or_else(|| {
+                    CliError::Usage(format!(
+                        "no formation `{formation}`; available: {}",
+                        train.names().into_iter().chain(test.names()).collect::<Vec<_>>().join(", ")
+                    ))
+                })?
+            };
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("{}.png", eval::slug(&f.name))));
+            let dt = 0.05;
+            let track = SlotTrack::new(&f, 0.0, dt, (duration / dt).round() as usize + 1);
+            let slots: Vec<_> = (0..track.slots).map(|i| track.path(i)).collect();
+            let title = format!("{} ({} vehicles, {:.0} s)", f.name, f.vehicles, duration);
+            crate::plot::trajectories(&out, &title, &slots, None)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
+    let mut config = load_config(&a.config)?;
+    if let Some(s) = a.seeds {
+        if s == 0 {
+            return Err(CliError::Usage("--seeds must be at least 1".into()));
+        }
+        config.eval.seeds = s;
+    }
+    if let Some(s) = a.seed {
+        config.eval.seed = s;
+    }
+    let mut set = a.source.load(&a.set)?;
+    if let Some(name) = &a.formation {
+        set = set.select(name).map_err(CliError::Usage)?;
+    }
+    let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
+    let mut oracle = false;
+    for p in &a.policy {
+        match p.trim() {
+            "random" => policies.push(Arc::new(RandomFactory)),
+            "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
+            "oracle" => oracle = true,
+            other if other.ends_with(".safetensors") => {
+                return Err(CliError::Usage(format!(
+                    "--policy {other}: model policies arrive with the DQN agent (issue #3); use random, classical, oracle"
+                )))
+            }
+            other => return Err(CliError::Usage(format!("--policy: unknown policy `{other}` (random, classical, oracle)"))),
+        }
+    }
+    let spec = config.sensors.paper_spec(a.sensor);
+    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let plan = EvalPlan { set_name: a.set.clone(), set, config, spec, policies, oracle, jobs, progress: true };
+    let started = std::time::Instant::now();
+    let (report, traj) = eval::run(&plan);
+    print!("{}", eval::format_table(&report.rows));
+    let trajs = if a.no_plots { Vec::new() } else { traj };
+    let written = eval::write_outputs(&a.out, &report, &trajs, &plan.set, &plan.config.sim)?;
+    eprintln!("{} episodes in {:.1} s; wrote {} files to {}", count_episodes(&report), started.elapsed().as_secs_f64(), written.len(), a.out.display());
+    Ok(())
+}
+
+fn count_episodes(r: &eval::Report) -> usize {
+    let non_oracle = r.rows.iter().filter(|x| x.setting.is_none()).count();
+    (non_oracle + r.oracle_grid.len()) * r.seeds
+}
