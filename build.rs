@@ -16,9 +16,16 @@ fn main() {
         for f in files {
             println!("cargo:rerun-if-changed={}", f.display());
             let name = f.file_name().unwrap().to_string_lossy().to_string();
-            out.push_str(&format!("    ({set:?}, {name:?}, include_str!({:?})),\n", f.display().to_string()));
+            out.push_str(&format!(
+                "    ({set:?}, {name:?}, include_str!({:?})),\n",
+                f.display().to_string()
+            ));
         }
     }
     out.push_str("];\n");
-    fs::write(Path::new(&env::var("OUT_DIR").unwrap()).join("embedded_formations.rs"), out).unwrap();
+    fs::write(
+        Path::new(&env::var("OUT_DIR").unwrap()).join("embedded_formations.rs"),
+        out,
+    )
+    .unwrap();
 }

@@ -1,1 +1,107 @@
-fn main(){}
+//! Simulator and baseline speed (issue #2 figures): vehicle-steps per second
+//! on one core for the paper's setup, and the cost of one baseline decision.
+//! Run: `cargo bench --bench sim`. Criterion prints "thrpt" in elements/s,
+//! where one element is one vehicle-step.
+
+use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
+use std::hint::black_box;
+use swarmgate::env::SwarmEnv;
+use swarmgate::formation::{FormationSet, SetName};
+use swarmgate::policy::{Classical, ClassicalGains, Oracle, OracleSetting, Policy, VehicleView};
+use swarmgate::sensors::{ObsSpec, SensorKind};
+use swarmgate::sim::{self, Action, SimParams, Vec2, VehicleState};
+
+fn env_for(sensor: SensorKind) -> SwarmEnv {
+    let set = FormationSet::embedded(SetName::Test)
+        .unwrap()
+        .select("figure-eight-5")
+        .unwrap();
+    SwarmEnv::new(&set, SimParams::default(), ObsSpec::paper(sensor))
+}
+
+fn bench_env(c: &mut Criterion) {
+    let mut g = c.benchmark_group("env");
+    for sensor in [SensorKind::Localization, SensorKind::Landmarks] {
+        let mut env = env_for(sensor);
+        env.reset(1);
+        let n = env.vehicles();
+        let acts: Vec<Action> = (0..n).map(|i| Action::from_index(i % 5)).collect();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("step_5_vehicles_{sensor}"), |b| {
+            b.iter(|| {
+                if env.done() {
+                    env.reset(1);
+                }
+                black_box(env.step(black_box(&acts)).0[0])
+            })
+        });
+    }
+    let mut env = env_for(SensorKind::Localization);
+    g.throughput(Throughput::Elements(1));
+    g.bench_function("reset", |b| {
+        b.iter(|| black_box(env.reset(black_box(3))[0]))
+    });
+    g.finish();
+
+    let mut g = c.benchmark_group("sim");
+    g.throughput(Throughput::Elements(1));
+    let p = SimParams::default();
+    g.bench_function("integrate_one_vehicle_step", |b| {
+        let mut s = VehicleState::at_rest(Vec2::zeros());
+        b.iter(|| {
+            sim::step(&mut s, black_box(Action::PosX), &p);
+            black_box(sim::reward(s.pos, Vec2::zeros()))
+        })
+    });
+    g.finish();
+}
+
+fn bench_baselines(c: &mut Criterion) {
+    let mut env = env_for(SensorKind::Localization);
+    env.reset(5);
+    for _ in 0..100 {
+        env.step(&[Action::Idle; 5]);
+    }
+    let track = env.current().track.clone();
+    let p = env.params.clone();
+    let state = env.states()[0];
+    let mut g = c.benchmark_group("decision");
+    g.bench_function("classical", |b| {
+        let mut pol = Classical::new(ClassicalGains::default());
+        b.iter(|| {
+            let v = VehicleView {
+                state: &state,
+                slot: 0,
+                k: 100,
+                track: &track,
+                obs: &[],
+                params: &p,
+            };
+            black_box(pol.act(&v))
+        })
+    });
+    for holds in [&[1, 1, 2, 4, 8, 8][..], &[1, 1, 2, 4, 6, 8, 10, 14]] {
+        let setting = OracleSetting::new(holds);
+        g.bench_function(format!("oracle_{}", setting.name), |b| {
+            b.iter_batched(
+                || Oracle::new(setting.clone()),
+                |mut o| {
+                    let v = VehicleView {
+                        state: &state,
+                        slot: 0,
+                        k: 100,
+                        track: &track,
+                        obs: &[],
+                        params: &p,
+                    };
+                    black_box(o.act(&v))
+                },
+                BatchSize::SmallInput,
+            )
+        });
+    }
+    g.finish();
+}
+
+criterion_group!(benches, bench_env, bench_baselines);
+criterion_main!(benches);

@@ -34,7 +34,11 @@ impl CliError {
 }
 
 #[derive(Parser, Debug)]
-#[command(name = "swarmgate", version, about = "UAV swarm formations with deep-Q-network agents, over MAVLink 2")]
+#[command(
+    name = "swarmgate",
+    version,
+    about = "UAV swarm formations with deep-Q-network agents, over MAVLink 2"
+)]
 pub struct Cli {
     /// Log filter (error, warn, info, debug, trace, or a tracing directive).
     #[arg(long, global = true, default_value = "info")]
@@ -85,7 +89,9 @@ impl FormationSource {
         } else if p.is_file() {
             Ok(FormationSet::load_files(&[p.to_path_buf()])?)
         } else {
-            Err(CliError::Usage(format!("--set `{set}`: use train, test, a directory or a formation file")))
+            Err(CliError::Usage(format!(
+                "--set `{set}`: use train, test, a directory or a formation file"
+            )))
         }
     }
 }
@@ -107,9 +113,7 @@ pub enum FormationsAction {
         source: FormationSource,
     },
     /// Validate formation files or directories (default: the shipped library). Exit code 2 on any error.
-    Check {
-        paths: Vec<PathBuf>,
-    },
+    Check { paths: Vec<PathBuf> },
     /// Draw every slot's path to a PNG.
     Plot {
         /// A formation name from the library, or a formation file.
@@ -188,11 +192,17 @@ fn formations(a: FormationsArgs) -> Result<(), CliError> {
     match a.action {
         FormationsAction::List { set, source } => {
             let sets: Vec<(String, FormationSet)> = if set == "all" {
-                vec![("train".into(), source.load("train")?), ("test".into(), source.load("test")?)]
+                vec![
+                    ("train".into(), source.load("train")?),
+                    ("test".into(), source.load("test")?),
+                ]
             } else {
                 vec![(set.clone(), source.load(&set)?)]
             };
-            println!("{:<6} {:<22} {:>8} {:<11} {:<10} description", "set", "name", "vehicles", "kind", "feasible");
+            println!(
+                "{:<6} {:<22} {:>8} {:<11} {:<10} description",
+                "set", "name", "vehicles", "kind", "feasible"
+            );
             for (name, s) in sets {
                 for f in &s.formations {
                     let feas = match f.feasible {
@@ -200,7 +210,15 @@ fn formations(a: FormationsArgs) -> Result<(), CliError> {
                         Some(false) => "no",
                         None => "?",
                     };
-                    println!("{:<6} {:<22} {:>8} {:<11} {:<10} {}", name, f.name, f.vehicles, f.kind_name(), feas, f.description);
+                    println!(
+                        "{:<6} {:<22} {:>8} {:<11} {:<10} {}",
+                        name,
+                        f.name,
+                        f.vehicles,
+                        f.kind_name(),
+                        feas,
+                        f.description
+                    );
                 }
             }
             Ok(())
@@ -220,7 +238,9 @@ fn formations(a: FormationsArgs) -> Result<(), CliError> {
                 if p.is_dir() {
                     check_set(FormationSet::load_dir(p));
                 } else {
-                    check_set(Formation::load(p).map(|f| FormationSet { formations: vec![Arc::new(f)] }));
+                    check_set(Formation::load(p).map(|f| FormationSet {
+                        formations: vec![Arc::new(f)],
+                    }));
                 }
             }
             if errs.is_empty() {
@@ -230,21 +250,37 @@ fn formations(a: FormationsArgs) -> Result<(), CliError> {
                 Err(CliError::Config(SourceErrors(errs)))
             }
         }
-        FormationsAction::Plot { formation, out, duration, source } => {
+        FormationsAction::Plot {
+            formation,
+            out,
+            duration,
+            source,
+        } => {
             if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
-                return Err(CliError::Usage(format!("--duration {duration}: give 0 < seconds <= 3600")));
+                return Err(CliError::Usage(format!(
+                    "--duration {duration}: give 0 < seconds <= 3600"
+                )));
             }
             let f: Arc<Formation> = if Path::new(&formation).is_file() {
                 Arc::new(Formation::load(Path::new(&formation))?)
             } else {
                 let train = source.load("train")?;
                 let test = source.load("test")?;
-                train.get(&formation).or_else(|| test.get(&formation)).cloned().ok_or_else(|| {
-                    CliError::Usage(format!(
-                        "no formation `{formation}`; available: {}",
-                        train.names().into_iter().chain(test.names()).collect::<Vec<_>>().join(", ")
-                    ))
-                })?
+                train
+                    .get(&formation)
+                    .or_else(|| test.get(&formation))
+                    .cloned()
+                    .ok_or_else(|| {
+                        CliError::Usage(format!(
+                            "no formation `{formation}`; available: {}",
+                            train
+                                .names()
+                                .into_iter()
+                                .chain(test.names())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ))
+                    })?
             };
             let out = out.unwrap_or_else(|| PathBuf::from(format!("{}.png", eval::slug(&f.name))));
             let dt = 0.05;
@@ -289,14 +325,33 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
         }
     }
     let spec = config.sensors.paper_spec(a.sensor);
-    let jobs = a.jobs.unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
-    let plan = EvalPlan { set_name: a.set.clone(), set, config, spec, policies, oracle, jobs, progress: true };
+    let jobs = a.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let plan = EvalPlan {
+        set_name: a.set.clone(),
+        set,
+        config,
+        spec,
+        policies,
+        oracle,
+        jobs,
+        progress: true,
+    };
     let started = std::time::Instant::now();
     let (report, traj) = eval::run(&plan);
     print!("{}", eval::format_table(&report.rows));
     let trajs = if a.no_plots { Vec::new() } else { traj };
     let written = eval::write_outputs(&a.out, &report, &trajs, &plan.set, &plan.config.sim)?;
-    eprintln!("{} episodes in {:.1} s; wrote {} files to {}", count_episodes(&report), started.elapsed().as_secs_f64(), written.len(), a.out.display());
+    eprintln!(
+        "{} episodes in {:.1} s; wrote {} files to {}",
+        count_episodes(&report),
+        started.elapsed().as_secs_f64(),
+        written.len(),
+        a.out.display()
+    );
     Ok(())
 }
 

@@ -28,14 +28,25 @@ pub struct SensorConfig {
 impl Default for SensorConfig {
     fn default() -> Self {
         let p = ObsSpec::paper(SensorKind::Localization);
-        SensorConfig { landmarks: DEFAULT_LANDMARKS, pos_scale: p.pos_scale, vel_scale: p.vel_scale }
+        SensorConfig {
+            landmarks: DEFAULT_LANDMARKS,
+            pos_scale: p.pos_scale,
+            vel_scale: p.vel_scale,
+        }
     }
 }
 
 impl SensorConfig {
     /// The paper's state layout for `sensor` with these landmarks and scales.
     pub fn paper_spec(&self, sensor: SensorKind) -> ObsSpec {
-        ObsSpec { sensor, frame: Frame::Absolute, landmarks: self.landmarks, preview: vec![], pos_scale: self.pos_scale, vel_scale: self.vel_scale }
+        ObsSpec {
+            sensor,
+            frame: Frame::Absolute,
+            landmarks: self.landmarks,
+            preview: vec![],
+            pos_scale: self.pos_scale,
+            vel_scale: self.vel_scale,
+        }
     }
 }
 
@@ -48,7 +59,9 @@ pub struct OracleConfig {
 
 impl Default for OracleConfig {
     fn default() -> Self {
-        OracleConfig { grid: default_grid().into_iter().map(|s| s.holds).collect() }
+        OracleConfig {
+            grid: default_grid().into_iter().map(|s| s.holds).collect(),
+        }
     }
 }
 
@@ -73,7 +86,12 @@ pub struct EvalSettings {
 
 impl Default for EvalSettings {
     fn default() -> Self {
-        EvalSettings { seeds: 10, seed: 0, settle_time: 20.0, reach_distance: 1.0 }
+        EvalSettings {
+            seeds: 10,
+            seed: 0,
+            settle_time: 20.0,
+            reach_distance: 1.0,
+        }
     }
 }
 
@@ -89,20 +107,27 @@ pub struct Config {
 
 impl Config {
     pub fn embedded() -> Config {
-        Config::from_toml_str("<embedded>/config/eval.toml", EMBEDDED_EVAL_CONFIG).expect("the shipped config is valid (tested)")
+        Config::from_toml_str("<embedded>/config/eval.toml", EMBEDDED_EVAL_CONFIG)
+            .expect("the shipped config is valid (tested)")
     }
 
     pub fn load(path: &Path) -> Result<Config, SourceErrors> {
         let origin = path.display().to_string();
         let text = std::fs::read_to_string(path).map_err(|e| {
-            SourceErrors::from(SourceError { file: origin.clone(), line: 0, key: String::new(), message: format!("cannot read: {e}") })
+            SourceErrors::from(SourceError {
+                file: origin.clone(),
+                line: 0,
+                key: String::new(),
+                message: format!("cannot read: {e}"),
+            })
         })?;
         Config::from_toml_str(&origin, &text)
     }
 
     pub fn from_toml_str(origin: &str, text: &str) -> Result<Config, SourceErrors> {
         let src = Source::new(origin, text);
-        let cfg: Config = toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
         let mut errs = Vec::new();
         let mut bad = |table: &str, key: &str, msg: String| {
             errs.push(src.error(src.span_of_key(table, key), format!("{table}.{key}"), msg));
@@ -112,13 +137,25 @@ impl Config {
             bad("sim", "dt", format!("must be in (0, 10] s, got {}", s.dt));
         }
         if !(s.a_max.is_finite() && s.a_max > 0.0) {
-            bad("sim", "a_max", format!("must be a positive acceleration, got {}", s.a_max));
+            bad(
+                "sim",
+                "a_max",
+                format!("must be a positive acceleration, got {}", s.a_max),
+            );
         }
         if s.episode_steps == 0 || s.episode_steps > 1_000_000 {
-            bad("sim", "episode_steps", format!("must be 1 ..= 1000000, got {}", s.episode_steps));
+            bad(
+                "sim",
+                "episode_steps",
+                format!("must be 1 ..= 1000000, got {}", s.episode_steps),
+            );
         }
         if !(s.spawn_half_width.is_finite() && s.spawn_half_width >= 0.0) {
-            bad("sim", "spawn_half_width", format!("must be >= 0 m, got {}", s.spawn_half_width));
+            bad(
+                "sim",
+                "spawn_half_width",
+                format!("must be >= 0 m, got {}", s.spawn_half_width),
+            );
         }
         if !s.start_time.is_finite() {
             bad("sim", "start_time", "must be finite".into());
@@ -134,7 +171,11 @@ impl Config {
         }
         for (k, v) in [("kp", cfg.classical.kp), ("kd", cfg.classical.kd)] {
             if !(v.is_finite() && v >= 0.0) {
-                bad("classical", k, format!("must be a finite gain >= 0, got {v}"));
+                bad(
+                    "classical",
+                    k,
+                    format!("must be a finite gain >= 0, got {v}"),
+                );
             }
         }
         if cfg.oracle.grid.is_empty() {
@@ -151,12 +192,28 @@ impl Config {
             bad("eval", "seeds", "must be at least 1".into());
         }
         if !(e.settle_time.is_finite() && e.settle_time >= 0.0) {
-            bad("eval", "settle_time", format!("must be >= 0 s, got {}", e.settle_time));
+            bad(
+                "eval",
+                "settle_time",
+                format!("must be >= 0 s, got {}", e.settle_time),
+            );
         } else if s.dt > 0.0 && e.settle_time >= s.dt * s.episode_steps as f64 {
-            bad("eval", "settle_time", format!("{} s is not inside the {} s episode", e.settle_time, s.dt * s.episode_steps as f64));
+            bad(
+                "eval",
+                "settle_time",
+                format!(
+                    "{} s is not inside the {} s episode",
+                    e.settle_time,
+                    s.dt * s.episode_steps as f64
+                ),
+            );
         }
         if !(e.reach_distance.is_finite() && e.reach_distance > 0.0) {
-            bad("eval", "reach_distance", format!("must be positive, got {}", e.reach_distance));
+            bad(
+                "eval",
+                "reach_distance",
+                format!("must be positive, got {}", e.reach_distance),
+            );
         }
         if errs.is_empty() {
             Ok(cfg)
@@ -180,12 +237,17 @@ mod tests {
     #[test]
     fn errors_name_file_line_and_key() {
         let e = Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\na_max = -2\n").unwrap_err();
-        assert_eq!(e.0[0].to_string(), "c.toml:3: key `sim.a_max`: must be a positive acceleration, got -2");
-        let e = Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\n\n[eval]\nseedz = 3\n").unwrap_err();
+        assert_eq!(
+            e.0[0].to_string(),
+            "c.toml:3: key `sim.a_max`: must be a positive acceleration, got -2"
+        );
+        let e =
+            Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\n\n[eval]\nseedz = 3\n").unwrap_err();
         assert_eq!((e.0[0].line, e.0[0].key.as_str()), (5, "eval.seedz"));
         let e = Config::from_toml_str("c.toml", "[sim]\ndt = \"fast\"\n").unwrap_err();
         assert_eq!((e.0[0].line, e.0[0].key.as_str()), (2, "sim.dt"));
-        let e = Config::from_toml_str("c.toml", "[eval]\nseeds = 0\nreach_distance = 0\n").unwrap_err();
+        let e =
+            Config::from_toml_str("c.toml", "[eval]\nseeds = 0\nreach_distance = 0\n").unwrap_err();
         assert_eq!(e.0.len(), 2);
     }
 }

@@ -27,7 +27,11 @@ impl fmt::Display for SourceError {
             (0, true) => write!(f, "{}: {}", self.file, self.message),
             (0, false) => write!(f, "{}: key `{}`: {}", self.file, self.key, self.message),
             (l, true) => write!(f, "{}:{}: {}", self.file, l, self.message),
-            (l, false) => write!(f, "{}:{}: key `{}`: {}", self.file, l, self.key, self.message),
+            (l, false) => write!(
+                f,
+                "{}:{}: key `{}`: {}",
+                self.file, l, self.key, self.message
+            ),
         }
     }
 }
@@ -69,10 +73,19 @@ impl<'a> Source<'a> {
     /// 1-based line of a byte offset.
     pub fn line_of(&self, offset: usize) -> usize {
         let end = offset.min(self.text.len());
-        self.text.as_bytes()[..end].iter().filter(|&&b| b == b'\n').count() + 1
+        self.text.as_bytes()[..end]
+            .iter()
+            .filter(|&&b| b == b'\n')
+            .count()
+            + 1
     }
 
-    pub fn error(&self, span: Option<Range<usize>>, key: impl Into<String>, message: impl Into<String>) -> SourceError {
+    pub fn error(
+        &self,
+        span: Option<Range<usize>>,
+        key: impl Into<String>,
+        message: impl Into<String>,
+    ) -> SourceError {
         SourceError {
             file: self.file.to_string(),
             line: span.map(|s| self.line_of(s.start)).unwrap_or(0),
@@ -100,7 +113,10 @@ impl<'a> Source<'a> {
     pub fn key_at(&self, offset: usize) -> String {
         let offset = offset.min(self.text.len());
         let line_start = self.text[..offset].rfind('\n').map(|p| p + 1).unwrap_or(0);
-        let line_end = self.text[offset..].find('\n').map(|p| p + offset).unwrap_or(self.text.len());
+        let line_end = self.text[offset..]
+            .find('\n')
+            .map(|p| p + offset)
+            .unwrap_or(self.text.len());
         let line = &self.text[line_start..line_end];
         let trimmed = line.trim_start();
         // A header line names a table itself.
@@ -147,6 +163,30 @@ fn header_name(line: &str) -> Option<String> {
     None
 }
 
+impl Source<'_> {
+    /// Span of `key = ...` inside `[table]` (or at top level for an empty
+    /// table name), for errors found after deserialisation.
+    pub fn span_of_key(&self, table: &str, key: &str) -> Option<Range<usize>> {
+        let mut current = String::new();
+        let mut offset = 0;
+        for line in self.text.split_inclusive('\n') {
+            let t = line.trim_start();
+            if let Some(h) = header_name(t) {
+                current = h;
+            } else if current == table {
+                if let Some((k, _)) = t.split_once('=') {
+                    if k.trim().trim_matches('"') == key {
+                        let start = offset + (line.len() - t.len());
+                        return Some(start..start + k.len());
+                    }
+                }
+            }
+            offset += line.len();
+        }
+        None
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -181,29 +221,5 @@ mod tests {
         assert_eq!(e.line, 3);
         assert_eq!(e.key, "sim.bogus");
         assert!(e.message.contains("unknown field"), "{}", e.message);
-    }
-}
-
-impl Source<'_> {
-    /// Span of `key = ...` inside `[table]` (or at top level for an empty
-    /// table name), for errors found after deserialisation.
-    pub fn span_of_key(&self, table: &str, key: &str) -> Option<Range<usize>> {
-        let mut current = String::new();
-        let mut offset = 0;
-        for line in self.text.split_inclusive('\n') {
-            let t = line.trim_start();
-            if let Some(h) = header_name(t) {
-                current = h;
-            } else if current == table {
-                if let Some((k, _)) = t.split_once('=') {
-                    if k.trim().trim_matches('"') == key {
-                        let start = offset + (line.len() - t.len());
-                        return Some(start..start + k.len());
-                    }
-                }
-            }
-            offset += line.len();
-        }
-        None
     }
 }

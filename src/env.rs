@@ -34,7 +34,10 @@ pub const TRACK_MARGIN_STEPS: usize = 100;
 /// Samples a formation for `p` with `extra` steps of lookahead margin.
 pub fn prepare(formation: &Arc<Formation>, p: &SimParams, extra: usize) -> PreparedFormation {
     let len = p.episode_steps + 1 + extra;
-    PreparedFormation { formation: formation.clone(), track: Arc::new(SlotTrack::new(formation, p.start_time, p.dt, len)) }
+    PreparedFormation {
+        formation: formation.clone(),
+        track: Arc::new(SlotTrack::new(formation, p.start_time, p.dt, len)),
+    }
 }
 
 pub struct SwarmEnv {
@@ -53,13 +56,33 @@ pub struct SwarmEnv {
 impl SwarmEnv {
     pub fn new(set: &FormationSet, params: SimParams, obs_spec: ObsSpec) -> SwarmEnv {
         let extra = TRACK_MARGIN_STEPS.max(obs_spec.preview.iter().copied().max().unwrap_or(0) + 1);
-        let formations = set.formations.iter().map(|f| prepare(f, &params, extra)).collect();
+        let formations = set
+            .formations
+            .iter()
+            .map(|f| prepare(f, &params, extra))
+            .collect();
         Self::from_prepared(formations, params, obs_spec)
     }
 
-    pub fn from_prepared(formations: Vec<PreparedFormation>, params: SimParams, obs_spec: ObsSpec) -> SwarmEnv {
-        assert!(!formations.is_empty(), "an environment needs at least one formation");
-        SwarmEnv { params, obs_spec, formations, current: 0, states: Vec::new(), k: 0, obs: Vec::new(), rewards: Vec::new() }
+    pub fn from_prepared(
+        formations: Vec<PreparedFormation>,
+        params: SimParams,
+        obs_spec: ObsSpec,
+    ) -> SwarmEnv {
+        assert!(
+            !formations.is_empty(),
+            "an environment needs at least one formation"
+        );
+        SwarmEnv {
+            params,
+            obs_spec,
+            formations,
+            current: 0,
+            states: Vec::new(),
+            k: 0,
+            obs: Vec::new(),
+            rewards: Vec::new(),
+        }
     }
 
     pub fn formations(&self) -> &[PreparedFormation] {
@@ -101,7 +124,8 @@ impl SwarmEnv {
         let d = self.obs_spec.dim();
         let track = &self.formations[self.current].track;
         for (i, s) in self.states.iter().enumerate() {
-            self.obs_spec.observe(s, track, i, self.k, &mut self.obs[i * d..(i + 1) * d]);
+            self.obs_spec
+                .observe(s, track, i, self.k, &mut self.obs[i * d..(i + 1) * d]);
         }
     }
 
@@ -155,12 +179,18 @@ mod tests {
     fn same_seed_same_trajectory_bit_for_bit() {
         let set = FormationSet::embedded(SetName::Train).unwrap();
         let run = |seed| {
-            let mut env = SwarmEnv::new(&set, SimParams::default(), ObsSpec::paper(SensorKind::Landmarks));
+            let mut env = SwarmEnv::new(
+                &set,
+                SimParams::default(),
+                ObsSpec::paper(SensorKind::Landmarks),
+            );
             env.reset(seed);
             let mut r = rng::stream(seed, "test-actions", 0);
             let mut trace = Vec::new();
             loop {
-                let acts: Vec<Action> = (0..env.vehicles()).map(|_| Action::from_index(r.random_range(0..5))).collect();
+                let acts: Vec<Action> = (0..env.vehicles())
+                    .map(|_| Action::from_index(r.random_range(0..5)))
+                    .collect();
                 let (rw, done) = env.step(&acts);
                 trace.extend(rw.iter().map(|x| x.to_bits()));
                 trace.extend(env.observations().iter().map(|x| x.to_bits() as u64));
@@ -179,7 +209,11 @@ mod tests {
     #[test]
     fn spawn_is_in_the_square_at_rest() {
         let set = FormationSet::embedded(SetName::Test).unwrap();
-        let mut env = SwarmEnv::new(&set, SimParams::default(), ObsSpec::paper(SensorKind::Localization));
+        let mut env = SwarmEnv::new(
+            &set,
+            SimParams::default(),
+            ObsSpec::paper(SensorKind::Localization),
+        );
         for seed in 0..20 {
             env.reset(seed);
             let c = env.current().track.centre(0);

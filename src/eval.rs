@@ -23,7 +23,9 @@ use serde::Serialize;
 use crate::config::{Config, EvalSettings};
 use crate::env::{prepare, PreparedFormation, SwarmEnv, TRACK_MARGIN_STEPS};
 use crate::formation::FormationSet;
-use crate::policy::{Classical, ClassicalGains, Oracle, OracleSetting, Policy, RandomPolicy, VehicleView};
+use crate::policy::{
+    Classical, ClassicalGains, Oracle, OracleSetting, Policy, RandomPolicy, VehicleView,
+};
 use crate::rng;
 use crate::sensors::ObsSpec;
 use crate::sim::{Action, SimParams, Vec2};
@@ -41,7 +43,11 @@ impl PolicyFactory for RandomFactory {
         "random".into()
     }
     fn make(&self, vehicle: usize, episode_seed: u64) -> Box<dyn Policy> {
-        Box::new(RandomPolicy::new(rng::derive(episode_seed, "random-policy", vehicle as u64)))
+        Box::new(RandomPolicy::new(rng::derive(
+            episode_seed,
+            "random-policy",
+            vehicle as u64,
+        )))
     }
 }
 
@@ -95,13 +101,21 @@ pub fn run_episode(
     let mut reach: Vec<Option<f64>> = vec![None; n];
     let mut err_sum = vec![0.0; n];
     let mut err_count = 0usize;
-    let mut flown: Option<Vec<Vec<Vec2>>> = record.then(|| env.states().iter().map(|s| vec![s.pos]).collect());
+    let mut flown: Option<Vec<Vec<Vec2>>> =
+        record.then(|| env.states().iter().map(|s| vec![s.pos]).collect());
     let settle_step = (settings.settle_time / params.dt).ceil() as usize;
     let mut actions = vec![Action::Idle; n];
     while !env.done() {
         let k = env.step_index();
         for (i, a) in actions.iter_mut().enumerate() {
-            let view = VehicleView { state: &env.states()[i], slot: i, k, track: &track, obs: env.observation(i), params };
+            let view = VehicleView {
+                state: &env.states()[i],
+                slot: i,
+                k,
+                track: &track,
+                obs: env.observation(i),
+                params,
+            };
             *a = policies[i].act(&view);
         }
         let (rewards, _) = env.step(&actions);
@@ -127,8 +141,18 @@ pub fn run_episode(
         }
     }
     let mean_return = returns.iter().sum::<f64>() / n as f64;
-    let tracking_error = if err_count > 0 { err_sum.iter().sum::<f64>() / (n * err_count) as f64 } else { f64::NAN };
-    EpisodeStats { mean_return, vehicle_returns: returns, tracking_error, reach_times: reach, flown }
+    let tracking_error = if err_count > 0 {
+        err_sum.iter().sum::<f64>() / (n * err_count) as f64
+    } else {
+        f64::NAN
+    };
+    EpisodeStats {
+        mean_return,
+        vehicle_returns: returns,
+        tracking_error,
+        reach_times: reach,
+        flown,
+    }
 }
 
 /// One line of the results table.
@@ -164,6 +188,9 @@ pub struct Report {
     pub oracle_grid: Vec<Row>,
 }
 
+/// The first episode's flown paths of one (formation, policy label).
+pub type Trajectory = (String, String, Vec<Vec<Vec2>>);
+
 /// What to run.
 pub struct EvalPlan {
     pub set_name: String,
@@ -181,7 +208,11 @@ pub struct EvalPlan {
 fn mean_std(v: &[f64]) -> (f64, f64) {
     let n = v.len() as f64;
     let m = v.iter().sum::<f64>() / n;
-    let var = if v.len() > 1 { v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0) } else { 0.0 };
+    let var = if v.len() > 1 {
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / (n - 1.0)
+    } else {
+        0.0
+    };
     (m, var.sqrt())
 }
 
@@ -192,15 +223,30 @@ struct Unit {
 
 /// Runs the plan; returns the report and the recorded first-episode
 /// trajectories per (formation, unit label).
-pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
+pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
     let cfg = &plan.config;
     let params = &cfg.sim;
     let extra = TRACK_MARGIN_STEPS.max(plan.spec.preview.iter().copied().max().unwrap_or(0) + 1);
-    let prepared: Vec<PreparedFormation> = plan.set.formations.iter().map(|f| prepare(f, params, extra)).collect();
-    let mut units: Vec<Unit> = plan.policies.iter().map(|f| Unit { factory: f.clone(), oracle: None }).collect();
+    let prepared: Vec<PreparedFormation> = plan
+        .set
+        .formations
+        .iter()
+        .map(|f| prepare(f, params, extra))
+        .collect();
+    let mut units: Vec<Unit> = plan
+        .policies
+        .iter()
+        .map(|f| Unit {
+            factory: f.clone(),
+            oracle: None,
+        })
+        .collect();
     if plan.oracle {
         for s in cfg.oracle.settings() {
-            units.push(Unit { factory: Arc::new(OracleFactory(s.clone())), oracle: Some(s) });
+            units.push(Unit {
+                factory: Arc::new(OracleFactory(s.clone())),
+                oracle: Some(s),
+            });
         }
     }
     let seeds = cfg.eval.seeds;
@@ -209,11 +255,17 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
         .collect();
     let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(vec![None; jobs.len()]);
     let next = AtomicUsize::new(0);
-    let bar = if plan.progress { indicatif::ProgressBar::new(jobs.len() as u64) } else { indicatif::ProgressBar::hidden() };
+    let bar = if plan.progress {
+        indicatif::ProgressBar::new(jobs.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
     bar.set_style(
-        indicatif::ProgressStyle::with_template("{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}")
-            .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-            .progress_chars("=> "),
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
     );
     bar.set_prefix("eval");
     std::thread::scope(|sc| {
@@ -222,7 +274,15 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
                 let j = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&(f, u, s)) = jobs.get(j) else { break };
                 let seed = rng::derive(cfg.eval.seed, "eval-episode", s as u64);
-                let st = run_episode(&prepared[f], params, &plan.spec, seed, units[u].factory.as_ref(), &cfg.eval, s == 0);
+                let st = run_episode(
+                    &prepared[f],
+                    params,
+                    &plan.spec,
+                    seed,
+                    units[u].factory.as_ref(),
+                    &cfg.eval,
+                    s == 0,
+                );
                 results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
                 bar.inc(1);
             });
@@ -239,11 +299,16 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
         let mut per_unit: Vec<Row> = Vec::new();
         for (ui, unit) in units.iter().enumerate() {
             let base = (fi * units.len() + ui) * seeds;
-            let eps: Vec<EpisodeStats> = (0..seeds).map(|s| results[base + s].take().expect("every job ran")).collect();
+            let eps: Vec<EpisodeStats> = (0..seeds)
+                .map(|s| results[base + s].take().expect("every job ran"))
+                .collect();
             let returns: Vec<f64> = eps.iter().map(|e| e.mean_return).collect();
             let (m, sd) = mean_std(&returns);
             let err = eps.iter().map(|e| e.tracking_error).sum::<f64>() / seeds as f64;
-            let times: Vec<f64> = eps.iter().flat_map(|e| e.reach_times.iter().flatten().copied()).collect();
+            let times: Vec<f64> = eps
+                .iter()
+                .flat_map(|e| e.reach_times.iter().flatten().copied())
+                .collect();
             let total: usize = eps.iter().map(|e| e.reach_times.len()).sum();
             let label = unit.factory.label();
             if let Some(f) = eps.into_iter().next().and_then(|e| e.flown) {
@@ -252,7 +317,11 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
             per_unit.push(Row {
                 formation: pf.formation.name.clone(),
                 feasible: pf.formation.feasible,
-                policy: if unit.oracle.is_some() { "oracle".into() } else { label },
+                policy: if unit.oracle.is_some() {
+                    "oracle".into()
+                } else {
+                    label
+                },
                 setting: unit.oracle.as_ref().map(|s| s.name.clone()),
                 horizon_s: unit.oracle.as_ref().map(|s| s.horizon_steps() as f64 * dt),
                 episodes: seeds,
@@ -260,19 +329,32 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
                 std_return: sd,
                 score: None,
                 tracking_error_m: err,
-                time_to_reach_s: if times.is_empty() { None } else { Some(times.iter().sum::<f64>() / times.len() as f64) },
+                time_to_reach_s: if times.is_empty() {
+                    None
+                } else {
+                    Some(times.iter().sum::<f64>() / times.len() as f64)
+                },
                 reached_fraction: times.len() as f64 / total.max(1) as f64,
             });
         }
-        let (grid, others): (Vec<Row>, Vec<Row>) = per_unit.into_iter().partition(|r| r.setting.is_some());
-        let best = grid.iter().max_by(|a, b| a.mean_return.total_cmp(&b.mean_return)).cloned();
-        let r_random = others.iter().find(|r| r.policy == "random").map(|r| r.mean_return);
+        let (grid, others): (Vec<Row>, Vec<Row>) =
+            per_unit.into_iter().partition(|r| r.setting.is_some());
+        let best = grid
+            .iter()
+            .max_by(|a, b| a.mean_return.total_cmp(&b.mean_return))
+            .cloned();
+        let r_random = others
+            .iter()
+            .find(|r| r.policy == "random")
+            .map(|r| r.mean_return);
         let mut table: Vec<Row> = others;
         if let Some(b) = &best {
             table.push(b.clone());
         }
         let score = |r: &Row| match (r_random, &best) {
-            (Some(rr), Some(b)) if (b.mean_return - rr).abs() > 1e-9 => Some((r.mean_return - rr) / (b.mean_return - rr)),
+            (Some(rr), Some(b)) if (b.mean_return - rr).abs() > 1e-9 => {
+                Some((r.mean_return - rr) / (b.mean_return - rr))
+            }
             _ => None,
         };
         for mut r in table {
@@ -287,7 +369,9 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
     // Keep only trajectories of table rows: non-oracle units and the winning oracle setting.
     trajectories.retain(|(f, label, _)| {
         !label.starts_with("oracle ")
-            || rows.iter().any(|r| &r.formation == f && r.setting.as_deref().is_some_and(|s| label.ends_with(s)))
+            || rows.iter().any(|r| {
+                &r.formation == f && r.setting.as_deref().is_some_and(|s| label.ends_with(s))
+            })
     });
     let report = Report {
         set: plan.set_name.clone(),
@@ -303,7 +387,8 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<(String, String, Vec<Vec<Vec2>>)>) {
 }
 
 fn opt(v: Option<f64>, prec: usize) -> String {
-    v.map(|x| format!("{x:.prec$}")).unwrap_or_else(|| "-".into())
+    v.map(|x| format!("{x:.prec$}"))
+        .unwrap_or_else(|| "-".into())
 }
 
 /// Human-readable table of the report's rows.
@@ -335,8 +420,18 @@ pub fn format_table(rows: &[Row]) -> String {
 fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
     let mut w = csv::Writer::from_path(path)?;
     w.write_record([
-        "formation", "feasible", "policy", "setting", "horizon_s", "episodes", "mean_return", "std_return", "score",
-        "tracking_error_m", "time_to_reach_s", "reached_fraction",
+        "formation",
+        "feasible",
+        "policy",
+        "setting",
+        "horizon_s",
+        "episodes",
+        "mean_return",
+        "std_return",
+        "score",
+        "tracking_error_m",
+        "time_to_reach_s",
+        "reached_fraction",
     ])?;
     for r in rows {
         let o = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
@@ -359,17 +454,108 @@ fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A safe file-name fragment.
-pub fn slug(s: &str) -> String {
-    s.chars().map(|c| if c.is_ascii_alphanumeric() || c == '-' || c == '_' { c } else { '_' }).collect()
+/// The results table as Markdown (for the README and issue notes).
+pub fn markdown_table(report: &Report) -> String {
+    let mut s = format!(
+        "Set `{}`, sensor `{}`, {} episodes per row (master seed {}), {} steps of {} s.\n\n",
+        report.set,
+        report.sensor,
+        report.seeds,
+        report.master_seed,
+        report.episode_steps,
+        report.dt
+    );
+    s += "| formation | feasible | policy | return (mean ± std) | S | tracking error (m) | time to 1 m (s) | reached |\n";
+    s += "|---|---|---|---|---|---|---|---|\n";
+    for r in &report.rows {
+        let name = match &r.setting {
+            Some(set) => format!("{} `{}`", r.policy, set),
+            None => r.policy.clone(),
+        };
+        let feas = match r.feasible {
+            Some(true) => "yes",
+            Some(false) => "no",
+            None => "?",
+        };
+        s += &format!(
+            "| {} | {} | {} | {:.1} ± {:.1} | {} | {:.2} | {} | {:.0}% |\n",
+            r.formation,
+            feas,
+            name,
+            r.mean_return,
+            r.std_return,
+            opt(r.score, 3),
+            r.tracking_error_m,
+            opt(r.time_to_reach_s, 1),
+            r.reached_fraction * 100.0
+        );
+    }
+    s
 }
 
-/// Writes eval.json, eval.csv, oracle_grid.csv and one trajectory PNG per
+/// The oracle's mean return per formation (rows) and grid setting (columns).
+pub fn markdown_grid(report: &Report) -> String {
+    let mut settings: Vec<(String, f64)> = Vec::new();
+    for r in &report.oracle_grid {
+        let name = r.setting.clone().unwrap_or_default();
+        if !settings.iter().any(|(n, _)| *n == name) {
+            settings.push((name, r.horizon_s.unwrap_or(f64::NAN)));
+        }
+    }
+    let mut formations: Vec<&str> = Vec::new();
+    for r in &report.oracle_grid {
+        if !formations.contains(&r.formation.as_str()) {
+            formations.push(&r.formation);
+        }
+    }
+    let mut s = String::from("| setting | horizon (s) |");
+    for f in &formations {
+        s += &format!(" {f} |");
+    }
+    s += "\n|---|---|";
+    s += &"---|".repeat(formations.len());
+    s += "\n";
+    for (name, h) in &settings {
+        s += &format!("| `{name}` | {h:.1} |");
+        for f in &formations {
+            let r = report
+                .oracle_grid
+                .iter()
+                .find(|r| r.formation == *f && r.setting.as_deref() == Some(name));
+            let best = report
+                .rows
+                .iter()
+                .any(|b| b.formation == *f && b.setting.as_deref() == Some(name));
+            match r {
+                Some(r) if best => s += &format!(" **{:.1}** |", r.mean_return),
+                Some(r) => s += &format!(" {:.1} |", r.mean_return),
+                None => s += " - |",
+            }
+        }
+        s += "\n";
+    }
+    s
+}
+
+/// A safe file-name fragment.
+pub fn slug(s: &str) -> String {
+    s.chars()
+        .map(|c| {
+            if c.is_ascii_alphanumeric() || c == '-' || c == '_' {
+                c
+            } else {
+                '_'
+            }
+        })
+        .collect()
+}
+
+/// Writes eval.json, eval.csv, eval.md, oracle_grid.csv/.md and one trajectory PNG per
 /// formation and table policy into `dir`; returns the files written.
 pub fn write_outputs(
     dir: &Path,
     report: &Report,
-    trajectories: &[(String, String, Vec<Vec<Vec2>>)],
+    trajectories: &[Trajectory],
     set: &FormationSet,
     params: &SimParams,
 ) -> anyhow::Result<Vec<PathBuf>> {
@@ -381,19 +567,44 @@ pub fn write_outputs(
     let csv = dir.join("eval.csv");
     write_csv(&csv, &report.rows)?;
     written.push(csv);
+    let md = dir.join("eval.md");
+    std::fs::write(&md, markdown_table(report))?;
+    written.push(md);
     if !report.oracle_grid.is_empty() {
         let g = dir.join("oracle_grid.csv");
         write_csv(&g, &report.oracle_grid)?;
         written.push(g);
+        let g = dir.join("oracle_grid.md");
+        std::fs::write(&g, markdown_grid(report))?;
+        written.push(g);
     }
     for (formation, label, flown) in trajectories {
-        let Some(f) = set.get(formation) else { continue };
-        let track = crate::formation::SlotTrack::new(f, params.start_time, params.dt, params.episode_steps + 1);
+        let Some(f) = set.get(formation) else {
+            continue;
+        };
+        let track = crate::formation::SlotTrack::new(
+            f,
+            params.start_time,
+            params.dt,
+            params.episode_steps + 1,
+        );
         let slots: Vec<&[Vec2]> = (0..track.slots).map(|i| track.path(i)).collect();
-        let policy = if label.starts_with("oracle ") { "oracle".to_string() } else { label.clone() };
-        let row = report.rows.iter().find(|r| &r.formation == formation && r.policy == policy);
-        let ret = row.map(|r| format!(", R = {:.1}", r.mean_return)).unwrap_or_default();
-        let title = format!("{formation}: {label} ({} sensor, seed 0{ret})", report.sensor);
+        let policy = if label.starts_with("oracle ") {
+            "oracle".to_string()
+        } else {
+            label.clone()
+        };
+        let row = report
+            .rows
+            .iter()
+            .find(|r| &r.formation == formation && r.policy == policy);
+        let ret = row
+            .map(|r| format!(", R = {:.1}", r.mean_return))
+            .unwrap_or_default();
+        let title = format!(
+            "{formation}: {label} ({} sensor, seed 0{ret})",
+            report.sensor
+        );
         let out = dir.join(format!("traj_{}_{}.png", slug(formation), slug(&policy)));
         crate::plot::trajectories(&out, &title, &slots, Some(flown))?;
         written.push(out);

@@ -85,7 +85,8 @@ enum Var {
 #[derive(Clone)]
 struct Expr {
     src: String,
-    flat: FlatEx<f64>,
+    /// Boxed: exmex keeps its node arrays inline (~20 kB per expression).
+    flat: Box<FlatEx<f64>>,
     vars: Vec<Var>,
 }
 
@@ -120,7 +121,11 @@ impl Expr {
             };
             vars.push(v);
         }
-        Ok(Expr { src: src.to_string(), flat, vars })
+        Ok(Expr {
+            src: src.to_string(),
+            flat: Box::new(flat),
+            vars,
+        })
     }
 
     fn eval(&self, t: f64, i: usize, n: usize) -> f64 {
@@ -156,9 +161,17 @@ pub enum Interpolation {
 
 #[derive(Debug, Clone)]
 enum Kind {
-    Parametric { x: Expr, y: Expr },
+    Parametric {
+        x: Expr,
+        y: Expr,
+    },
     PerSlot(Vec<(Expr, Expr)>),
-    Keyframes { times: Vec<f64>, slots: Vec<Vec<Vec2>>, interp: Interpolation, repeat: bool },
+    Keyframes {
+        times: Vec<f64>,
+        slots: Vec<Vec<Vec2>>,
+        interp: Interpolation,
+        repeat: bool,
+    },
 }
 
 /// A loaded, validated formation.
@@ -176,9 +189,14 @@ pub struct Formation {
 impl Formation {
     /// Parses and validates one formation file's text. `origin` names the file
     /// in every error; `default_name` is used when the file has no `name`.
-    pub fn from_toml_str(origin: &str, default_name: &str, text: &str) -> Result<Formation, SourceErrors> {
+    pub fn from_toml_str(
+        origin: &str,
+        default_name: &str,
+        text: &str,
+    ) -> Result<Formation, SourceErrors> {
         let src = Source::new(origin, text);
-        let raw: RawFormation = toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
+        let raw: RawFormation =
+            toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
         let mut errs = Vec::new();
         let span = |s: &std::ops::Range<usize>| Some(s.clone());
 
@@ -195,9 +213,17 @@ impl Formation {
         let mut constants = BTreeMap::new();
         for (k, v) in &raw.constants {
             if ["t", "i", "n"].contains(&k.as_str()) {
-                errs.push(src.error(span(&v.span()), format!("constants.{k}"), "`t`, `i` and `n` are reserved"));
+                errs.push(src.error(
+                    span(&v.span()),
+                    format!("constants.{k}"),
+                    "`t`, `i` and `n` are reserved",
+                ));
             } else if !v.get_ref().is_finite() {
-                errs.push(src.error(span(&v.span()), format!("constants.{k}"), "must be a finite number"));
+                errs.push(src.error(
+                    span(&v.span()),
+                    format!("constants.{k}"),
+                    "must be a finite number",
+                ));
             } else {
                 constants.insert(k.clone(), *v.get_ref());
             }
@@ -205,14 +231,22 @@ impl Formation {
 
         let check_duration = match &raw.check_duration {
             Some(d) if !(d.get_ref().is_finite() && *d.get_ref() > 0.0) => {
-                errs.push(src.error(span(&d.span()), "check_duration", "must be a positive number of seconds"));
+                errs.push(src.error(
+                    span(&d.span()),
+                    "check_duration",
+                    "must be a positive number of seconds",
+                ));
                 DEFAULT_CHECK_DURATION
             }
             Some(d) => *d.get_ref(),
             None => DEFAULT_CHECK_DURATION,
         };
 
-        let defined = [raw.parametric.is_some(), raw.slot.is_some(), raw.keyframe.is_some()];
+        let defined = [
+            raw.parametric.is_some(),
+            raw.slot.is_some(),
+            raw.keyframe.is_some(),
+        ];
         let kinds = defined.iter().filter(|b| **b).count();
         if kinds != 1 {
             errs.push(src.error(
@@ -226,19 +260,24 @@ impl Formation {
         }
         if raw.keyframe.is_none() {
             if let Some(i) = &raw.interpolation {
-                errs.push(src.error(span(&i.span()), "interpolation", "only applies to [[keyframe]] formations"));
+                errs.push(src.error(
+                    span(&i.span()),
+                    "interpolation",
+                    "only applies to [[keyframe]] formations",
+                ));
             }
         }
 
-        let compile = |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| -> Option<Expr> {
-            match Expr::compile(e.get_ref(), &constants) {
-                Ok(x) => Some(x),
-                Err(m) => {
-                    errs.push(src.error(span(&e.span()), key, m));
-                    None
+        let compile =
+            |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| -> Option<Expr> {
+                match Expr::compile(e.get_ref(), &constants) {
+                    Ok(x) => Some(x),
+                    Err(m) => {
+                        errs.push(src.error(span(&e.span()), key, m));
+                        None
+                    }
                 }
-            }
-        };
+            };
 
         let mut kind = None;
         if let Some(p) = &raw.parametric {
@@ -254,7 +293,10 @@ impl Formation {
                 errs.push(src.error(
                     sp,
                     "slot",
-                    format!("{} [[slot]] tables for vehicles = {n}; give one per vehicle", slots.len()),
+                    format!(
+                        "{} [[slot]] tables for vehicles = {n}; give one per vehicle",
+                        slots.len()
+                    ),
                 ));
             }
             let mut out = Vec::new();
@@ -270,7 +312,11 @@ impl Formation {
             }
         }
         if let Some(kfs) = &raw.keyframe {
-            let interp = match raw.interpolation.as_ref().map(|s| (s.get_ref().as_str(), s.span())) {
+            let interp = match raw
+                .interpolation
+                .as_ref()
+                .map(|s| (s.get_ref().as_str(), s.span()))
+            {
                 None | Some(("linear", _)) => Interpolation::Linear,
                 Some(("smooth", _)) => Interpolation::Smooth,
                 Some((other, sp)) => {
@@ -291,13 +337,19 @@ impl Formation {
             for (k, kf) in kfs.iter().enumerate() {
                 let t = *kf.t.get_ref();
                 if !t.is_finite() {
-                    errs.push(src.error(span(&kf.t.span()), format!("keyframe[{k}].t"), "must be a finite time"));
+                    errs.push(src.error(
+                        span(&kf.t.span()),
+                        format!("keyframe[{k}].t"),
+                        "must be a finite time",
+                    ));
                 } else if let Some(prev) = times.last() {
                     if t <= *prev {
                         errs.push(src.error(
                             span(&kf.t.span()),
                             format!("keyframe[{k}].t"),
-                            format!("keyframes out of order: t = {t} does not come after t = {prev}"),
+                            format!(
+                                "keyframes out of order: t = {t} does not come after t = {prev}"
+                            ),
                         ));
                     }
                 }
@@ -320,17 +372,34 @@ impl Formation {
                 slots.push(s.iter().map(|p| Vec2::new(p[0], p[1])).collect());
             }
             if raw.repeat == Some(true) && kfs.len() < 2 {
-                errs.push(src.error(None, "repeat", "a repeating keyframe formation needs two keyframes or more"));
+                errs.push(src.error(
+                    None,
+                    "repeat",
+                    "a repeating keyframe formation needs two keyframes or more",
+                ));
             }
             if errs.len() == before {
-                kind = Some(Kind::Keyframes { times, slots, interp, repeat: raw.repeat.unwrap_or(false) });
+                kind = Some(Kind::Keyframes {
+                    times,
+                    slots,
+                    interp,
+                    repeat: raw.repeat.unwrap_or(false),
+                });
             }
         }
 
-        let name = raw.name.as_ref().map(|s| s.get_ref().clone()).unwrap_or_else(|| default_name.to_string());
+        let name = raw
+            .name
+            .as_ref()
+            .map(|s| s.get_ref().clone())
+            .unwrap_or_else(|| default_name.to_string());
         if let Some(nm) = &raw.name {
             if nm.get_ref().trim().is_empty() || nm.get_ref().contains(char::is_whitespace) {
-                errs.push(src.error(span(&nm.span()), "name", "must be a non-empty name without spaces"));
+                errs.push(src.error(
+                    span(&nm.span()),
+                    "name",
+                    "must be a non-empty name without spaces",
+                ));
             }
         }
 
@@ -347,11 +416,25 @@ impl Formation {
         };
         f.check_finite(check_duration).map_err(|(i, t, key)| {
             let sp = match (&raw.parametric, &raw.slot) {
-                (Some(p), _) => Some(if key.ends_with('x') { p.x.span() } else { p.y.span() }),
-                (_, Some(s)) => s.get(i).map(|s| if key.ends_with('x') { s.x.span() } else { s.y.span() }),
+                (Some(p), _) => Some(if key.ends_with('x') {
+                    p.x.span()
+                } else {
+                    p.y.span()
+                }),
+                (_, Some(s)) => s.get(i).map(|s| {
+                    if key.ends_with('x') {
+                        s.x.span()
+                    } else {
+                        s.y.span()
+                    }
+                }),
                 _ => None,
             };
-            SourceErrors::from(src.error(sp, key, format!("is not finite at t = {t:.2} s for slot i = {i}")))
+            SourceErrors::from(src.error(
+                sp,
+                key,
+                format!("is not finite at t = {t:.2} s for slot i = {i}"),
+            ))
         })?;
         Ok(f)
     }
@@ -359,9 +442,18 @@ impl Formation {
     /// Loads a formation file from disk.
     pub fn load(path: &Path) -> Result<Formation, SourceErrors> {
         let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path)
-            .map_err(|e| SourceErrors::from(SourceError { file: origin.clone(), line: 0, key: String::new(), message: format!("cannot read: {e}") }))?;
-        let stem = path.file_stem().and_then(|s| s.to_str()).unwrap_or("formation");
+        let text = std::fs::read_to_string(path).map_err(|e| {
+            SourceErrors::from(SourceError {
+                file: origin.clone(),
+                line: 0,
+                key: String::new(),
+                message: format!("cannot read: {e}"),
+            })
+        })?;
+        let stem = path
+            .file_stem()
+            .and_then(|s| s.to_str())
+            .unwrap_or("formation");
         Formation::from_toml_str(&origin, stem, &text)
     }
 
@@ -408,7 +500,12 @@ impl Formation {
                 let (x, y) = &v[i.min(v.len() - 1)];
                 Vec2::new(x.eval(t, i, n), y.eval(t, i, n))
             }
-            Kind::Keyframes { times, slots, interp, repeat } => keyframe_position(times, slots, *interp, *repeat, i, t),
+            Kind::Keyframes {
+                times,
+                slots,
+                interp,
+                repeat,
+            } => keyframe_position(times, slots, *interp, *repeat, i, t),
         }
     }
 
@@ -476,7 +573,9 @@ impl SlotTrack {
         let mut acc = Vec::with_capacity(n * len);
         for i in 0..n {
             // Samples k = -1 ..= len so that every k in 0..len has both neighbours.
-            let p: Vec<Vec2> = (0..len + 2).map(|j| f.position(i, t0 + (j as f64 - 1.0) * dt)).collect();
+            let p: Vec<Vec2> = (0..len + 2)
+                .map(|j| f.position(i, t0 + (j as f64 - 1.0) * dt))
+                .collect();
             for k in 0..len {
                 let (a, b, c) = (p[k], p[k + 1], p[k + 2]);
                 pos.push(b);
@@ -484,7 +583,15 @@ impl SlotTrack {
                 acc.push((c - 2.0 * b + a) / (dt * dt));
             }
         }
-        SlotTrack { dt, t0, slots: n, len, pos, vel, acc }
+        SlotTrack {
+            dt,
+            t0,
+            slots: n,
+            len,
+            pos,
+            vel,
+            acc,
+        }
     }
 
     #[inline]
@@ -637,8 +744,13 @@ impl FormationSet {
     /// Keeps only the named formation; errors list the available names.
     pub fn select(&self, name: &str) -> Result<FormationSet, String> {
         match self.get(name) {
-            Some(f) => Ok(FormationSet { formations: vec![f.clone()] }),
-            None => Err(format!("no formation named `{name}`; available: {}", self.names().join(", "))),
+            Some(f) => Ok(FormationSet {
+                formations: vec![f.clone()],
+            }),
+            None => Err(format!(
+                "no formation named `{name}`; available: {}",
+                self.names().join(", ")
+            )),
         }
     }
 }
@@ -647,7 +759,12 @@ impl FormationSet {
 pub fn toml_files(dir: &Path) -> Result<Vec<PathBuf>, SourceErrors> {
     let origin = dir.display().to_string();
     let rd = std::fs::read_dir(dir).map_err(|e| {
-        SourceErrors::from(SourceError { file: origin.clone(), line: 0, key: String::new(), message: format!("cannot read directory: {e}") })
+        SourceErrors::from(SourceError {
+            file: origin.clone(),
+            line: 0,
+            key: String::new(),
+            message: format!("cannot read directory: {e}"),
+        })
     })?;
     let mut files: Vec<PathBuf> = rd
         .filter_map(|e| e.ok().map(|e| e.path()))
@@ -693,7 +810,9 @@ mod tests {
         assert!((f.position(0, 5.0) - Vec2::new(2.0, 0.0)).norm() < 1e-12); // repeated
         assert_eq!(f.position(0, -1.0), Vec2::zeros());
         let s = parse(&text.replace("repeat = true", "interpolation = \"smooth\"")).unwrap();
-        assert!((s.position(0, 0.5).x - 2.0 * (1.0 - (std::f64::consts::PI / 4.0).cos())).abs() < 1e-12);
+        assert!(
+            (s.position(0, 0.5).x - 2.0 * (1.0 - (std::f64::consts::PI / 4.0).cos())).abs() < 1e-12
+        );
         assert_eq!(s.position(0, 9.0), Vec2::zeros()); // held after the end
     }
 
@@ -712,7 +831,8 @@ mod tests {
         assert_eq!((e.0[0].line, e.0[0].key.as_str()), (6, "keyframe[1].t"));
         assert!(e.0[0].message.contains("out of order"));
 
-        let e = parse("vehicles = 2\ncolour = 1\n[parametric]\nx = \"t\"\ny = \"t\"\n").unwrap_err();
+        let e =
+            parse("vehicles = 2\ncolour = 1\n[parametric]\nx = \"t\"\ny = \"t\"\n").unwrap_err();
         assert_eq!((e.0[0].line, e.0[0].key.as_str()), (2, "colour"));
 
         let e = parse("vehicles = 2\n[parametric]\nx = \"1/(t-1)\"\ny = \"t\"\n").unwrap_err();
@@ -728,12 +848,13 @@ mod tests {
 
     #[test]
     fn track_differences_match_analytic_circle() {
-        let f = parse("vehicles = 1\n[parametric]\nx = \"5*cos(0.5*t)\"\ny = \"5*sin(0.5*t)\"\n").unwrap();
+        let f = parse("vehicles = 1\n[parametric]\nx = \"5*cos(0.5*t)\"\ny = \"5*sin(0.5*t)\"\n")
+            .unwrap();
         let tr = SlotTrack::new(&f, 0.0, 0.1, 100);
         let k = 40;
-        let t = 4.0;
-        let v = Vec2::new(-2.5 * (0.5 * t as f64).sin(), 2.5 * (0.5 * t as f64).cos());
-        let a = Vec2::new(-1.25 * (0.5 * t as f64).cos(), -1.25 * (0.5 * t as f64).sin());
+        let t: f64 = 4.0;
+        let v = Vec2::new(-2.5 * (0.5 * t).sin(), 2.5 * (0.5 * t).cos());
+        let a = Vec2::new(-1.25 * (0.5 * t).cos(), -1.25 * (0.5 * t).sin());
         assert!((tr.vel(0, k) - v).norm() < 1e-2);
         assert!((tr.acc(0, k) - a).norm() < 1e-2);
         assert_eq!(tr.pos(0, 10_000), tr.pos(0, 99));
@@ -751,7 +872,11 @@ mod tests {
             // Different trajectories, not just different names.
             for g in &train.formations {
                 if g.vehicles == f.vehicles {
-                    let same = (0..f.vehicles).all(|i| (0..50).all(|k| (f.position(i, k as f64) - g.position(i, k as f64)).norm() < 1e-6));
+                    let same = (0..f.vehicles).all(|i| {
+                        (0..50).all(|k| {
+                            (f.position(i, k as f64) - g.position(i, k as f64)).norm() < 1e-6
+                        })
+                    });
                     assert!(!same, "{} and {} are the same formation", f.name, g.name);
                 }
             }

@@ -5,10 +5,16 @@ use clap::Parser;
 fn main() {
     let cli = swarmgate::cli::Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_new(&cli.log_level).unwrap_or_else(|_| {
-        eprintln!("error: --log-level `{}` is not a valid filter", cli.log_level);
+        eprintln!(
+            "error: --log-level `{}` is not a valid filter",
+            cli.log_level
+        );
         std::process::exit(2);
     });
-    tracing_subscriber::fmt().with_env_filter(filter).with_writer(std::io::stderr).init();
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .init();
     if let Err(e) = swarmgate::cli::run(cli) {
         eprintln!("error: {e}");
         std::process::exit(e.exit_code());

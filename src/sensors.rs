@@ -69,7 +69,8 @@ pub struct ObsSpec {
 /// Default landmarks: corners of a 60 m square around the origin, well outside
 /// every shipped formation so distances stay informative (no landmark inside
 /// the working area where its distance would fold the plane).
-pub const DEFAULT_LANDMARKS: [[f64; 2]; 4] = [[30.0, 30.0], [30.0, -30.0], [-30.0, -30.0], [-30.0, 30.0]];
+pub const DEFAULT_LANDMARKS: [[f64; 2]; 4] =
+    [[30.0, 30.0], [30.0, -30.0], [-30.0, -30.0], [-30.0, 30.0]];
 
 impl ObsSpec {
     /// The paper's state: own reading, own velocity, slot reading now.
@@ -120,7 +121,10 @@ impl ObsSpec {
 
     /// A one-line description of the normalisation, for model metadata.
     pub fn normalisation(&self) -> String {
-        format!("positions and distances / {} m; velocities / {} m/s", self.pos_scale, self.vel_scale)
+        format!(
+            "positions and distances / {} m; velocities / {} m/s",
+            self.pos_scale, self.vel_scale
+        )
     }
 
     /// Writes the raw (unnormalised) sensor reading of a position.
@@ -140,7 +144,14 @@ impl ObsSpec {
 
     /// Builds the state of a vehicle at step `k` from its own state and the
     /// (future-known) track of its own slot. `out.len()` must be `dim()`.
-    pub fn observe(&self, s: &VehicleState, track: &SlotTrack, slot: usize, k: usize, out: &mut [f32]) {
+    pub fn observe(
+        &self,
+        s: &VehicleState,
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        out: &mut [f32],
+    ) {
         self.observe_at(s, |j| track.pos(slot, k + j), out)
     }
 
@@ -179,7 +190,12 @@ mod tests {
     use crate::formation::Formation;
 
     fn track() -> SlotTrack {
-        let f = Formation::from_toml_str("f", "f", "vehicles = 1\n[parametric]\nx = \"t\"\ny = \"2\"\n").unwrap();
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"t\"\ny = \"2\"\n",
+        )
+        .unwrap();
         SlotTrack::new(&f, 0.0, 0.1, 50)
     }
 
@@ -187,8 +203,21 @@ mod tests {
     fn localization_paper_layout() {
         let spec = ObsSpec::paper(SensorKind::Localization);
         assert_eq!(spec.dim(), 6);
-        assert_eq!(spec.layout(), ["own.x", "own.y", "own.vx", "own.vy", "slot.x@+0", "slot.y@+0"]);
-        let s = VehicleState { pos: Vec2::new(5.0, -10.0), vel: Vec2::new(2.5, 0.0) };
+        assert_eq!(
+            spec.layout(),
+            [
+                "own.x",
+                "own.y",
+                "own.vx",
+                "own.vy",
+                "slot.x@+0",
+                "slot.y@+0"
+            ]
+        );
+        let s = VehicleState {
+            pos: Vec2::new(5.0, -10.0),
+            vel: Vec2::new(2.5, 0.0),
+        };
         let mut out = [0f32; 6];
         spec.observe(&s, &track(), 0, 10, &mut out);
         // slot at k = 10 is (1.0, 2.0)
@@ -202,14 +231,19 @@ mod tests {
         spec.preview = vec![5];
         assert_eq!(spec.dim(), 4 + 2 + 4 + 4);
         assert_eq!(spec.layout().len(), spec.dim());
-        let s = VehicleState { pos: Vec2::new(0.0, 0.0), vel: Vec2::zeros() };
+        let s = VehicleState {
+            pos: Vec2::new(0.0, 0.0),
+            vel: Vec2::zeros(),
+        };
         let mut out = vec![0f32; spec.dim()];
         spec.observe(&s, &track(), 0, 0, &mut out);
         let d = |p: Vec2, l: [f64; 2]| (p - Vec2::new(l[0], l[1])).norm();
         let own0 = d(Vec2::zeros(), DEFAULT_LANDMARKS[0]);
         assert!((out[0] as f64 - own0 / 10.0).abs() < 1e-6);
         // preview slot at +5 steps is (0.5, 2.0)
-        let want = (d(Vec2::new(0.5, 2.0), DEFAULT_LANDMARKS[2]) - d(Vec2::zeros(), DEFAULT_LANDMARKS[2])) / 10.0;
+        let want = (d(Vec2::new(0.5, 2.0), DEFAULT_LANDMARKS[2])
+            - d(Vec2::zeros(), DEFAULT_LANDMARKS[2]))
+            / 10.0;
         assert!((out[10 + 2] as f64 - want).abs() < 1e-6);
     }
 }

@@ -24,7 +24,13 @@ pub enum Action {
 
 impl Action {
     pub const COUNT: usize = 5;
-    pub const ALL: [Action; 5] = [Action::PosX, Action::NegX, Action::PosY, Action::NegY, Action::Idle];
+    pub const ALL: [Action; 5] = [
+        Action::PosX,
+        Action::NegX,
+        Action::PosY,
+        Action::NegY,
+        Action::Idle,
+    ];
 
     pub fn index(self) -> usize {
         self as usize
@@ -101,7 +107,13 @@ pub struct SimParams {
 
 impl Default for SimParams {
     fn default() -> Self {
-        SimParams { dt: 0.1, a_max: 2.0, episode_steps: 400, spawn_half_width: 10.0, start_time: 0.0 }
+        SimParams {
+            dt: 0.1,
+            a_max: 2.0,
+            episode_steps: 400,
+            spawn_half_width: 10.0,
+            start_time: 0.0,
+        }
     }
 }
 
@@ -121,7 +133,10 @@ pub struct VehicleState {
 
 impl VehicleState {
     pub fn at_rest(pos: Vec2) -> Self {
-        VehicleState { pos, vel: Vec2::zeros() }
+        VehicleState {
+            pos,
+            vel: Vec2::zeros(),
+        }
     }
 }
 
@@ -185,7 +200,10 @@ mod tests {
         // Constant acceleration for n steps must equal the closed form at t = n dt.
         let p = SimParams::default();
         let u = Vec2::new(2.0, -0.5);
-        let mut s = VehicleState { pos: Vec2::new(1.0, 2.0), vel: Vec2::new(-0.3, 0.7) };
+        let mut s = VehicleState {
+            pos: Vec2::new(1.0, 2.0),
+            vel: Vec2::new(-0.3, 0.7),
+        };
         let s0 = s;
         let n = 400;
         for _ in 0..n {
@@ -228,7 +246,10 @@ mod tests {
         assert!((u.x / u.y - 0.75).abs() < 1e-12);
         assert_eq!(clamp_accel(Vec2::new(0.5, 0.5), 2.0), Vec2::new(0.5, 0.5));
         assert_eq!(clamp_accel(Vec2::new(f64::NAN, 1.0), 2.0), Vec2::zeros());
-        assert_eq!(clamp_accel(Vec2::new(f64::INFINITY, 1.0), 2.0), Vec2::zeros());
+        assert_eq!(
+            clamp_accel(Vec2::new(f64::INFINITY, 1.0), 2.0),
+            Vec2::zeros()
+        );
     }
 
     #[test]

@@ -18,10 +18,13 @@ pub struct ClassicalGains {
 }
 
 impl Default for ClassicalGains {
-    /// Chosen by a grid search on the training set only (see README,
-    /// "Baselines"): kp in {0.25 .. 4}, kd in {0.5 .. 4}, 10 seeds each.
+    /// Chosen by a grid search on the training set only
+    /// (scripts/tune-classical.sh: kp 0.5..16, kd 1..16, 10 seeds each).
+    /// Returns plateau around kd = 1.3 kp for kp 6..12; (6, 8) is inside it.
+    /// Such high gains look odd for a continuous controller; quantised to
+    /// bang-bang actions they mostly set the switching line.
     fn default() -> Self {
-        ClassicalGains { kp: 1.0, kd: 2.0 }
+        ClassicalGains { kp: 6.0, kd: 8.0 }
     }
 }
 
@@ -38,7 +41,9 @@ impl Classical {
     /// gateway, which may send it unquantised).
     pub fn command(&self, v: &VehicleView<'_>) -> Vec2 {
         let (p, vel) = (v.track.pos(v.slot, v.k), v.track.vel(v.slot, v.k));
-        v.track.acc(v.slot, v.k) + (p - v.state.pos) * self.gains.kp + (vel - v.state.vel) * self.gains.kd
+        v.track.acc(v.slot, v.k)
+            + (p - v.state.pos) * self.gains.kp
+            + (vel - v.state.vel) * self.gains.kd
     }
 }
 

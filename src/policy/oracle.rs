@@ -44,8 +44,18 @@ impl OracleSetting {
         let steps: usize = holds.iter().sum();
         // Named by steps, not seconds: the same schedule is a different
         // horizon in seconds under another dt.
-        let name = format!("H{steps}[{}]", holds.iter().map(|h| h.to_string()).collect::<Vec<_>>().join("-"));
-        OracleSetting { name, holds: holds.to_vec() }
+        let name = format!(
+            "H{steps}[{}]",
+            holds
+                .iter()
+                .map(|h| h.to_string())
+                .collect::<Vec<_>>()
+                .join("-")
+        );
+        OracleSetting {
+            name,
+            holds: holds.to_vec(),
+        }
     }
 
     pub fn horizon_steps(&self) -> usize {
@@ -54,10 +64,15 @@ impl OracleSetting {
 
     /// Parses `1,1,2,4` into a setting.
     pub fn parse(s: &str) -> Result<OracleSetting, String> {
-        let holds: Result<Vec<usize>, _> = s.split(',').map(|x| x.trim().parse::<usize>()).collect();
+        let holds: Result<Vec<usize>, _> =
+            s.split(',').map(|x| x.trim().parse::<usize>()).collect();
         match holds {
-            Ok(h) if !h.is_empty() && h.len() <= 8 && h.iter().all(|&x| x >= 1) => Ok(OracleSetting::new(&h)),
-            _ => Err(format!("bad oracle hold schedule `{s}`: give 1 to 8 comma-separated step counts >= 1")),
+            Ok(h) if !h.is_empty() && h.len() <= 8 && h.iter().all(|&x| x >= 1) => {
+                Ok(OracleSetting::new(&h))
+            }
+            _ => Err(format!(
+                "bad oracle hold schedule `{s}`: give 1 to 8 comma-separated step counts >= 1"
+            )),
         }
     }
 }
@@ -90,7 +105,10 @@ pub fn default_grid() -> Vec<OracleSetting> {
 
 /// A cheaper grid for quick runs and tests.
 pub fn quick_grid() -> Vec<OracleSetting> {
-    [&[1, 1, 2, 4][..], &[1, 1, 2, 4, 8], &[2, 4, 8, 10, 12]].iter().map(|h| OracleSetting::new(h)).collect()
+    [&[1, 1, 2, 4][..], &[1, 1, 2, 4, 8], &[2, 4, 8, 10, 12]]
+        .iter()
+        .map(|h| OracleSetting::new(h))
+        .collect()
 }
 
 pub struct Oracle {
@@ -113,12 +131,22 @@ struct Search<'a> {
 
 impl Oracle {
     pub fn new(setting: OracleSetting) -> Oracle {
-        Oracle { setting, last: Action::Idle }
+        Oracle {
+            setting,
+            last: Action::Idle,
+        }
     }
 
     /// Best planned return over the horizon from `s` at step `k`, and the
     /// first action of the plan.
-    pub fn plan(&self, s: &VehicleState, track: &SlotTrack, slot: usize, k: usize, params: &SimParams) -> (Action, f64) {
+    pub fn plan(
+        &self,
+        s: &VehicleState,
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        params: &SimParams,
+    ) -> (Action, f64) {
         let mut search = Search {
             track,
             slot,
@@ -143,15 +171,27 @@ impl Search<'_> {
         for j in 1..=m {
             let tau = j as f64 * dt;
             let coast = s.pos + s.vel * tau;
-            let d = ((coast - self.track.pos(self.slot, k + j)).norm() - half_a * tau * tau).max(0.0);
+            let d =
+                ((coast - self.track.pos(self.slot, k + j)).norm() - half_a * tau * tau).max(0.0);
             ub += sim::reward_from_distance(d);
             raw -= d;
         }
         (ub, raw)
     }
 
-    fn descend(&mut self, level: usize, s: VehicleState, k: usize, acc: (f64, f64), first: Option<Action>, prefer: Action) {
-        let remaining_steps: usize = self.holds[level..].iter().sum::<usize>().min(self.k_end.saturating_sub(k));
+    fn descend(
+        &mut self,
+        level: usize,
+        s: VehicleState,
+        k: usize,
+        acc: (f64, f64),
+        first: Option<Action>,
+        prefer: Action,
+    ) {
+        let remaining_steps: usize = self.holds[level..]
+            .iter()
+            .sum::<usize>()
+            .min(self.k_end.saturating_sub(k));
         if level == self.holds.len() || remaining_steps == 0 {
             if acc.0 > self.best.0 || (acc.0 == self.best.0 && acc.1 > self.best.1) {
                 self.best = acc;
@@ -219,12 +259,21 @@ mod tests {
 
     #[test]
     fn branch_and_bound_equals_enumeration() {
-        let f = Formation::from_toml_str("f", "f", "vehicles = 1\n[parametric]\nx = \"4*sin(0.5*t)\"\ny = \"3*cos(0.3*t)\"\n").unwrap();
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"4*sin(0.5*t)\"\ny = \"3*cos(0.3*t)\"\n",
+        )
+        .unwrap();
         let p = SimParams::default();
         let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
         let setting = OracleSetting::new(&[1, 2, 3, 4]);
         let o = Oracle::new(setting.clone());
-        for (k, pos, vel) in [(0, Vec2::new(3.0, -2.0), Vec2::zeros()), (100, Vec2::new(0.0, 0.0), Vec2::new(1.0, 1.0)), (395, Vec2::new(-1.0, 0.5), Vec2::new(0.0, -2.0))] {
+        for (k, pos, vel) in [
+            (0, Vec2::new(3.0, -2.0), Vec2::zeros()),
+            (100, Vec2::new(0.0, 0.0), Vec2::new(1.0, 1.0)),
+            (395, Vec2::new(-1.0, 0.5), Vec2::new(0.0, -2.0)),
+        ] {
             let s = VehicleState { pos, vel };
             let (_, got) = o.plan(&s, &tr, 0, k, &p);
             let want = brute(s, &tr, k, &setting.holds, &p);
@@ -234,14 +283,26 @@ mod tests {
 
     #[test]
     fn oracle_reaches_a_fixed_point_and_stays() {
-        let f = Formation::from_toml_str("f", "f", "vehicles = 1\n[parametric]\nx = \"5\"\ny = \"-3\"\n").unwrap();
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"5\"\ny = \"-3\"\n",
+        )
+        .unwrap();
         let p = SimParams::default();
         let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
         let mut o = Oracle::new(OracleSetting::new(&[1, 1, 2, 4, 8]));
         let mut s = VehicleState::at_rest(Vec2::zeros());
         let obs = [];
         for k in 0..200 {
-            let v = VehicleView { state: &s, slot: 0, k, track: &tr, obs: &obs, params: &p };
+            let v = VehicleView {
+                state: &s,
+                slot: 0,
+                k,
+                track: &tr,
+                obs: &obs,
+                params: &p,
+            };
             let a = o.act(&v);
             sim::step(&mut s, a, &p);
         }

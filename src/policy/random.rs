@@ -13,7 +13,9 @@ pub struct RandomPolicy {
 impl RandomPolicy {
     /// `seed` should be derived per episode and vehicle so runs reproduce.
     pub fn new(seed: u64) -> Self {
-        RandomPolicy { rng: crate::rng::stream(seed, "random-policy", 0) }
+        RandomPolicy {
+            rng: crate::rng::stream(seed, "random-policy", 0),
+        }
     }
 }
 
