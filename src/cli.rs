@@ -7,6 +7,9 @@ use std::sync::Arc;
 
 use clap::{Args, Parser, Subcommand};
 
+use crate::agent::model::Model;
+use crate::agent::train::{train, ModelFactory, TrainOptions};
+use crate::agent::Preset;
 use crate::config::Config;
 use crate::diag::SourceErrors;
 use crate::eval::{self, ClassicalFactory, EvalPlan, PolicyFactory, RandomFactory};
@@ -53,12 +56,44 @@ pub enum Command {
     Formations(FormationsArgs),
     /// Run policies (random, classical, oracle, models) on a formation set; write JSON/CSV tables and trajectory PNGs.
     Eval(EvalArgs),
-    /// Train an agent offline (arrives with the DQN agent, issue #3).
-    Train(PendingArgs),
+    /// Train an agent offline (no network): model, per-episode CSV and learning-curve PNG.
+    Train(TrainArgs),
     /// Run the SITL swarm service (arrives with the MAVLink service, issue #4).
     Sitl(PendingArgs),
     /// Gateway mode: agents for external vehicles (arrives with issue #5).
     Agent(PendingArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Learner preset: `paper` (exactly the paper) or `tuned`.
+    #[arg(long, default_value = "paper")]
+    pub preset: String,
+    #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
+    pub sensor: SensorKind,
+    /// Training episodes (default: 1500 for paper, as in the paper's Figs. 2-3; 500 for tuned).
+    #[arg(long)]
+    pub episodes: Option<usize>,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Model file to write; the CSV, PNG and JSON summary go beside it with the same stem.
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Formation set to train on: train (default), or a directory.
+    #[arg(long, default_value = "train")]
+    pub set: String,
+    /// Validate the greedy policy every N episodes on the training formations
+    /// and keep the best checkpoint (default: 25 for tuned, off for paper).
+    #[arg(long)]
+    pub validate_every: Option<usize>,
+    /// Episodes per training formation in each validation.
+    #[arg(long, default_value_t = 2)]
+    pub validation_seeds: usize,
+    /// TOML configuration (simulation and sensor settings).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub source: FormationSource,
 }
 
 #[derive(Args, Debug)]
@@ -146,9 +181,9 @@ pub struct EvalArgs {
     /// Master seed (default: the config's eval.seed).
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Sensor whose state the agents see (baselines read the true state).
-    #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
-    pub sensor: SensorKind,
+    /// Sensor whose state the agents see (default: the models' own; baselines read the true state).
+    #[arg(long, value_enum)]
+    pub sensor: Option<SensorKind>,
     /// TOML configuration (default: the shipped config/eval.toml, compiled in).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -169,7 +204,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
     match cli.command {
         Command::Formations(a) => formations(a),
         Command::Eval(a) => eval_cmd(a),
-        Command::Train(_) => Err(pending("train", 3)),
+        Command::Train(a) => train_cmd(a),
         Command::Sitl(_) => Err(pending("sitl", 4)),
         Command::Agent(_) => Err(pending("agent", 5)),
     }
@@ -311,20 +346,37 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
     }
     let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
     let mut oracle = false;
+    let mut sensors: Vec<SensorKind> = Vec::new();
     for p in &a.policy {
         match p.trim() {
             "random" => policies.push(Arc::new(RandomFactory)),
             "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
             "oracle" => oracle = true,
             other if other.ends_with(".safetensors") => {
+                let model = Model::load(Path::new(other)).map_err(|e| CliError::Usage(e.to_string()))?;
+                if let Some(s) = a.sensor {
+                    model.check_compatible(other, s, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                } else {
+                    model.check_compatible(other, model.info.obs.sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                }
+                let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+                sensors.push(model.info.obs.sensor);
+                policies.push(Arc::new(ModelFactory { label: format!("{} ({})", model.info.preset, stem), model: Arc::new(model) }));
+            }
+            other => {
                 return Err(CliError::Usage(format!(
-                    "--policy {other}: model policies arrive with the DQN agent (issue #3); use random, classical, oracle"
+                    "--policy: unknown policy `{other}` (random, classical, oracle, or a .safetensors model)"
                 )))
             }
-            other => return Err(CliError::Usage(format!("--policy: unknown policy `{other}` (random, classical, oracle)"))),
         }
     }
-    let spec = config.sensors.paper_spec(a.sensor);
+    sensors.dedup();
+    let sensor = match (a.sensor, sensors.as_slice()) {
+        (Some(s), _) => s,
+        (None, [one]) => *one,
+        (None, _) => SensorKind::Localization,
+    };
+    let spec = config.sensors.paper_spec(sensor);
     let jobs = a.jobs.unwrap_or_else(|| {
         std::thread::available_parallelism()
             .map(|n| n.get())
@@ -352,6 +404,63 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
         written.len(),
         a.out.display()
     );
+    Ok(())
+}
+
+fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
+    let preset = Preset::by_name(&a.preset)
+        .ok_or_else(|| CliError::Usage(format!("--preset `{}`: use paper or tuned", a.preset)))?;
+    let config = load_config(&a.config)?;
+    let set = a.source.load(&a.set)?;
+    let episodes = a
+        .episodes
+        .unwrap_or(if preset.name == "paper" { 1500 } else { 500 });
+    if episodes == 0 {
+        return Err(CliError::Usage("--episodes must be at least 1".into()));
+    }
+    let validate_every = match (a.validate_every, preset.name.as_str()) {
+        (Some(0), _) => None,
+        (Some(n), _) => Some(n),
+        (None, "paper") => None,
+        (None, _) => Some(25),
+    };
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "train-out/{}-{}.safetensors",
+            preset.name, a.sensor
+        ))
+    });
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let opts = TrainOptions {
+        preset,
+        sensor: a.sensor,
+        episodes,
+        seed: a.seed,
+        model_out: out,
+        config,
+        set,
+        validate_every,
+        validation_seeds: a.validation_seeds.max(1),
+        progress: true,
+        command,
+    };
+    let s = train(&opts)?;
+    println!(
+        "trained {} / {}: {} episodes, {} transitions, {} updates in {:.1} s ({:.0} env steps/s, {:.0} transitions/s)",
+        s.preset, s.sensor, s.episodes, s.transitions, s.updates, s.wall_time_s, s.env_steps_per_s, s.transitions_per_s
+    );
+    println!(
+        "final smoothed return {:.1}; episodes to 90%: {}; kept episode {}{}",
+        s.final_smoothed_return,
+        s.episodes_to_90pct
+            .map(|e| e.to_string())
+            .unwrap_or_else(|| "-".into()),
+        s.selected_episode,
+        s.selected_validation_return
+            .map(|v| format!(" (validation return {v:.1})"))
+            .unwrap_or_default()
+    );
+    println!("wrote {}, {}, {}", s.model, s.csv, s.png);
     Ok(())
 }
 

@@ -35,6 +35,11 @@ pub trait PolicyFactory: Send + Sync {
     /// Row label in tables and file names.
     fn label(&self) -> String;
     fn make(&self, vehicle: usize, episode_seed: u64) -> Box<dyn Policy>;
+    /// The state layout this policy reads, if it is not the plan's (a model
+    /// records its own).
+    fn obs_spec(&self) -> Option<ObsSpec> {
+        None
+    }
 }
 
 pub struct RandomFactory;

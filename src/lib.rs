@@ -6,6 +6,7 @@
 //! `agent`) -> `eval`; `env` packages the first three as the training and
 //! evaluation interface.
 
+pub mod agent;
 pub mod cli;
 pub mod config;
 pub mod diag;

@@ -1,0 +1,529 @@
+//! Dense-layer kernels for the agent's small fixed network.
+//!
+//! Two shapes cover forward and backward passes:
+//! * `matmul_acc`: C[m x n] (+)= A[m x k] . B[k x n], A with arbitrary
+//!   strides, B and C row-major. Register-blocked: R rows of A times a block
+//!   of W columns of B stay in registers across the whole k loop, so each
+//!   loaded B vector feeds R fused multiply-adds.
+//! * `matmul_bt`: C[m x k] = A[m x n] . B[k x n]^T, i.e. dot products of
+//!   contiguous rows (the input gradient of a layer).
+//!
+//! Three implementations: AVX-512 and AVX2+FMA with explicit intrinsics, and
+//! a portable baseline. The best one the CPU supports is picked once at run
+//! time, so the binary runs on any x86-64 (or other) machine and uses the
+//! wide units where they exist. Tests check every available one against a
+//! naive f64 reference.
+
+use std::sync::OnceLock;
+
+type AccFn = unsafe fn(&[f32], isize, isize, usize, usize, &[f32], usize, &mut [f32], bool);
+type BtFn = unsafe fn(&[f32], usize, usize, &[f32], usize, &mut [f32]);
+
+/// Which instruction set the kernels run with (reported by benchmarks).
+pub fn isa() -> &'static str {
+    kernels().0
+}
+
+fn kernels() -> &'static (&'static str, AccFn, BtFn) {
+    static K: OnceLock<(&'static str, AccFn, BtFn)> = OnceLock::new();
+    K.get_or_init(|| {
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                return ("avx512f", acc_avx512 as AccFn, bt_avx512 as BtFn);
+            }
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                return ("avx2+fma", acc_avx2 as AccFn, bt_avx2 as BtFn);
+            }
+        }
+        ("baseline", acc_base as AccFn, bt_base as BtFn)
+    })
+}
+
+/// C (+)= A . B. `accumulate = false` overwrites C, `true` adds to it.
+/// A is m x k with row stride `rsa` and column stride `csa`.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_acc(
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    m: usize,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    assert!(b.len() >= k * n && c.len() >= m * n);
+    if m > 0 && k > 0 {
+        let last = (m - 1) as isize * rsa + (k - 1) as isize * csa;
+        assert!(
+            rsa >= 0 && csa >= 0 && (last as usize) < a.len(),
+            "A extent"
+        );
+    }
+    // SAFETY: the kernels only index within the extents asserted above; the
+    // function pointer was chosen for features this CPU reported.
+    unsafe { (kernels().1)(a, rsa, csa, m, k, b, n, c, accumulate) }
+}
+
+/// C[m x k] = A[m x n] . B[k x n]^T.
+pub fn matmul_bt(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
+    assert!(a.len() >= m * n && b.len() >= k * n && c.len() >= m * k);
+    // SAFETY: as above.
+    unsafe { (kernels().2)(a, m, n, b, k, c) }
+}
+
+const R: usize = 4;
+const W: usize = 16;
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn acc_body(
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    m: usize,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    let (rsa, csa) = (rsa as usize, csa as usize);
+    let nb = n / W * W;
+    let mut r0 = 0;
+    while r0 + R <= m {
+        let mut j0 = 0;
+        while j0 < nb {
+            let mut acc = [[0f32; W]; R];
+            if accumulate {
+                for (rr, row) in acc.iter_mut().enumerate() {
+                    row.copy_from_slice(&c[(r0 + rr) * n + j0..(r0 + rr) * n + j0 + W]);
+                }
+            }
+            for kk in 0..k {
+                let bv: &[f32; W] = b[kk * n + j0..kk * n + j0 + W].try_into().unwrap();
+                for (rr, row) in acc.iter_mut().enumerate() {
+                    let x = a[(r0 + rr) * rsa + kk * csa];
+                    for (o, w) in row.iter_mut().zip(bv) {
+                        *o += x * *w;
+                    }
+                }
+            }
+            for (rr, row) in acc.iter().enumerate() {
+                c[(r0 + rr) * n + j0..(r0 + rr) * n + j0 + W].copy_from_slice(row);
+            }
+            j0 += W;
+        }
+        r0 += R;
+    }
+    // Leftover rows, and leftover columns of every row.
+    for r in 0..m {
+        let j_start = if r < r0 { nb } else { 0 };
+        for j in j_start..n {
+            let mut s = if accumulate { c[r * n + j] } else { 0.0 };
+            for kk in 0..k {
+                s += a[r * rsa + kk * csa] * b[kk * n + j];
+            }
+            c[r * n + j] = s;
+        }
+    }
+}
+
+#[inline(always)]
+fn bt_body(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
+    for r in 0..m {
+        let ar = &a[r * n..(r + 1) * n];
+        for j in 0..k {
+            let br = &b[j * n..(j + 1) * n];
+            // Lane-wise partial sums then one reduction: vectorisable.
+            let mut lanes = [0f32; W];
+            let mut chunks_a = ar.chunks_exact(W);
+            let mut chunks_b = br.chunks_exact(W);
+            for (ca, cb) in (&mut chunks_a).zip(&mut chunks_b) {
+                for ((l, x), y) in lanes.iter_mut().zip(ca).zip(cb) {
+                    *l += x * y;
+                }
+            }
+            let mut s: f32 = lanes.iter().sum();
+            for (x, y) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
+                s += x * y;
+            }
+            c[r * k + j] = s;
+        }
+    }
+}
+
+#[allow(clippy::too_many_arguments)]
+unsafe fn acc_base(
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    m: usize,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    c: &mut [f32],
+    acc: bool,
+) {
+    acc_body(a, rsa, csa, m, k, b, n, c, acc)
+}
+unsafe fn bt_base(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
+    bt_body(a, m, n, b, k, c)
+}
+
+/// Scalar fallback for the rows and columns a SIMD block does not cover.
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+unsafe fn acc_scalar_part(
+    a: &[f32],
+    rsa: usize,
+    csa: usize,
+    rows: std::ops::Range<usize>,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    cols: std::ops::Range<usize>,
+    c: &mut [f32],
+    accumulate: bool,
+) {
+    for r in rows {
+        for j in cols.clone() {
+            let mut s = if accumulate {
+                *c.get_unchecked(r * n + j)
+            } else {
+                0.0
+            };
+            for kk in 0..k {
+                s += *a.get_unchecked(r * rsa + kk * csa) * *b.get_unchecked(kk * n + j);
+            }
+            *c.get_unchecked_mut(r * n + j) = s;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+mod x86 {
+    use core::arch::x86_64::*;
+
+    /// C[rows r0..r0+RR, cols j0..j0+16V] (+)= A . B with AVX-512: RR x V
+    /// accumulators of 16 lanes stay in registers over the whole k loop.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn block512<const RR: usize, const V: usize>(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        r0: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        c: *mut f32,
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm512_setzero_ps(); V]; RR];
+        if accumulate {
+            for (rr, row) in acc.iter_mut().enumerate() {
+                for (v, x) in row.iter_mut().enumerate() {
+                    *x = _mm512_loadu_ps(c.add((r0 + rr) * n + j0 + 16 * v));
+                }
+            }
+        }
+        for kk in 0..k {
+            let mut bv = [_mm512_setzero_ps(); V];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm512_loadu_ps(b.add(kk * n + j0 + 16 * v));
+            }
+            for (rr, row) in acc.iter_mut().enumerate() {
+                let x = _mm512_set1_ps(*a.add((r0 + rr) * rsa + kk * csa));
+                for (v, acc_v) in row.iter_mut().enumerate() {
+                    *acc_v = _mm512_fmadd_ps(x, bv[v], *acc_v);
+                }
+            }
+        }
+        for (rr, row) in acc.iter().enumerate() {
+            for (v, x) in row.iter().enumerate() {
+                _mm512_storeu_ps(c.add((r0 + rr) * n + j0 + 16 * v), *x);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn acc_avx512(
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        m: usize,
+        k: usize,
+        b: &[f32],
+        n: usize,
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
+        let (rsa, csa) = (rsa as usize, csa as usize);
+        let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        let nb = n / 16 * 16;
+        let mut j0 = 0;
+        while j0 < nb {
+            // Two vectors (32 columns) per block where they fit, else one.
+            let two = j0 + 32 <= nb;
+            let mut r0 = 0;
+            // 8 rows x 32 columns = 16 accumulators of the 32 zmm registers:
+            // per k, 2 vector loads and 8 broadcasts feed 16 FMAs.
+            while r0 + 8 <= m {
+                if two {
+                    block512::<8, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                } else {
+                    block512::<8, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                }
+                r0 += 8;
+            }
+            while r0 + 4 <= m {
+                if two {
+                    block512::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                } else {
+                    block512::<4, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                }
+                r0 += 4;
+            }
+            while r0 < m {
+                if two {
+                    block512::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                } else {
+                    block512::<1, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                }
+                r0 += 1;
+            }
+            j0 += if two { 32 } else { 16 };
+        }
+        super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn block256<const RR: usize, const V: usize>(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        r0: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        c: *mut f32,
+        accumulate: bool,
+    ) {
+        let mut acc = [[_mm256_setzero_ps(); V]; RR];
+        if accumulate {
+            for (rr, row) in acc.iter_mut().enumerate() {
+                for (v, x) in row.iter_mut().enumerate() {
+                    *x = _mm256_loadu_ps(c.add((r0 + rr) * n + j0 + 8 * v));
+                }
+            }
+        }
+        for kk in 0..k {
+            let mut bv = [_mm256_setzero_ps(); V];
+            for (v, x) in bv.iter_mut().enumerate() {
+                *x = _mm256_loadu_ps(b.add(kk * n + j0 + 8 * v));
+            }
+            for (rr, row) in acc.iter_mut().enumerate() {
+                let x = _mm256_set1_ps(*a.add((r0 + rr) * rsa + kk * csa));
+                for (v, acc_v) in row.iter_mut().enumerate() {
+                    *acc_v = _mm256_fmadd_ps(x, bv[v], *acc_v);
+                }
+            }
+        }
+        for (rr, row) in acc.iter().enumerate() {
+            for (v, x) in row.iter().enumerate() {
+                _mm256_storeu_ps(c.add((r0 + rr) * n + j0 + 8 * v), *x);
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn acc_avx2(
+        a: &[f32],
+        rsa: isize,
+        csa: isize,
+        m: usize,
+        k: usize,
+        b: &[f32],
+        n: usize,
+        c: &mut [f32],
+        accumulate: bool,
+    ) {
+        let (rsa, csa) = (rsa as usize, csa as usize);
+        let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
+        let nb = n / 16 * 16;
+        let mut j0 = 0;
+        while j0 < nb {
+            let mut r0 = 0;
+            while r0 + 4 <= m {
+                block256::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                r0 += 4;
+            }
+            while r0 < m {
+                block256::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                r0 += 1;
+            }
+            j0 += 16;
+        }
+        super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
+    }
+
+    /// Dot products of contiguous rows, four B rows at a time.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    pub unsafe fn bt_avx512(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
+        let nb = n / 16 * 16;
+        let (ap, bp) = (a.as_ptr(), b.as_ptr());
+        for r in 0..m {
+            let ar = ap.add(r * n);
+            for j in 0..k {
+                let br = bp.add(j * n);
+                let mut acc = _mm512_setzero_ps();
+                let mut q = 0;
+                while q < nb {
+                    acc = _mm512_fmadd_ps(
+                        _mm512_loadu_ps(ar.add(q)),
+                        _mm512_loadu_ps(br.add(q)),
+                        acc,
+                    );
+                    q += 16;
+                }
+                let mut s = _mm512_reduce_add_ps(acc);
+                while q < n {
+                    s += *ar.add(q) * *br.add(q);
+                    q += 1;
+                }
+                c[r * k + j] = s;
+            }
+        }
+    }
+
+    #[target_feature(enable = "avx2,fma")]
+    pub unsafe fn bt_avx2(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
+        let nb = n / 8 * 8;
+        let (ap, bp) = (a.as_ptr(), b.as_ptr());
+        for r in 0..m {
+            let ar = ap.add(r * n);
+            for j in 0..k {
+                let br = bp.add(j * n);
+                let mut acc = _mm256_setzero_ps();
+                let mut q = 0;
+                while q < nb {
+                    acc = _mm256_fmadd_ps(
+                        _mm256_loadu_ps(ar.add(q)),
+                        _mm256_loadu_ps(br.add(q)),
+                        acc,
+                    );
+                    q += 8;
+                }
+                // Horizontal sum of the 8 lanes.
+                let hi = _mm256_extractf128_ps(acc, 1);
+                let lo = _mm256_castps256_ps128(acc);
+                let s4 = _mm_add_ps(hi, lo);
+                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
+                let s1 = _mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1));
+                let mut s = _mm_cvtss_f32(s1);
+                while q < n {
+                    s += *ar.add(q) * *br.add(q);
+                    q += 1;
+                }
+                c[r * k + j] = s;
+            }
+        }
+    }
+}
+#[cfg(target_arch = "x86_64")]
+use x86::{acc_avx2, acc_avx512, bt_avx2, bt_avx512};
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn naive_acc(
+        a: &[f32],
+        rsa: usize,
+        csa: usize,
+        m: usize,
+        k: usize,
+        b: &[f32],
+        n: usize,
+    ) -> Vec<f64> {
+        let mut c = vec![0.0; m * n];
+        for r in 0..m {
+            for j in 0..n {
+                for kk in 0..k {
+                    c[r * n + j] += a[r * rsa + kk * csa] as f64 * b[kk * n + j] as f64;
+                }
+            }
+        }
+        c
+    }
+
+    #[test]
+    fn kernels_match_naive_for_every_shape_and_isa() {
+        let fns: Vec<(&str, AccFn, BtFn)> = {
+            let mut v: Vec<(&str, AccFn, BtFn)> = vec![("baseline", acc_base, bt_base)];
+            #[cfg(target_arch = "x86_64")]
+            {
+                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                    v.push(("avx2", acc_avx2, bt_avx2));
+                }
+                if std::is_x86_feature_detected!("avx512f") {
+                    v.push(("avx512", acc_avx512, bt_avx512));
+                }
+            }
+            v
+        };
+        let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
+        for (name, acc, bt) in fns {
+            for &(m, k, n) in &[
+                (1, 1, 1),
+                (5, 11, 128),
+                (16, 128, 64),
+                (80, 64, 32),
+                (7, 32, 5),
+                (3, 17, 33),
+                (16, 80, 1),
+            ] {
+                let a: Vec<f32> = (0..m * k).map(val).collect();
+                let b: Vec<f32> = (0..k * n).map(|i| val(i + 5)).collect();
+                // Row-major A and transposed (column-major) A.
+                for (rsa, csa, at) in [
+                    (k, 1, a.clone()),
+                    (
+                        1,
+                        m,
+                        (0..m * k)
+                            .map(|i| a[(i % m) * k + i / m])
+                            .collect::<Vec<_>>(),
+                    ),
+                ] {
+                    let mut c = vec![1.0f32; m * n];
+                    unsafe { acc(&at, rsa as isize, csa as isize, m, k, &b, n, &mut c, true) };
+                    let want = naive_acc(&a, k, 1, m, k, &b, n);
+                    for (x, y) in c.iter().zip(&want) {
+                        assert!(
+                            (*x as f64 - (y + 1.0)).abs() < 1e-3,
+                            "{name} acc {m}x{k}x{n}: {x} vs {}",
+                            y + 1.0
+                        );
+                    }
+                }
+                // C[m x n'] = A[m x k] . B'[n' x k]^T with B' = B^T
+                let bt_mat: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
+                let mut c = vec![0.0f32; m * n];
+                unsafe { bt(&a, m, k, &bt_mat, n, &mut c) };
+                let want = naive_acc(&a, k, 1, m, k, &b, n);
+                for (x, y) in c.iter().zip(&want) {
+                    assert!((*x as f64 - y).abs() < 1e-3, "{name} bt {m}x{k}x{n}");
+                }
+            }
+        }
+    }
+}

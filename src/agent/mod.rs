@@ -1,0 +1,114 @@
+//! The learned agent (the paper, sections 3-4): network, optimiser, replay,
+//! DQN, presets, model files and the per-vehicle policy. `agent` knows
+//! nothing of MAVLink: it sees state vectors and returns actions.
+
+pub mod dqn;
+pub mod kernels;
+pub mod model;
+pub mod nn;
+pub mod optim;
+pub mod replay;
+pub mod train;
+
+use serde::{Deserialize, Serialize};
+
+use crate::policy::{Policy, VehicleView};
+use crate::sensors::{Frame, ObsSpec, SensorKind};
+use crate::sim::Action;
+use dqn::{DqnConfig, Epsilon, Head, Init, Loss, QNet, QScratch};
+use optim::OptimConfig;
+
+/// A named learner configuration: hyper-parameters plus state layout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Preset {
+    pub name: String,
+    pub dqn: DqnConfig,
+    pub frame: Frame,
+    pub preview: Vec<usize>,
+}
+
+impl Preset {
+    /// The paper, exactly: absolute state, single-output network, RMSProp.
+    pub fn paper() -> Preset {
+        Preset {
+            name: "paper".into(),
+            dqn: DqnConfig::paper(),
+            frame: Frame::Absolute,
+            preview: vec![],
+        }
+    }
+
+    /// What learns better and faster here; every change is listed in the README.
+    pub fn tuned() -> Preset {
+        let mut d = DqnConfig::paper();
+        d.head = Head::Multi;
+        d.init = Init::FanIn;
+        d.optim = OptimConfig::Adam {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            lr_decay: 0.999_998,
+            lr_min: 5e-5,
+        };
+        d.loss = Loss::Huber { delta: 1.0 };
+        d.batch = 64;
+        d.target_sync = Some(1000);
+        d.double = true;
+        d.epsilon = Epsilon {
+            start: 1.0,
+            end: 0.05,
+            decay_episodes: 150,
+        };
+        d.updates_per_transition = 0.25;
+        Preset {
+            name: "tuned".into(),
+            dqn: d,
+            frame: Frame::Relative,
+            preview: vec![5, 10, 20],
+        }
+    }
+
+    pub fn by_name(name: &str) -> Option<Preset> {
+        match name {
+            "paper" => Some(Preset::paper()),
+            "tuned" => Some(Preset::tuned()),
+            _ => None,
+        }
+    }
+
+    pub fn obs_spec(&self, sensor: SensorKind, base: &ObsSpec) -> ObsSpec {
+        ObsSpec {
+            sensor,
+            frame: self.frame,
+            preview: self.preview.clone(),
+            ..base.clone()
+        }
+    }
+}
+
+/// One vehicle's controller: its own copy of the network, greedy on its
+/// own state vector only.
+pub struct AgentPolicy {
+    net: QNet,
+    sc: QScratch,
+}
+
+impl AgentPolicy {
+    pub fn new(net: QNet) -> AgentPolicy {
+        AgentPolicy {
+            net,
+            sc: QScratch::default(),
+        }
+    }
+    /// Greedy action for a state vector.
+    pub fn decide(&mut self, obs: &[f32]) -> Action {
+        self.net.greedy(obs, &mut self.sc)
+    }
+}
+
+impl Policy for AgentPolicy {
+    fn act(&mut self, view: &VehicleView<'_>) -> Action {
+        self.decide(view.obs)
+    }
+}

@@ -1,0 +1,175 @@
+//! Optimisers over a flat parameter vector.
+
+use serde::{Deserialize, Serialize};
+
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(tag = "kind", rename_all = "lowercase")]
+pub enum OptimConfig {
+    /// Keras RMSprop: a = rho a + (1 - rho) g^2;  w -= lr g / (sqrt(a) + eps).
+    Rmsprop { lr: f32, rho: f32, eps: f32 },
+    /// Adam with bias correction; `lr_decay` multiplies lr every update.
+    Adam {
+        lr: f32,
+        beta1: f32,
+        beta2: f32,
+        eps: f32,
+        lr_decay: f32,
+        lr_min: f32,
+    },
+}
+
+#[derive(Debug, Clone)]
+pub struct Optimizer {
+    pub config: OptimConfig,
+    m: Vec<f32>,
+    v: Vec<f32>,
+    t: u64,
+    lr: f32,
+}
+
+impl Optimizer {
+    pub fn new(config: OptimConfig, n: usize) -> Optimizer {
+        let lr = match config {
+            OptimConfig::Rmsprop { lr, .. } | OptimConfig::Adam { lr, .. } => lr,
+        };
+        Optimizer {
+            config,
+            m: vec![0.0; n],
+            v: vec![0.0; n],
+            t: 0,
+            lr,
+        }
+    }
+
+    pub fn learning_rate(&self) -> f32 {
+        self.lr
+    }
+
+    pub fn step(&mut self, params: &mut [f32], grad: &[f32]) {
+        self.t += 1;
+        match self.config {
+            OptimConfig::Rmsprop { rho, eps, .. } => {
+                rmsprop(params, grad, &mut self.v, self.lr, rho, eps)
+            }
+            OptimConfig::Adam {
+                beta1,
+                beta2,
+                eps,
+                lr_decay,
+                lr_min,
+                ..
+            } => {
+                let t = self.t as i32;
+                let c1 = 1.0 - beta1.powi(t);
+                let c2 = 1.0 - beta2.powi(t);
+                let step = self.lr * c2.sqrt() / c1;
+                for (((p, g), m), v) in params
+                    .iter_mut()
+                    .zip(grad)
+                    .zip(&mut self.m)
+                    .zip(&mut self.v)
+                {
+                    *m = beta1 * *m + (1.0 - beta1) * g;
+                    *v = beta2 * *v + (1.0 - beta2) * g * g;
+                    *p -= step * *m / (v.sqrt() + eps);
+                }
+                self.lr = (self.lr * lr_decay).max(lr_min);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn rmsprop_body(params: &mut [f32], grad: &[f32], acc: &mut [f32], lr: f32, rho: f32, eps: f32) {
+    for ((p, g), a) in params.iter_mut().zip(grad).zip(acc) {
+        *a = rho * *a + (1.0 - rho) * g * g;
+        *p -= lr * g / (a.sqrt() + eps);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn rmsprop_avx512(
+    params: &mut [f32],
+    grad: &[f32],
+    acc: &mut [f32],
+    lr: f32,
+    rho: f32,
+    eps: f32,
+) {
+    rmsprop_body(params, grad, acc, lr, rho, eps)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn rmsprop_avx2(
+    params: &mut [f32],
+    grad: &[f32],
+    acc: &mut [f32],
+    lr: f32,
+    rho: f32,
+    eps: f32,
+) {
+    rmsprop_body(params, grad, acc, lr, rho, eps)
+}
+
+/// The element-wise RMSProp update, compiled for the widest vector unit the
+/// CPU has (sqrt and division per parameter are a large share of an update).
+fn rmsprop(params: &mut [f32], grad: &[f32], acc: &mut [f32], lr: f32, rho: f32, eps: f32) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: each variant runs only where the CPU reports its features.
+        match super::kernels::isa() {
+            "avx512f" => return unsafe { rmsprop_avx512(params, grad, acc, lr, rho, eps) },
+            "avx2+fma" => return unsafe { rmsprop_avx2(params, grad, acc, lr, rho, eps) },
+            _ => {}
+        }
+    }
+    rmsprop_body(params, grad, acc, lr, rho, eps)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn rmsprop_first_step_by_hand() {
+        // a = 0.1 g^2 -> step = lr g / (sqrt(0.1) |g| + eps) = lr / sqrt(0.1) sign(g)
+        let mut o = Optimizer::new(
+            OptimConfig::Rmsprop {
+                lr: 0.01,
+                rho: 0.9,
+                eps: 1e-8,
+            },
+            2,
+        );
+        let mut p = [1.0f32, -1.0];
+        o.step(&mut p, &[2.0, -0.5]);
+        let s = 0.01 / 0.1f32.sqrt();
+        assert!(
+            (p[0] - (1.0 - s)).abs() < 1e-6 && (p[1] - (-1.0 + s)).abs() < 1e-6,
+            "{p:?}"
+        );
+    }
+
+    #[test]
+    fn adam_minimises_a_quadratic() {
+        let mut o = Optimizer::new(
+            OptimConfig::Adam {
+                lr: 0.05,
+                beta1: 0.9,
+                beta2: 0.999,
+                eps: 1e-8,
+                lr_decay: 1.0,
+                lr_min: 0.0,
+            },
+            1,
+        );
+        let mut p = [3.0f32];
+        for _ in 0..500 {
+            let g = [2.0 * (p[0] - 1.0)];
+            o.step(&mut p, &g);
+        }
+        assert!((p[0] - 1.0).abs() < 1e-2, "{p:?}");
+    }
+}
