@@ -279,15 +279,10 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
                 let j = next.fetch_add(1, Ordering::Relaxed);
                 let Some(&(f, u, s)) = jobs.get(j) else { break };
                 let seed = rng::derive(cfg.eval.seed, "eval-episode", s as u64);
-                let st = run_episode(
-                    &prepared[f],
-                    params,
-                    &plan.spec,
-                    seed,
-                    units[u].factory.as_ref(),
-                    &cfg.eval,
-                    s == 0,
-                );
+                let fac = units[u].factory.as_ref();
+                // A model reads the state layout it was trained with.
+                let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
+                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, s == 0);
                 results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
                 bar.inc(1);
             });

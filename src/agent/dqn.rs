@@ -4,7 +4,8 @@
 //! replay memory); at run time each vehicle gets its own copy. The update,
 //! step by step, for a minibatch of B transitions (s, a, r, s'):
 //!
-//! 1. Target: y = r + gamma * max_a' Q_target(s', a'). With the paper's
+//! 1. Target: y = r + gamma * max_a' Q_target(s', a') (for n-step returns,
+//!    r is the discounted sum of n rewards and gamma becomes gamma^n). With the paper's
 //!    single-output network Q(s, a) this is a forward pass over B x 5 rows
 //!    (every s' paired with every one-hot a'); with a multi-output head, B
 //!    rows giving 5 values each. `Q_target` is the online network itself in
@@ -95,6 +96,8 @@ pub struct DqnConfig {
     pub double: bool,
     /// Gradient updates per stored transition (the paper: one per agent step).
     pub updates_per_transition: f32,
+    /// n-step returns (the paper: 1).
+    pub n_step: usize,
 }
 
 impl DqnConfig {
@@ -122,6 +125,7 @@ impl DqnConfig {
             target_sync: None,
             double: false,
             updates_per_transition: 1.0,
+            n_step: 1,
         }
     }
 
@@ -256,10 +260,11 @@ impl Dqn {
         self.replay.len() >= self.cfg.learn_start
     }
 
-    /// Stores a transition and runs the updates it pays for; returns the
-    /// summed loss and the number of updates run.
-    pub fn observe(&mut self, s: &[f32], a: Action, r: f32, s2: &[f32]) -> (f64, u32) {
-        self.replay.push(s, a.index() as u8, r, s2);
+    /// Stores a transition (return `r`, bootstrap discount `disc`: gamma for
+    /// one step, gamma^n for n steps) and runs the updates it pays for;
+    /// returns the summed loss and the number of updates run.
+    pub fn observe(&mut self, s: &[f32], a: Action, r: f32, disc: f32, s2: &[f32]) -> (f64, u32) {
+        self.replay.push(s, a.index() as u8, r, disc, s2);
         if !self.learning() {
             return (0.0, 0);
         }
@@ -277,7 +282,6 @@ impl Dqn {
     /// One minibatch update (steps 1-4 of the module doc); returns the loss.
     pub fn update(&mut self) -> f32 {
         let b = self.cfg.batch;
-        let gamma = self.cfg.gamma;
         self.replay.sample(b, &mut self.rng, &mut self.batch);
         // 1. targets
         let tnet = self.target.as_ref().unwrap_or(&self.online);
@@ -293,7 +297,7 @@ impl Dqn {
             } else {
                 qt.iter().copied().fold(f32::NEG_INFINITY, f32::max)
             };
-            self.y.push(self.batch.r[j] + gamma * next);
+            self.y.push(self.batch.r[j] + self.batch.disc[j] * next);
         }
         // 2. prediction with activations kept
         let d = self.online.state_dim;
@@ -409,7 +413,7 @@ mod tests {
             let s = [rng.random::<f32>(), rng.random::<f32>()];
             let a = Action::from_index(rng.random_range(0..5));
             let r = if a == Action::PosY { 1.0 } else { 0.0 };
-            dqn.observe(&s, a, r, &s);
+            dqn.observe(&s, a, r, 0.0, &s);
         }
         let mut sc = QScratch::default();
         assert_eq!(dqn.online.greedy(&[0.5, 0.5], &mut sc), Action::PosY);

@@ -52,9 +52,11 @@ impl Preset {
             lr_min: 5e-5,
         };
         d.loss = Loss::Huber { delta: 1.0 };
+        d.gamma = 0.98;
         d.batch = 64;
         d.target_sync = Some(1000);
         d.double = true;
+        d.n_step = 3;
         d.epsilon = Epsilon {
             start: 1.0,
             end: 0.05,
@@ -65,7 +67,7 @@ impl Preset {
             name: "tuned".into(),
             dqn: d,
             frame: Frame::Relative,
-            preview: vec![5, 10, 20],
+            preview: vec![2, 5, 10, 15, 20],
         }
     }
 

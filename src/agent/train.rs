@@ -3,6 +3,7 @@
 //! learner, with a per-episode CSV, a learning-curve PNG (raw and
 //! Savitzky-Golay smoothed, the paper's Figs. 2 and 3) and a model file.
 
+use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Instant;
@@ -19,6 +20,7 @@ use crate::formation::FormationSet;
 use crate::policy::Policy;
 use crate::rng;
 use crate::sensors::{ObsSpec, SensorKind};
+use crate::sim::Action;
 
 pub struct TrainOptions {
     pub preset: Preset,
@@ -135,10 +137,13 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut actions = Vec::new();
     let mut best: Option<(f64, usize, super::dqn::QNet)> = None;
     let validation_prepared: Vec<_> = env.formations().to_vec();
+    let n_step = o.preset.dqn.n_step.max(1);
+    let gamma = o.preset.dqn.gamma;
     for ep in 0..o.episodes {
         let eps = o.preset.dqn.epsilon.at(ep);
         env.reset(rng::derive(o.seed, "train-episode", ep as u64));
         let n = env.vehicles();
+        let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
         let mut ret = 0.0;
         let (mut loss_sum, mut loss_n) = (0.0, 0u64);
         while !env.done() {
@@ -153,8 +158,22 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
             ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
             env_steps += 1;
             for (i, (a, r)) in actions.iter().zip(&rewards).enumerate() {
+                pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
+                if pending[i].len() == n_step {
+                    let s2 = &env.observations()[i * dim..(i + 1) * dim];
+                    let (l, k) = flush_one(&mut dqn, &mut pending[i], gamma, s2);
+                    loss_sum += l;
+                    loss_n += k as u64;
+                    transitions += 1;
+                }
+            }
+        }
+        // The episode ends on a time limit: what is still pending is
+        // bootstrapped from the last state with a shorter return.
+        for (i, p) in pending.iter_mut().enumerate() {
+            while !p.is_empty() {
                 let s2 = &env.observations()[i * dim..(i + 1) * dim];
-                let (l, k) = dqn.observe(&prev[i * dim..(i + 1) * dim], *a, *r, s2);
+                let (l, k) = flush_one(&mut dqn, p, gamma, s2);
                 loss_sum += l;
                 loss_n += k as u64;
                 transitions += 1;
@@ -279,6 +298,24 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         serde_json::to_string_pretty(&summary)?,
     )?;
     Ok(summary)
+}
+
+/// Pushes the oldest pending transition of one vehicle as an m-step return
+/// (m = what is pending) bootstrapped from `s2`.
+fn flush_one(
+    dqn: &mut Dqn,
+    p: &mut VecDeque<(Vec<f32>, Action, f32)>,
+    gamma: f32,
+    s2: &[f32],
+) -> (f64, u32) {
+    let mut ret = 0.0;
+    let mut disc = 1.0;
+    for (_, _, r) in p.iter() {
+        ret += disc * r;
+        disc *= gamma;
+    }
+    let (s, a, _) = p.pop_front().expect("non-empty");
+    dqn.observe(&s, a, ret, disc, s2)
 }
 
 fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
