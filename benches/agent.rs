@@ -25,8 +25,13 @@ fn filled(cfg: DqnConfig, dim: usize) -> Dqn {
     for _ in 0..20_000 {
         s.iter_mut().for_each(|x| *x = r.random_range(-1.0..1.0));
         s2.iter_mut().for_each(|x| *x = r.random_range(-1.0..1.0));
-        d.replay
-            .push(&s, r.random_range(0..5), r.random_range(-1.0..1.0), &s2);
+        d.replay.push(
+            &s,
+            r.random_range(0..5),
+            r.random_range(-1.0..1.0),
+            0.95,
+            &s2,
+        );
     }
     d
 }
