@@ -66,7 +66,7 @@ pub enum Command {
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Learner preset: `paper` (exactly the paper) or `tuned`.
+    /// Learner preset: `paper` (exactly the paper), `tuned`, or a preset JSON file.
     #[arg(long, default_value = "paper")]
     pub preset: String,
     #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
@@ -166,7 +166,8 @@ pub enum FormationsAction {
 
 #[derive(Args, Debug)]
 pub struct EvalArgs {
-    /// Comma-separated policies: random, classical, oracle (the oracle grid).
+    /// Comma-separated policies: random, classical, oracle (the oracle grid),
+    /// agent (the shipped model for --sensor), or .safetensors model files.
     #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
     pub policy: Vec<String>,
     /// Formation set: train, test, a directory, or one formation file.
@@ -352,6 +353,14 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
             "random" => policies.push(Arc::new(RandomFactory)),
             "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
             "oracle" => oracle = true,
+            "agent" => {
+                // The shipped model for the sensor (compiled in).
+                let sensor = a.sensor.unwrap_or(SensorKind::Localization);
+                let model = crate::agent::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?;
+                model.check_compatible("shipped model", sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                sensors.push(sensor);
+                policies.push(Arc::new(ModelFactory { label: format!("agent ({} {})", model.info.preset, sensor), model: Arc::new(model) }));
+            }
             other if other.ends_with(".safetensors") => {
                 let model = Model::load(Path::new(other)).map_err(|e| CliError::Usage(e.to_string()))?;
                 if let Some(s) = a.sensor {
@@ -408,8 +417,21 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
 }
 
 fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
-    let preset = Preset::by_name(&a.preset)
-        .ok_or_else(|| CliError::Usage(format!("--preset `{}`: use paper or tuned", a.preset)))?;
+    // A preset is a name or a JSON file holding a Preset (for experiments:
+    // `swarmgate train --preset my.json`; model files record it either way).
+    let preset = if a.preset.ends_with(".json") {
+        let text = std::fs::read_to_string(&a.preset)
+            .map_err(|e| CliError::Usage(format!("--preset {}: {e}", a.preset)))?;
+        serde_json::from_str::<Preset>(&text)
+            .map_err(|e| CliError::Usage(format!("--preset {}: {e}", a.preset)))?
+    } else {
+        Preset::by_name(&a.preset).ok_or_else(|| {
+            CliError::Usage(format!(
+                "--preset `{}`: use paper, tuned or a preset .json file",
+                a.preset
+            ))
+        })?
+    };
     let config = load_config(&a.config)?;
     let set = a.source.load(&a.set)?;
     let episodes = a

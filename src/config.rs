@@ -46,6 +46,8 @@ impl SensorConfig {
             preview: vec![],
             pos_scale: self.pos_scale,
             vel_scale: self.vel_scale,
+            slot_velocity: false,
+            fine_scale: None,
         }
     }
 }

@@ -64,6 +64,14 @@ pub struct ObsSpec {
     pub pos_scale: f64,
     /// Velocities are divided by this, m/s.
     pub vel_scale: f64,
+    /// Add the slot's velocity minus the own velocity (the formation is
+    /// known in advance, so the slot's velocity is role information).
+    #[serde(default)]
+    pub slot_velocity: bool,
+    /// Add a fine copy of the current slot-minus-own reading, divided by this
+    /// many metres and clipped to [-1, 1], so small errors are resolved.
+    #[serde(default)]
+    pub fine_scale: Option<f64>,
 }
 
 /// Default landmarks: corners of a 60 m square around the origin, well outside
@@ -82,6 +90,8 @@ impl ObsSpec {
             preview: Vec::new(),
             pos_scale: 10.0,
             vel_scale: 5.0,
+            slot_velocity: false,
+            fine_scale: None,
         }
     }
 
@@ -96,7 +106,11 @@ impl ObsSpec {
     pub fn dim(&self) -> usize {
         let r = self.reading_len();
         // own reading + own velocity + slot reading now + one per preview sample
-        r + 2 + r * (1 + self.preview.len())
+        // (+ relative velocity) (+ fine relative reading)
+        r + 2
+            + r * (1 + self.preview.len())
+            + if self.slot_velocity { 2 } else { 0 }
+            + if self.fine_scale.is_some() { r } else { 0 }
     }
 
     /// Name of every element of the state vector, in order.
@@ -115,6 +129,13 @@ impl ObsSpec {
         out.extend(reading.iter().map(|r| format!("{slot_prefix}.{r}@+0")));
         for p in &self.preview {
             out.extend(reading.iter().map(|r| format!("{slot_prefix}.{r}@+{p}")));
+        }
+        if self.slot_velocity {
+            out.push("slot-own.vx".into());
+            out.push("slot-own.vy".into());
+        }
+        if self.fine_scale.is_some() {
+            out.extend(reading.iter().map(|r| format!("fine.slot-own.{r}")));
         }
         out
     }
@@ -152,12 +173,19 @@ impl ObsSpec {
         k: usize,
         out: &mut [f32],
     ) {
-        self.observe_at(s, |j| track.pos(slot, k + j), out)
+        self.observe_at(s, |j| track.pos(slot, k + j), track.vel(slot, k), out)
     }
 
     /// As [`observe`](Self::observe), with the slot given as a function of the
-    /// steps ahead: the MAVLink service computes slots on the fly.
-    pub fn observe_at(&self, s: &VehicleState, slot_at: impl Fn(usize) -> Vec2, out: &mut [f32]) {
+    /// steps ahead and its current velocity: the MAVLink service computes
+    /// slots on the fly.
+    pub fn observe_at(
+        &self,
+        s: &VehicleState,
+        slot_at: impl Fn(usize) -> Vec2,
+        slot_vel: Vec2,
+        out: &mut [f32],
+    ) {
         debug_assert_eq!(out.len(), self.dim());
         let r = self.reading_len();
         let mut own = [0.0f64; 4];
@@ -180,6 +208,17 @@ impl ObsSpec {
                 out[o + j] = (v / ps) as f32;
             }
             o += r;
+        }
+        if self.slot_velocity {
+            out[o] = ((slot_vel.x - s.vel.x) / self.vel_scale) as f32;
+            out[o + 1] = ((slot_vel.y - s.vel.y) / self.vel_scale) as f32;
+            o += 2;
+        }
+        if let Some(f) = self.fine_scale {
+            self.read(slot_at(0), &mut buf[..r]);
+            for j in 0..r {
+                out[o + j] = ((buf[j] - own[j]) / f).clamp(-1.0, 1.0) as f32;
+            }
         }
     }
 }

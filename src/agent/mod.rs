@@ -25,6 +25,10 @@ pub struct Preset {
     pub dqn: DqnConfig,
     pub frame: Frame,
     pub preview: Vec<usize>,
+    #[serde(default)]
+    pub slot_velocity: bool,
+    #[serde(default)]
+    pub fine_scale: Option<f64>,
 }
 
 impl Preset {
@@ -35,6 +39,8 @@ impl Preset {
             dqn: DqnConfig::paper(),
             frame: Frame::Absolute,
             preview: vec![],
+            slot_velocity: false,
+            fine_scale: None,
         }
     }
 
@@ -68,6 +74,8 @@ impl Preset {
             dqn: d,
             frame: Frame::Relative,
             preview: vec![2, 5, 10, 15, 20],
+            slot_velocity: true,
+            fine_scale: Some(1.0),
         }
     }
 
@@ -84,9 +92,29 @@ impl Preset {
             sensor,
             frame: self.frame,
             preview: self.preview.clone(),
+            slot_velocity: self.slot_velocity,
+            fine_scale: self.fine_scale,
             ..base.clone()
         }
     }
+}
+
+/// The shipped models (DESIGN.md section 2: one per sensor input), compiled
+/// in so every command finds them without a path. Trained by
+/// `scripts/train-models.sh`.
+static SHIPPED_LOCALIZATION: &[u8] = include_bytes!("../../models/localization.safetensors");
+static SHIPPED_LANDMARKS: &[u8] = include_bytes!("../../models/landmarks.safetensors");
+
+/// The shipped model for a sensor.
+pub fn shipped_model(sensor: SensorKind) -> Result<model::Model, model::ModelError> {
+    let (name, bytes) = match sensor {
+        SensorKind::Localization => (
+            "<embedded>/models/localization.safetensors",
+            SHIPPED_LOCALIZATION,
+        ),
+        SensorKind::Landmarks => ("<embedded>/models/landmarks.safetensors", SHIPPED_LANDMARKS),
+    };
+    model::Model::from_bytes(name, bytes)
 }
 
 /// One vehicle's controller: its own copy of the network, greedy on its

@@ -221,6 +221,17 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
                 .unwrap_or_default()
         ));
         bar.inc(1);
+        // Without a terminal the bar is hidden; say how it goes in the log.
+        if bar.is_hidden() && ((ep + 1) % 50 == 0 || ep + 1 == o.episodes) {
+            tracing::info!(
+                episode = ep + 1,
+                episodes = o.episodes,
+                episode_return = format!("{ret:.1}"),
+                epsilon = eps,
+                updates = dqn.updates,
+                "training"
+            );
+        }
         records.push(rec);
     }
     bar.finish_and_clear();

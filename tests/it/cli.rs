@@ -204,3 +204,146 @@ fn commands_not_built_yet_say_so() {
         run(&[sub, "--help"]).ok();
     }
 }
+
+/// A small learner so training tests take seconds: learning starts after
+/// 500 transitions, one update per 4 transitions.
+const SMALL_PRESET: &str = r#"{"name":"small","dqn":{"hidden":[32,16],"head":"multi","init":{"kind":"fanin"},
+ "optim":{"kind":"adam","lr":0.001,"beta1":0.9,"beta2":0.999,"eps":1e-8,"lr_decay":1.0,"lr_min":0.0},
+ "loss":{"kind":"huber","delta":1.0},"gamma":0.95,"batch":16,"replay_capacity":5000,"learn_start":500,
+ "epsilon":{"start":1.0,"end":0.1,"decay_episodes":2},"target_sync":100,"double":true,"updates_per_transition":0.25,"n_step":3},
+ "frame":"relative","preview":[5],"slot_velocity":true,"fine_scale":1.0}"#;
+
+#[test]
+fn train_writes_model_csv_png_and_is_deterministic() {
+    let d = tempfile::tempdir().unwrap();
+    let preset = write(d.path(), "small.json", SMALL_PRESET);
+    let go = |name: &str, seed: &str| {
+        let out = d.path().join(format!("{name}.safetensors"));
+        run(&[
+            "train",
+            "--preset",
+            preset.to_str().unwrap(),
+            "--episodes",
+            "4",
+            "--seed",
+            seed,
+            "--validate-every",
+            "2",
+            "--validation-seeds",
+            "1",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .ok()
+        .stdout_has("trained small / localization: 4 episodes");
+        out
+    };
+    let a = go("a", "3");
+    let b = go("b", "3");
+    let c = go("c", "4");
+    let csv = std::fs::read_to_string(a.with_extension("csv")).unwrap();
+    assert_eq!(csv.lines().count(), 5, "{csv}");
+    assert!(csv
+        .lines()
+        .next()
+        .unwrap()
+        .starts_with("episode,return,epsilon,loss,"));
+    assert_eq!(
+        &std::fs::read(a.with_extension("png")).unwrap()[..4],
+        b"\x89PNG"
+    );
+    // Same seed, same weights and returns bit for bit; another seed, others.
+    // (The metadata differs: it records the command line, --out included.)
+    let weights = |p: &Path| {
+        let b = std::fs::read(p).unwrap();
+        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        b[8 + n..].to_vec()
+    };
+    let returns = |p: &Path| {
+        let t = std::fs::read_to_string(p.with_extension("csv")).unwrap();
+        t.lines()
+            .map(|l| l.split(',').nth(1).unwrap().to_string())
+            .collect::<Vec<_>>()
+    };
+    assert!(
+        weights(&a) == weights(&b),
+        "same seed gave different weights"
+    );
+    assert_eq!(returns(&a), returns(&b));
+    assert!(
+        weights(&a) != weights(&c),
+        "another seed gave the same weights"
+    );
+    // The model evaluates, with its own state layout.
+    let out = d.path().join("ev");
+    run(&[
+        "eval",
+        "--policy",
+        &format!("random,{}", a.display()),
+        "--seeds",
+        "1",
+        "--formation",
+        "cardioid-4",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .ok()
+    .stdout_has("small (a)");
+    // The metadata is readable as safetensors JSON by anyone.
+    let bytes = std::fs::read(&a).unwrap();
+    let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + n]).unwrap();
+    assert_eq!(header["__metadata__"]["sensor"], "localization");
+    assert_eq!(header["__metadata__"]["preset"], "small");
+    assert!(header["__metadata__"]["obs_layout"]
+        .as_str()
+        .unwrap()
+        .contains("slot-own.x@+5"));
+    assert_eq!(
+        header["layers.0.weight"]["shape"],
+        serde_json::json!([32, 2 + 2 + 2 + 2 + 2 + 2])
+    );
+}
+
+#[test]
+fn bad_models_are_refused_before_anything_runs() {
+    let d = tempfile::tempdir().unwrap();
+    let trunc = d.path().join("trunc.safetensors");
+    let shipped = std::fs::read("models/localization.safetensors").unwrap();
+    std::fs::write(&trunc, &shipped[..shipped.len() / 2]).unwrap();
+    let out = d.path().join("o");
+    run(&[
+        "eval",
+        "--policy",
+        trunc.to_str().unwrap(),
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("trunc.safetensors");
+    run(&[
+        "eval",
+        "--policy",
+        "models/landmarks.safetensors",
+        "--sensor",
+        "localization",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("sensor `landmarks`");
+    run(&[
+        "eval",
+        "--policy",
+        "missing.safetensors",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("cannot read model");
+    assert!(!out.exists());
+    run(&["train", "--preset", "nonsense"])
+        .fails_with(2)
+        .stderr_has("--preset");
+}

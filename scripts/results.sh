@@ -1,0 +1,24 @@
+#!/usr/bin/env bash
+# Regenerates the README's results section (issue #3): every F_test
+# formation, both sensors, random / classical / paper / tuned / oracle, over
+# the same 10 fixed-seed episodes; trajectory figures of the shipped agent on
+# the figure-eight and the infeasible star; learning curves. Nothing in the
+# section is typed by hand: this script writes it between the markers.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+cargo build --release --quiet
+bin=target/release/swarmgate
+seeds=${SEEDS:-10}
+mkdir -p docs/results docs/figures
+for s in localization landmarks; do
+  "$bin" eval --set test --seeds "$seeds" --sensor "$s" \
+    --policy "random,classical,models/paper-$s.safetensors,models/$s.safetensors,oracle" \
+    --out "docs/results/$s" > /dev/null
+  for f in figure-eight-5 acute-star-5; do
+    cp "docs/results/$s/traj_${f}_tuned__${s}_.png" "docs/figures/agent_${s}_${f}.png"
+  done
+  rm -f docs/results/"$s"/*.png
+  cp "models/$s.png" "docs/figures/curve_tuned_$s.png"
+  cp "models/paper-$s.png" "docs/figures/curve_paper_$s.png"
+done
+python3 scripts/splice_results.py
