@@ -6,7 +6,7 @@ use std::path::Path;
 
 use serde::{Deserialize, Serialize};
 
-use crate::diag::{Source, SourceError, SourceErrors};
+use crate::diag::{Source, SourceErrors};
 use crate::policy::classical::ClassicalGains;
 use crate::policy::oracle::{default_grid, OracleSetting};
 use crate::sensors::{Frame, ObsSpec, SensorKind, DEFAULT_LANDMARKS};
@@ -48,6 +48,7 @@ impl SensorConfig {
             vel_scale: self.vel_scale,
             slot_velocity: false,
             fine_scale: None,
+            squash: false,
         }
     }
 }
@@ -114,15 +115,7 @@ impl Config {
     }
 
     pub fn load(path: &Path) -> Result<Config, SourceErrors> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            SourceErrors::from(SourceError {
-                file: origin.clone(),
-                line: 0,
-                key: String::new(),
-                message: format!("cannot read: {e}"),
-            })
-        })?;
+        let (origin, text) = crate::diag::read_file(path)?;
         Config::from_toml_str(&origin, &text)
     }
 

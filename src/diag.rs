@@ -58,6 +58,20 @@ impl From<SourceError> for SourceErrors {
     }
 }
 
+/// Reads a user file, turning an I/O failure into a [`SourceError`] for it.
+pub fn read_file(path: &std::path::Path) -> Result<(String, String), SourceErrors> {
+    let origin = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((origin, text)),
+        Err(e) => Err(SourceErrors::from(SourceError {
+            file: origin,
+            line: 0,
+            key: String::new(),
+            message: format!("cannot read: {e}"),
+        })),
+    }
+}
+
 /// A TOML document kept beside its parse so later (semantic) errors can be
 /// pinned to a line.
 pub struct Source<'a> {

@@ -386,6 +386,14 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
     (report, trajectories)
 }
 
+/// The row's policy name, with the oracle setting when there is one.
+fn row_name(r: &Row, quote: &str) -> String {
+    match &r.setting {
+        Some(set) => format!("{} {quote}{set}{quote}", r.policy),
+        None => r.policy.clone(),
+    }
+}
+
 fn opt(v: Option<f64>, prec: usize) -> String {
     v.map(|x| format!("{x:.prec$}"))
         .unwrap_or_else(|| "-".into())
@@ -398,10 +406,7 @@ pub fn format_table(rows: &[Row]) -> String {
         "formation", "policy", "return", "std", "S", "err(m)", "reach(s)", "reached"
     );
     for r in rows {
-        let name = match &r.setting {
-            Some(set) => format!("{} {}", r.policy, set),
-            None => r.policy.clone(),
-        };
+        let name = row_name(r, "");
         s += &format!(
             "{:<20} {:<24} {:>9.1} {:>7.1} {:>7} {:>9.2} {:>9} {:>6.0}%\n",
             r.formation,
@@ -468,10 +473,7 @@ pub fn markdown_table(report: &Report) -> String {
     s += "| formation | feasible | policy | return (mean ± std) | S | tracking error (m) | time to 1 m (s) | reached |\n";
     s += "|---|---|---|---|---|---|---|---|\n";
     for r in &report.rows {
-        let name = match &r.setting {
-            Some(set) => format!("{} `{}`", r.policy, set),
-            None => r.policy.clone(),
-        };
+        let name = row_name(r, "`");
         let feas = match r.feasible {
             Some(true) => "yes",
             Some(false) => "no",

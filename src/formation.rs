@@ -441,15 +441,7 @@ impl Formation {
 
     /// Loads a formation file from disk.
     pub fn load(path: &Path) -> Result<Formation, SourceErrors> {
-        let origin = path.display().to_string();
-        let text = std::fs::read_to_string(path).map_err(|e| {
-            SourceErrors::from(SourceError {
-                file: origin.clone(),
-                line: 0,
-                key: String::new(),
-                message: format!("cannot read: {e}"),
-            })
-        })?;
+        let (origin, text) = crate::diag::read_file(path)?;
         let stem = path
             .file_stem()
             .and_then(|s| s.to_str())

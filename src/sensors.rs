@@ -72,6 +72,13 @@ pub struct ObsSpec {
     /// many metres and clipped to [-1, 1], so small errors are resolved.
     #[serde(default)]
     pub fine_scale: Option<f64>,
+    /// Pass every normalised element through x / (1 + |x|): bounded inputs,
+    /// so a vehicle far from anything seen in training still sees "far, in
+    /// this direction" instead of values the network never saw (with plain
+    /// linear inputs the agent ran away on the infeasible star). The map is
+    /// monotonic, so no information is lost.
+    #[serde(default)]
+    pub squash: bool,
 }
 
 /// Default landmarks: corners of a 60 m square around the origin, well outside
@@ -92,6 +99,7 @@ impl ObsSpec {
             vel_scale: 5.0,
             slot_velocity: false,
             fine_scale: None,
+            squash: false,
         }
     }
 
@@ -142,10 +150,17 @@ impl ObsSpec {
 
     /// A one-line description of the normalisation, for model metadata.
     pub fn normalisation(&self) -> String {
-        format!(
+        let mut s = format!(
             "positions and distances / {} m; velocities / {} m/s",
             self.pos_scale, self.vel_scale
-        )
+        );
+        if let Some(f) = self.fine_scale {
+            s += &format!("; fine readings / {f} m clipped to [-1, 1]");
+        }
+        if self.squash {
+            s += "; then every element x -> x / (1 + |x|)";
+        }
+        s
     }
 
     /// Writes the raw (unnormalised) sensor reading of a position.
@@ -220,6 +235,11 @@ impl ObsSpec {
                 out[o + j] = ((buf[j] - own[j]) / f).clamp(-1.0, 1.0) as f32;
             }
         }
+        if self.squash {
+            for v in out.iter_mut() {
+                *v /= 1.0 + v.abs();
+            }
+        }
     }
 }
 
@@ -261,6 +281,32 @@ mod tests {
         spec.observe(&s, &track(), 0, 10, &mut out);
         // slot at k = 10 is (1.0, 2.0)
         assert_eq!(out, [0.5, -1.0, 0.5, 0.0, 0.1, 0.2]);
+    }
+
+    #[test]
+    fn squash_bounds_every_element_and_keeps_order() {
+        let mut spec = ObsSpec::paper(SensorKind::Localization);
+        spec.frame = Frame::Relative;
+        spec.slot_velocity = true;
+        spec.fine_scale = Some(1.0);
+        spec.squash = true;
+        let tr = track();
+        let far = VehicleState {
+            pos: Vec2::new(-500.0, 300.0),
+            vel: Vec2::new(40.0, -40.0),
+        };
+        let near = VehicleState {
+            pos: Vec2::new(0.9, 1.9),
+            vel: Vec2::zeros(),
+        };
+        let (mut a, mut b) = (vec![0f32; spec.dim()], vec![0f32; spec.dim()]);
+        spec.observe(&far, &tr, 0, 10, &mut a);
+        spec.observe(&near, &tr, 0, 10, &mut b);
+        assert!(a.iter().all(|v| v.abs() < 1.0), "{a:?}");
+        // own.x: -50 (normalised) squashes below 0.09 (near), order kept
+        assert!(a[0] < b[0]);
+        // slot - own x is +0.1 m / 10 = 0.01 near the slot: squash is ~linear there
+        assert!((b[4] - 0.01 / 1.01).abs() < 1e-6, "{}", b[4]);
     }
 
     #[test]

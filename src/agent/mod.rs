@@ -29,6 +29,8 @@ pub struct Preset {
     pub slot_velocity: bool,
     #[serde(default)]
     pub fine_scale: Option<f64>,
+    #[serde(default)]
+    pub squash: bool,
 }
 
 impl Preset {
@@ -41,6 +43,7 @@ impl Preset {
             preview: vec![],
             slot_velocity: false,
             fine_scale: None,
+            squash: false,
         }
     }
 
@@ -76,6 +79,7 @@ impl Preset {
             preview: vec![2, 5, 10, 15, 20],
             slot_velocity: true,
             fine_scale: Some(1.0),
+            squash: true,
         }
     }
 
@@ -94,6 +98,7 @@ impl Preset {
             preview: self.preview.clone(),
             slot_velocity: self.slot_velocity,
             fine_scale: self.fine_scale,
+            squash: self.squash,
             ..base.clone()
         }
     }
