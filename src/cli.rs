@@ -71,7 +71,7 @@ pub struct TrainArgs {
     pub preset: String,
     #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
     pub sensor: SensorKind,
-    /// Training episodes (default: 1500 for paper, as in the paper's Figs. 2-3; 600 for tuned).
+    /// Training episodes (default: 1500 for paper, as in the paper's Figs. 2-3; 900 for tuned).
     #[arg(long)]
     pub episodes: Option<usize>,
     #[arg(long, default_value_t = 0)]
@@ -436,7 +436,7 @@ fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     let set = a.source.load(&a.set)?;
     let episodes = a
         .episodes
-        .unwrap_or(if preset.name == "paper" { 1500 } else { 600 });
+        .unwrap_or(if preset.name == "paper" { 1500 } else { 900 });
     if episodes == 0 {
         return Err(CliError::Usage("--episodes must be at least 1".into()));
     }
