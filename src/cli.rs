@@ -8,7 +8,7 @@ use std::sync::Arc;
 use clap::{Args, Parser, Subcommand};
 
 use crate::agent::model::Model;
-use crate::agent::train::{train, ModelFactory, TrainOptions};
+use crate::agent::train::{train, AgentFactory, TrainOptions};
 use crate::agent::Preset;
 use crate::config::Config;
 use crate::diag::SourceErrors;
@@ -359,7 +359,7 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
                 let model = crate::agent::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?;
                 model.check_compatible("shipped model", sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
                 sensors.push(sensor);
-                policies.push(Arc::new(ModelFactory { label: format!("agent ({} {})", model.info.preset, sensor), model: Arc::new(model) }));
+                policies.push(Arc::new(AgentFactory::from_model(format!("agent ({} {})", model.info.preset, sensor), &model)));
             }
             other if other.ends_with(".safetensors") => {
                 let model = Model::load(Path::new(other)).map_err(|e| CliError::Usage(e.to_string()))?;
@@ -370,7 +370,7 @@ fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
                 }
                 let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
                 sensors.push(model.info.obs.sensor);
-                policies.push(Arc::new(ModelFactory { label: format!("{} ({})", model.info.preset, stem), model: Arc::new(model) }));
+                policies.push(Arc::new(AgentFactory::from_model(format!("{} ({})", model.info.preset, stem), &model)));
             }
             other => {
                 return Err(CliError::Usage(format!(

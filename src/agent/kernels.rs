@@ -1,12 +1,11 @@
 //! Dense-layer kernels for the agent's small fixed network.
 //!
-//! Two shapes cover forward and backward passes:
+//! One shape covers forward and backward passes (the backward pass feeds it
+//! transposed operands, see `nn`):
 //! * `matmul_acc`: C[m x n] (+)= A[m x k] . B[k x n], A with arbitrary
 //!   strides, B and C row-major. Register-blocked: R rows of A times a block
 //!   of W columns of B stay in registers across the whole k loop, so each
 //!   loaded B vector feeds R fused multiply-adds.
-//! * `matmul_bt`: C[m x k] = A[m x n] . B[k x n]^T, i.e. dot products of
-//!   contiguous rows (the input gradient of a layer).
 //!
 //! Three implementations: AVX-512 and AVX2+FMA with explicit intrinsics, and
 //! a portable baseline. The best one the CPU supports is picked once at run
@@ -17,26 +16,25 @@
 use std::sync::OnceLock;
 
 type AccFn = unsafe fn(&[f32], isize, isize, usize, usize, &[f32], usize, &mut [f32], bool);
-type BtFn = unsafe fn(&[f32], usize, usize, &[f32], usize, &mut [f32]);
 
 /// Which instruction set the kernels run with (reported by benchmarks).
 pub fn isa() -> &'static str {
     kernels().0
 }
 
-fn kernels() -> &'static (&'static str, AccFn, BtFn) {
-    static K: OnceLock<(&'static str, AccFn, BtFn)> = OnceLock::new();
+fn kernels() -> &'static (&'static str, AccFn) {
+    static K: OnceLock<(&'static str, AccFn)> = OnceLock::new();
     K.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
         {
             if std::is_x86_feature_detected!("avx512f") {
-                return ("avx512f", acc_avx512 as AccFn, bt_avx512 as BtFn);
+                return ("avx512f", acc_avx512 as AccFn);
             }
             if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                return ("avx2+fma", acc_avx2 as AccFn, bt_avx2 as BtFn);
+                return ("avx2+fma", acc_avx2 as AccFn);
             }
         }
-        ("baseline", acc_base as AccFn, bt_base as BtFn)
+        ("baseline", acc_base as AccFn)
     })
 }
 
@@ -65,13 +63,6 @@ pub fn matmul_acc(
     // SAFETY: the kernels only index within the extents asserted above; the
     // function pointer was chosen for features this CPU reported.
     unsafe { (kernels().1)(a, rsa, csa, m, k, b, n, c, accumulate) }
-}
-
-/// C[m x k] = A[m x n] . B[k x n]^T.
-pub fn matmul_bt(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
-    assert!(a.len() >= m * n && b.len() >= k * n && c.len() >= m * k);
-    // SAFETY: as above.
-    unsafe { (kernels().2)(a, m, n, b, k, c) }
 }
 
 const R: usize = 4;
@@ -131,30 +122,6 @@ fn acc_body(
     }
 }
 
-#[inline(always)]
-fn bt_body(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
-    for r in 0..m {
-        let ar = &a[r * n..(r + 1) * n];
-        for j in 0..k {
-            let br = &b[j * n..(j + 1) * n];
-            // Lane-wise partial sums then one reduction: vectorisable.
-            let mut lanes = [0f32; W];
-            let mut chunks_a = ar.chunks_exact(W);
-            let mut chunks_b = br.chunks_exact(W);
-            for (ca, cb) in (&mut chunks_a).zip(&mut chunks_b) {
-                for ((l, x), y) in lanes.iter_mut().zip(ca).zip(cb) {
-                    *l += x * y;
-                }
-            }
-            let mut s: f32 = lanes.iter().sum();
-            for (x, y) in chunks_a.remainder().iter().zip(chunks_b.remainder()) {
-                s += x * y;
-            }
-            c[r * k + j] = s;
-        }
-    }
-}
-
 #[allow(clippy::too_many_arguments)]
 unsafe fn acc_base(
     a: &[f32],
@@ -168,9 +135,6 @@ unsafe fn acc_base(
     acc: bool,
 ) {
     acc_body(a, rsa, csa, m, k, b, n, c, acc)
-}
-unsafe fn bt_base(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
-    bt_body(a, m, n, b, k, c)
 }
 
 /// Scalar fallback for the rows and columns a SIMD block does not cover.
@@ -374,72 +338,9 @@ mod x86 {
         }
         super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
     }
-
-    /// Dot products of contiguous rows, four B rows at a time.
-    #[target_feature(enable = "avx512f,avx2,fma")]
-    pub unsafe fn bt_avx512(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
-        let nb = n / 16 * 16;
-        let (ap, bp) = (a.as_ptr(), b.as_ptr());
-        for r in 0..m {
-            let ar = ap.add(r * n);
-            for j in 0..k {
-                let br = bp.add(j * n);
-                let mut acc = _mm512_setzero_ps();
-                let mut q = 0;
-                while q < nb {
-                    acc = _mm512_fmadd_ps(
-                        _mm512_loadu_ps(ar.add(q)),
-                        _mm512_loadu_ps(br.add(q)),
-                        acc,
-                    );
-                    q += 16;
-                }
-                let mut s = _mm512_reduce_add_ps(acc);
-                while q < n {
-                    s += *ar.add(q) * *br.add(q);
-                    q += 1;
-                }
-                c[r * k + j] = s;
-            }
-        }
-    }
-
-    #[target_feature(enable = "avx2,fma")]
-    pub unsafe fn bt_avx2(a: &[f32], m: usize, n: usize, b: &[f32], k: usize, c: &mut [f32]) {
-        let nb = n / 8 * 8;
-        let (ap, bp) = (a.as_ptr(), b.as_ptr());
-        for r in 0..m {
-            let ar = ap.add(r * n);
-            for j in 0..k {
-                let br = bp.add(j * n);
-                let mut acc = _mm256_setzero_ps();
-                let mut q = 0;
-                while q < nb {
-                    acc = _mm256_fmadd_ps(
-                        _mm256_loadu_ps(ar.add(q)),
-                        _mm256_loadu_ps(br.add(q)),
-                        acc,
-                    );
-                    q += 8;
-                }
-                // Horizontal sum of the 8 lanes.
-                let hi = _mm256_extractf128_ps(acc, 1);
-                let lo = _mm256_castps256_ps128(acc);
-                let s4 = _mm_add_ps(hi, lo);
-                let s2 = _mm_add_ps(s4, _mm_movehl_ps(s4, s4));
-                let s1 = _mm_add_ss(s2, _mm_shuffle_ps(s2, s2, 1));
-                let mut s = _mm_cvtss_f32(s1);
-                while q < n {
-                    s += *ar.add(q) * *br.add(q);
-                    q += 1;
-                }
-                c[r * k + j] = s;
-            }
-        }
-    }
 }
 #[cfg(target_arch = "x86_64")]
-use x86::{acc_avx2, acc_avx512, bt_avx2, bt_avx512};
+use x86::{acc_avx2, acc_avx512};
 
 #[cfg(test)]
 mod tests {
@@ -467,21 +368,21 @@ mod tests {
 
     #[test]
     fn kernels_match_naive_for_every_shape_and_isa() {
-        let fns: Vec<(&str, AccFn, BtFn)> = {
-            let mut v: Vec<(&str, AccFn, BtFn)> = vec![("baseline", acc_base, bt_base)];
+        let fns: Vec<(&str, AccFn)> = {
+            let mut v: Vec<(&str, AccFn)> = vec![("baseline", acc_base)];
             #[cfg(target_arch = "x86_64")]
             {
                 if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                    v.push(("avx2", acc_avx2, bt_avx2));
+                    v.push(("avx2", acc_avx2));
                 }
                 if std::is_x86_feature_detected!("avx512f") {
-                    v.push(("avx512", acc_avx512, bt_avx512));
+                    v.push(("avx512", acc_avx512));
                 }
             }
             v
         };
         let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
-        for (name, acc, bt) in fns {
+        for (name, acc) in fns {
             for &(m, k, n) in &[
                 (1, 1, 1),
                 (5, 11, 128),
@@ -514,14 +415,12 @@ mod tests {
                             y + 1.0
                         );
                     }
-                }
-                // C[m x n'] = A[m x k] . B'[n' x k]^T with B' = B^T
-                let bt_mat: Vec<f32> = (0..n * k).map(|i| b[(i % k) * n + i / k]).collect();
-                let mut c = vec![0.0f32; m * n];
-                unsafe { bt(&a, m, k, &bt_mat, n, &mut c) };
-                let want = naive_acc(&a, k, 1, m, k, &b, n);
-                for (x, y) in c.iter().zip(&want) {
-                    assert!((*x as f64 - y).abs() < 1e-3, "{name} bt {m}x{k}x{n}");
+                    // Overwrite mode ignores what C held.
+                    let mut c = vec![7.0f32; m * n];
+                    unsafe { acc(&at, rsa as isize, csa as isize, m, k, &b, n, &mut c, false) };
+                    for (x, y) in c.iter().zip(&want) {
+                        assert!((*x as f64 - y).abs() < 1e-3, "{name} overwrite {m}x{k}x{n}");
+                    }
                 }
             }
         }

@@ -5,12 +5,11 @@
 
 use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
-use std::sync::Arc;
 use std::time::Instant;
 
 use serde::Serialize;
 
-use super::dqn::Dqn;
+use super::dqn::{Dqn, QNet};
 use super::model::{Model, ModelInfo};
 use super::{AgentPolicy, Preset};
 use crate::config::Config;
@@ -74,16 +73,6 @@ pub struct TrainSummary {
     pub model: String,
     pub csv: String,
     pub png: String,
-}
-
-struct Greedy(super::dqn::QNet);
-impl PolicyFactory for Greedy {
-    fn label(&self) -> String {
-        "agent".into()
-    }
-    fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(AgentPolicy::new(self.0.clone()))
-    }
 }
 
 /// Savitzky-Golay smoothing (cubic, window up to 101 episodes, odd, clipped to the series).
@@ -182,7 +171,11 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         let mut validation_return = None;
         if let Some(every) = o.validate_every {
             if dqn.learning() && ((ep + 1).is_multiple_of(every) || ep + 1 == o.episodes) {
-                let f = Greedy(dqn.online.clone());
+                let f = AgentFactory {
+                    label: "validation".into(),
+                    net: dqn.online.clone(),
+                    obs: spec.clone(),
+                };
                 let mut total = 0.0;
                 let mut count = 0;
                 for pf in &validation_prepared {
@@ -361,21 +354,32 @@ fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Loads a model and wraps it as a policy factory for evaluation.
-pub struct ModelFactory {
+/// A greedy agent as a policy factory: every vehicle gets its own copy of
+/// the network, and states are built with the layout it was trained on.
+pub struct AgentFactory {
     pub label: String,
-    pub model: Arc<Model>,
+    pub net: QNet,
+    pub obs: ObsSpec,
 }
 
-impl PolicyFactory for ModelFactory {
+impl AgentFactory {
+    pub fn from_model(label: String, model: &Model) -> AgentFactory {
+        AgentFactory {
+            label,
+            net: model.net.clone(),
+            obs: model.info.obs.clone(),
+        }
+    }
+}
+
+impl PolicyFactory for AgentFactory {
     fn label(&self) -> String {
         self.label.clone()
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        // Every vehicle gets its own instance of the network.
-        Box::new(AgentPolicy::new(self.model.net.clone()))
+        Box::new(AgentPolicy::new(self.net.clone()))
     }
     fn obs_spec(&self) -> Option<ObsSpec> {
-        Some(self.model.info.obs.clone())
+        Some(self.obs.clone())
     }
 }
