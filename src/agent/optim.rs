@@ -82,7 +82,12 @@ impl Optimizer {
 #[inline(always)]
 fn rmsprop_body(params: &mut [f32], grad: &[f32], acc: &mut [f32], lr: f32, rho: f32, eps: f32) {
     for ((p, g), a) in params.iter_mut().zip(grad).zip(acc) {
-        *a = rho * *a + (1.0 - rho) * g * g;
+        let next = rho * *a + (1.0 - rho) * g * g;
+        // The average of a parameter whose gradient stays zero (a dead ReLU
+        // unit) decays geometrically into the subnormal range, where every
+        // operation on it is many times slower; flush it to zero there.
+        // Below 1e-30 the step lr * g / (sqrt(a) + eps) is unchanged in f32.
+        *a = if next < 1e-30 { 0.0 } else { next };
         *p -= lr * g / (a.sqrt() + eps);
     }
 }
@@ -150,6 +155,18 @@ mod tests {
             (p[0] - (1.0 - s)).abs() < 1e-6 && (p[1] - (-1.0 + s)).abs() < 1e-6,
             "{p:?}"
         );
+    }
+
+    #[test]
+    fn rmsprop_average_never_goes_subnormal() {
+        let mut o = Optimizer::new(OptimConfig::Rmsprop { lr: 5e-6, rho: 0.9, eps: 1e-8 }, 1);
+        let mut p = [0.5f32];
+        o.step(&mut p, &[1.0]);
+        for _ in 0..2000 {
+            o.step(&mut p, &[0.0]);
+            assert!(o.v[0] == 0.0 || o.v[0].is_normal(), "subnormal average {}", o.v[0]);
+        }
+        assert_eq!(o.v[0], 0.0);
     }
 
     #[test]
