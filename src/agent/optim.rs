@@ -159,12 +159,23 @@ mod tests {
 
     #[test]
     fn rmsprop_average_never_goes_subnormal() {
-        let mut o = Optimizer::new(OptimConfig::Rmsprop { lr: 5e-6, rho: 0.9, eps: 1e-8 }, 1);
+        let mut o = Optimizer::new(
+            OptimConfig::Rmsprop {
+                lr: 5e-6,
+                rho: 0.9,
+                eps: 1e-8,
+            },
+            1,
+        );
         let mut p = [0.5f32];
         o.step(&mut p, &[1.0]);
         for _ in 0..2000 {
             o.step(&mut p, &[0.0]);
-            assert!(o.v[0] == 0.0 || o.v[0].is_normal(), "subnormal average {}", o.v[0]);
+            assert!(
+                o.v[0] == 0.0 || o.v[0].is_normal(),
+                "subnormal average {}",
+                o.v[0]
+            );
         }
         assert_eq!(o.v[0], 0.0);
     }
