@@ -58,8 +58,8 @@ pub enum Command {
     Eval(EvalArgs),
     /// Train an agent offline (no network): model, per-episode CSV and learning-curve PNG.
     Train(TrainArgs),
-    /// Run the SITL swarm service (arrives with the MAVLink service, issue #4).
-    Sitl(PendingArgs),
+    /// Run the SITL swarm service: N MAVLink 2 vehicles, each flown by its own agent instance.
+    Sitl(SitlArgs),
     /// Gateway mode: agents for external vehicles (arrives with issue #5).
     Agent(PendingArgs),
 }
@@ -92,6 +92,53 @@ pub struct TrainArgs {
     /// TOML configuration (simulation and sensor settings).
     #[arg(long)]
     pub config: Option<PathBuf>,
+    #[command(flatten)]
+    pub source: FormationSource,
+}
+
+#[derive(Args, Debug)]
+pub struct SitlArgs {
+    /// TOML configuration (default: the shipped config/sitl.toml, compiled in).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Number of vehicles (system ids sysid-base ..).
+    #[arg(long)]
+    pub vehicles: Option<usize>,
+    #[arg(long)]
+    pub sysid_base: Option<u8>,
+    /// MAVLink endpoint, repeatable, replaces the configured list:
+    /// udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT, tcpout:HOST:PORT (or with ://).
+    #[arg(long = "endpoint", value_name = "URL")]
+    pub endpoints: Vec<String>,
+    /// Simulation time runs this many times faster than wall time.
+    #[arg(long)]
+    pub speedup: Option<f64>,
+    /// Step as fast as possible (exactly stepped, no wall-clock pacing).
+    #[arg(long)]
+    pub lockstep: bool,
+    /// Autopilot flavour: ardupilot (default) or px4.
+    #[arg(long)]
+    pub flavour: Option<String>,
+    /// Trained model (.safetensors); default: the shipped model for --sensor.
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum)]
+    pub sensor: Option<SensorKind>,
+    /// Library formation flown in the formation mode (while FORM_ID = -1).
+    #[arg(long)]
+    pub formation: Option<String>,
+    /// Swarm home: LAT,LON,ALT (degrees, degrees, metres AMSL).
+    #[arg(long, value_name = "LAT,LON,ALT")]
+    pub home: Option<String>,
+    /// Record every packet in and out to this .tlog file.
+    #[arg(long)]
+    pub tlog: Option<PathBuf>,
+    /// Arm, take off and fly the formation without a ground station, logging distances to slots.
+    #[arg(long)]
+    pub demo: bool,
+    /// Stop after this many seconds of simulation time.
+    #[arg(long)]
+    pub duration: Option<f64>,
     #[command(flatten)]
     pub source: FormationSource,
 }
@@ -206,7 +253,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Formations(a) => formations(a),
         Command::Eval(a) => eval_cmd(a),
         Command::Train(a) => train_cmd(a),
-        Command::Sitl(_) => Err(pending("sitl", 4)),
+        Command::Sitl(a) => sitl_cmd(a),
         Command::Agent(_) => Err(pending("agent", 5)),
     }
 }
@@ -215,6 +262,162 @@ fn pending(cmd: &str, issue: u32) -> CliError {
     CliError::Runtime(anyhow::anyhow!(
         "`swarmgate {cmd}` is not built yet (tracked in issue #{issue}); `swarmgate formations` and `swarmgate eval` work today"
     ))
+}
+
+/// The formation library the SITL flies: the training set, then the
+/// test set (FORM_ID indexes this order, as `formations list --set all` prints it).
+pub fn sitl_library(source: &FormationSource) -> Result<FormationSet, CliError> {
+    let train = source.load("train")?;
+    let test = source.load("test")?;
+    let mut all = train.formations.clone();
+    all.extend(test.formations.iter().cloned());
+    Ok(FormationSet { formations: all })
+}
+
+/// Resolves `swarmgate sitl` flags over the configuration (stage two of
+/// the parse: files loaded and checked before anything binds a socket).
+pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliError> {
+    use crate::service::SitlConfig;
+    let mut cfg = match &a.config {
+        Some(p) => SitlConfig::load(p)?,
+        None => SitlConfig::embedded(),
+    };
+    let s = &mut cfg.swarm;
+    if let Some(v) = a.vehicles {
+        s.vehicles = v;
+    }
+    if let Some(v) = a.sysid_base {
+        s.sysid_base = v;
+    }
+    if s.vehicles == 0 || s.sysid_base == 0 || s.sysid_base as usize + s.vehicles - 1 > 254 {
+        return Err(CliError::Usage(format!(
+            "--vehicles {} from --sysid-base {} do not fit in system ids 1..=254",
+            s.vehicles, s.sysid_base
+        )));
+    }
+    if let Some(f) = &a.flavour {
+        s.flavour = f.parse().map_err(CliError::Usage)?;
+    }
+    if let Some(x) = a.sensor {
+        s.sensor = x;
+    }
+    if let Some(f) = &a.formation {
+        s.formation = f.clone();
+    }
+    if let Some(h) = &a.home {
+        let v: Vec<f64> = h.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+        if v.len() != 3 || v[0].abs() > 90.0 || v[1].abs() > 180.0 || !v[2].is_finite() {
+            return Err(CliError::Usage(format!(
+                "--home `{h}`: expected LAT,LON,ALT"
+            )));
+        }
+        s.home = [v[0], v[1], v[2]];
+    }
+    if let Some(x) = a.speedup {
+        if !(x.is_finite() && x > 0.0 && x <= 1000.0) {
+            return Err(CliError::Usage(format!(
+                "--speedup {x}: must be in (0, 1000]"
+            )));
+        }
+        cfg.clock.speedup = x;
+    }
+    if a.lockstep {
+        cfg.clock.lockstep = true;
+    }
+    if let Some(d) = a.duration {
+        if !(d.is_finite() && d > 0.0) {
+            return Err(CliError::Usage(format!(
+                "--duration {d}: must be a positive time in s"
+            )));
+        }
+    }
+    if !a.endpoints.is_empty() {
+        cfg.link.endpoints = a.endpoints.clone();
+    }
+    let endpoints = cfg
+        .link
+        .endpoints
+        .iter()
+        .map(|e| {
+            e.parse()
+                .map_err(|x: crate::mav::url::UrlError| CliError::Usage(x.to_string()))
+        })
+        .collect::<Result<Vec<_>, _>>()?;
+    let sensor = cfg.swarm.sensor;
+    let model_path = a
+        .model
+        .clone()
+        .or_else(|| (!cfg.swarm.model.is_empty()).then(|| PathBuf::from(&cfg.swarm.model)));
+    let model = match &model_path {
+        Some(p) => Model::load(p).map_err(|e| CliError::Usage(e.to_string()))?,
+        None => crate::agent::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?,
+    };
+    if model.info.obs.sensor != sensor {
+        return Err(CliError::Usage(format!(
+            "model {} is for the {} sensor, but the swarm is configured for {} (--sensor)",
+            model_path
+                .map(|p| p.display().to_string())
+                .unwrap_or_else(|| "<shipped>".into()),
+            model.info.obs.sensor,
+            sensor
+        )));
+    }
+    let library = sitl_library(&a.source)?;
+    if library.get(&cfg.swarm.formation).is_none() {
+        return Err(CliError::Usage(format!(
+            "formation `{}` is not in the library (known: {})",
+            cfg.swarm.formation,
+            library.names().join(", ")
+        )));
+    }
+    Ok(crate::service::SitlOptions {
+        config: cfg,
+        endpoints,
+        model,
+        library: Arc::new(library),
+        tlog: a.tlog.clone(),
+        demo: a.demo,
+        duration: a.duration,
+    })
+}
+
+fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
+    let o = sitl_options(&a)?;
+    let s = &o.config.swarm;
+    let last = s.sysid_base as usize + s.vehicles - 1;
+    let eps: Vec<String> = o.endpoints.iter().map(|e| e.to_string()).collect();
+    eprintln!(
+        "swarmgate sitl: {} vehicles, system ids {}..={}, {:?} flavour, {} sensor, formation mode flies `{}`",
+        s.vehicles, s.sysid_base, last, s.flavour, s.sensor, s.formation
+    );
+    for e in &o.endpoints {
+        eprintln!("  endpoint {e}: {}", crate::mav::url::connect_hint(e));
+    }
+    let clock = if o.config.clock.lockstep {
+        "lockstep (as fast as possible)".to_string()
+    } else {
+        format!("{}x real time", o.config.clock.speedup)
+    };
+    eprintln!("  clock: {clock}; stop with Ctrl-C");
+    let _ = eps;
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    let report = rt
+        .block_on(crate::service::run(
+            o,
+            crate::service::shutdown_signal(),
+            None,
+        ))
+        .map_err(CliError::Runtime)?;
+    let mean = report.slot_errors.iter().sum::<f64>() / report.slot_errors.len().max(1) as f64;
+    eprintln!(
+        "swarmgate sitl: stopped after {:.1} s of simulation ({:.1} s wall, {} steps); mean distance to slot {:.2} m",
+        report.sim_time, report.wall_time, report.steps, mean
+    );
+    Ok(())
 }
 
 fn load_config(path: &Option<PathBuf>) -> Result<Config, CliError> {

@@ -4,6 +4,7 @@
 
 mod cli;
 mod props;
+mod swarm;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,0 +1,179 @@
+//! Endpoint addresses as pymavlink/MAVProxy (`udpin:HOST:PORT`) and MAVSDK
+//! (`udpin://HOST:PORT`) write them.
+
+use std::fmt;
+use std::str::FromStr;
+
+/// Which side opens the link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Kind {
+    /// Bind and serve every peer that has sent to us.
+    UdpIn,
+    /// Send to a fixed address (where a GCS listens).
+    UdpOut,
+    /// Listen for TCP clients, many at once.
+    TcpIn,
+    /// Connect to a TCP server, reconnecting when it drops.
+    TcpOut,
+}
+
+impl Kind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            Kind::UdpIn => "udpin",
+            Kind::UdpOut => "udpout",
+            Kind::TcpIn => "tcpin",
+            Kind::TcpOut => "tcpout",
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub struct EndpointUrl {
+    pub kind: Kind,
+    pub host: String,
+    pub port: u16,
+}
+
+impl EndpointUrl {
+    /// `host:port`, with IPv6 hosts bracketed, for `ToSocketAddrs`.
+    pub fn addr(&self) -> String {
+        if self.host.contains(':') {
+            format!("[{}]:{}", self.host, self.port)
+        } else {
+            format!("{}:{}", self.host, self.port)
+        }
+    }
+}
+
+impl fmt::Display for EndpointUrl {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}:{}", self.kind.as_str(), self.addr())
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+#[error("bad endpoint `{url}`: {why} (expected udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT, tcpout:HOST:PORT, or the same with `://`)")]
+pub struct UrlError {
+    pub url: String,
+    pub why: String,
+}
+
+impl FromStr for EndpointUrl {
+    type Err = UrlError;
+
+    fn from_str(s: &str) -> Result<Self, UrlError> {
+        let err = |why: &str| UrlError {
+            url: s.to_string(),
+            why: why.to_string(),
+        };
+        let (scheme, rest) = if let Some((a, b)) = s.split_once("://") {
+            (a, b)
+        } else if let Some((a, b)) = s.split_once(':') {
+            (a, b)
+        } else {
+            return Err(err("no scheme"));
+        };
+        // pymavlink: `udp:` listens (= udpin), `tcp:` connects (= tcpout).
+        // MAVSDK: `udp://` listens, `tcp://` connects, `udpin://`,
+        // `udpout://`, `tcpin://`, `tcpout://` as named.
+        let kind = match scheme.to_ascii_lowercase().as_str() {
+            "udpin" | "udp" => Kind::UdpIn,
+            "udpout" => Kind::UdpOut,
+            "tcpin" => Kind::TcpIn,
+            "tcpout" | "tcp" => Kind::TcpOut,
+            other => return Err(err(&format!("unknown scheme `{other}`"))),
+        };
+        let (host, port) = if let Some(r) = rest.strip_prefix('[') {
+            let (h, p) = r.split_once("]:").ok_or_else(|| err("bad [IPv6]:PORT"))?;
+            (h.to_string(), p)
+        } else {
+            let (h, p) = rest.rsplit_once(':').ok_or_else(|| err("no port"))?;
+            (h.to_string(), p)
+        };
+        let port: u16 = port
+            .parse()
+            .map_err(|_| err("port is not a number 0-65535"))?;
+        // MAVSDK writes `udpin://:14540` for "any address".
+        let host = if host.is_empty() {
+            match kind {
+                Kind::UdpIn | Kind::TcpIn => "0.0.0.0".to_string(),
+                _ => return Err(err("an outgoing endpoint needs a host")),
+            }
+        } else {
+            host
+        };
+        if port == 0 && matches!(kind, Kind::UdpOut | Kind::TcpOut) {
+            return Err(err("an outgoing endpoint needs a non-zero port"));
+        }
+        Ok(EndpointUrl { kind, host, port })
+    }
+}
+
+/// One line telling a user how a ground station reaches this endpoint.
+pub fn connect_hint(u: &EndpointUrl) -> String {
+    match u.kind {
+        Kind::UdpOut => format!(
+            "sending to {}; QGroundControl listens there by default (UDP {}), or `mavproxy.py --master=udpin:0.0.0.0:{}`, pymavlink `udpin:0.0.0.0:{}`",
+            u.addr(), u.port, u.port, u.port
+        ),
+        Kind::UdpIn => format!(
+            "listening; connect with `mavproxy.py --master=udpout:{}:{}`, pymavlink `udpout:{}:{}`, MAVSDK `udpout://{}:{}`",
+            loopback_if_any(&u.host), u.port, loopback_if_any(&u.host), u.port, loopback_if_any(&u.host), u.port
+        ),
+        Kind::TcpIn => format!(
+            "listening; connect with `mavproxy.py --master=tcp:{}:{}`, MAVSDK `tcp://{}:{}`, QGroundControl TCP link",
+            loopback_if_any(&u.host), u.port, loopback_if_any(&u.host), u.port
+        ),
+        Kind::TcpOut => format!("connecting to {} (retrying until a server listens there)", u.addr()),
+    }
+}
+
+fn loopback_if_any(h: &str) -> &str {
+    if h == "0.0.0.0" || h == "::" {
+        "127.0.0.1"
+    } else {
+        h
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn both_styles() {
+        for (s, k, h, p) in [
+            ("udpin:0.0.0.0:14550", Kind::UdpIn, "0.0.0.0", 14550),
+            ("udpin://127.0.0.1:14540", Kind::UdpIn, "127.0.0.1", 14540),
+            ("udpout:127.0.0.1:14550", Kind::UdpOut, "127.0.0.1", 14550),
+            ("udpout://localhost:14550", Kind::UdpOut, "localhost", 14550),
+            ("tcpin:0.0.0.0:5760", Kind::TcpIn, "0.0.0.0", 5760),
+            ("tcp:127.0.0.1:5760", Kind::TcpOut, "127.0.0.1", 5760),
+            ("tcpout://127.0.0.1:5760", Kind::TcpOut, "127.0.0.1", 5760),
+            ("udp://:14540", Kind::UdpIn, "0.0.0.0", 14540),
+            ("udpin:[::1]:14550", Kind::UdpIn, "::1", 14550),
+        ] {
+            let u: EndpointUrl = s.parse().unwrap();
+            assert_eq!((u.kind, u.host.as_str(), u.port), (k, h, p), "{s}");
+        }
+        assert_eq!(
+            "udpin:[::1]:1".parse::<EndpointUrl>().unwrap().addr(),
+            "[::1]:1"
+        );
+    }
+
+    #[test]
+    fn errors_name_the_url() {
+        for s in [
+            "serial:/dev/tty",
+            "udpout:14550",
+            "udpin:host:99999",
+            "udpout::14550",
+            "nothing",
+        ] {
+            let e = s.parse::<EndpointUrl>().unwrap_err();
+            assert!(e.to_string().contains(s), "{e}");
+        }
+    }
+}

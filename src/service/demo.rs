@@ -1,0 +1,131 @@
+//! `swarmgate sitl --demo`: a built-in pilot that does what a GCS user
+//! would (GUIDED, arm, take off, formation mode) so a newcomer sees the
+//! swarm fly without a ground station. It drives vehicles through the
+//! same command handlers a GCS reaches, not through back doors.
+
+use ::mavlink::dialects::common::{MavCmd, MavResult};
+
+use crate::swarm::Swarm;
+use crate::vehicle::{Command, Mode};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Stage {
+    Start,
+    Climbing,
+    Formation,
+}
+
+pub struct DemoPilot {
+    stage: Vec<Stage>,
+}
+
+fn cmd(command: MavCmd, p: [f32; 7]) -> Command {
+    Command {
+        command,
+        p,
+        int_xy: None,
+    }
+}
+
+impl DemoPilot {
+    pub fn new(n: usize) -> DemoPilot {
+        DemoPilot {
+            stage: vec![Stage::Start; n],
+        }
+    }
+
+    pub fn tick(&mut self, swarm: &mut Swarm, link_us: u64) {
+        for i in 0..self.stage.len() {
+            match self.stage[i] {
+                Stage::Start => {
+                    let f = swarm.vehicles[i].cfg.flavour;
+                    let guided = f.encode_mode(Mode::Guided);
+                    // ArduPilot numbers go in param2; PX4 packs main/sub.
+                    let (p2, p3) = match f {
+                        crate::vehicle::Flavour::ArduPilot => (guided as f32, 0.0),
+                        crate::vehicle::Flavour::Px4 => (3.0, 0.0),
+                    };
+                    swarm.local_command(
+                        link_us,
+                        i,
+                        cmd(
+                            MavCmd::MAV_CMD_DO_SET_MODE,
+                            [1.0, p2, p3, 0.0, 0.0, 0.0, 0.0],
+                        ),
+                    );
+                    let a = swarm.local_command(
+                        link_us,
+                        i,
+                        cmd(
+                            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+                        ),
+                    );
+                    let alt = swarm.vehicles[i].params.value("MIS_TAKEOFF_ALT") as f32;
+                    let t = swarm.local_command(
+                        link_us,
+                        i,
+                        cmd(
+                            MavCmd::MAV_CMD_NAV_TAKEOFF,
+                            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, alt],
+                        ),
+                    );
+                    if a == MavResult::MAV_RESULT_ACCEPTED && t == MavResult::MAV_RESULT_ACCEPTED {
+                        self.stage[i] = Stage::Climbing;
+                    }
+                }
+                Stage::Climbing => {
+                    let v = &swarm.vehicles[i];
+                    if v.alt >= 0.9 * v.params.value("MIS_TAKEOFF_ALT") {
+                        // All vehicles that reach altitude in the same step
+                        // start together; later ones join the running
+                        // formation in phase.
+                        let f = v.cfg.flavour;
+                        let (p2, p3) = match f {
+                            crate::vehicle::Flavour::ArduPilot => {
+                                (f.encode_mode(Mode::Formation) as f32, 0.0)
+                            }
+                            crate::vehicle::Flavour::Px4 => (4.0, 8.0),
+                        };
+                        let r = swarm.local_command(
+                            link_us,
+                            i,
+                            cmd(
+                                MavCmd::MAV_CMD_DO_SET_MODE,
+                                [1.0, p2, p3, 0.0, 0.0, 0.0, 0.0],
+                            ),
+                        );
+                        if r == MavResult::MAV_RESULT_ACCEPTED {
+                            self.stage[i] = Stage::Formation;
+                        }
+                    }
+                }
+                Stage::Formation => {}
+            }
+        }
+    }
+}
+
+/// One log line with every vehicle's distance to its slot.
+pub fn log_progress(swarm: &Swarm) {
+    let errs = swarm.slot_errors();
+    let mean = errs.iter().sum::<f64>() / errs.len().max(1) as f64;
+    let per: Vec<String> = swarm
+        .vehicles
+        .iter()
+        .zip(&errs)
+        .map(|(v, e)| format!("{}:{:.2}", v.sysid, e))
+        .collect();
+    let mode = swarm
+        .vehicles
+        .first()
+        .map(|v| v.cfg.flavour.mode_name(v.mode))
+        .unwrap_or("-");
+    tracing::info!(
+        t = format!("{:.1}s", swarm.sim_us as f64 * 1e-6),
+        mode,
+        mean_m = format!("{mean:.2}"),
+        "distance to slot (sysid:m) {}",
+        per.join(" ")
+    );
+}

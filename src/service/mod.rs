@@ -1,0 +1,407 @@
+//! `swarmgate sitl`: the tokio service around the sans-IO [`Swarm`]. One
+//! task per endpoint moves bytes; the hub task owns the swarm, the clock
+//! and the routing table, so there is exactly one simulation clock and no
+//! locks. Shutdown is a future passed in (mini-redis style): a broadcast
+//! stops the endpoint tasks, the tlog is flushed, the report returned.
+
+pub mod config;
+pub mod demo;
+pub mod endpoint;
+pub mod tlog;
+
+use std::collections::BTreeMap;
+use std::future::Future;
+use std::net::SocketAddr;
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::time::Instant;
+
+use crate::agent::model::Model;
+use crate::formation::FormationSet;
+use crate::mav::codec::ParseStats;
+use crate::mav::router::LinkId;
+use crate::mav::url::EndpointUrl;
+use crate::sim::Vec2;
+use crate::swarm::Swarm;
+use crate::vehicle::VehicleConfig;
+
+pub use config::SitlConfig;
+use endpoint::{EpId, Inbound, Outbound};
+
+/// Everything `run` needs, resolved and validated.
+pub struct SitlOptions {
+    pub config: SitlConfig,
+    pub endpoints: Vec<EndpointUrl>,
+    pub model: Model,
+    pub library: Arc<FormationSet>,
+    pub tlog: Option<PathBuf>,
+    /// Fly the configured formation without a GCS.
+    pub demo: bool,
+    /// Stop after this much simulation time (tests, benchmarks).
+    pub duration: Option<f64>,
+}
+
+/// Counters of one endpoint.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct EndpointStats {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    pub bytes_in: u64,
+    pub parse: ParseStats,
+    /// Packets the endpoint's queue had no room for (a stalled peer).
+    pub queue_drops: u64,
+}
+
+/// What a run did, returned at shutdown.
+#[derive(Debug, Clone)]
+pub struct RunReport {
+    pub sim_time: f64,
+    pub wall_time: f64,
+    pub steps: u64,
+    pub vehicles: usize,
+    pub endpoints: Vec<(String, EndpointStats)>,
+    pub slot_errors: Vec<f64>,
+}
+
+/// Where the endpoints ended up listening (port 0 resolved), for tests.
+pub type Ready = oneshot::Sender<Vec<SocketAddr>>;
+
+/// Builds the vehicles of a swarm from the configuration.
+pub fn vehicle_configs(cfg: &SitlConfig, dt: f64, a_max: f64) -> Vec<VehicleConfig> {
+    let s = &cfg.swarm;
+    let rates = cfg.rates_by_id();
+    (0..s.vehicles)
+        .map(|i| VehicleConfig {
+            flavour: s.flavour,
+            home: s.home,
+            // A row east of home, centred on it.
+            spawn: Vec2::new(
+                0.0,
+                (i as f64 - (s.vehicles as f64 - 1.0) / 2.0) * s.spacing,
+            ),
+            takeoff_alt: s.takeoff_alt,
+            mission_speed: s.mission_speed,
+            rates: rates.clone(),
+            formation: s.formation.clone(),
+            dt,
+            a_max,
+        })
+        .collect()
+}
+
+pub fn build_swarm(o: &SitlOptions) -> Swarm {
+    let info = &o.model.info;
+    let cfgs = vehicle_configs(&o.config, info.dt, info.a_max);
+    Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
+}
+
+/// Runs the service until `shutdown` resolves (or `duration` of sim time).
+pub async fn run(
+    o: SitlOptions,
+    shutdown: impl Future<Output = ()>,
+    ready: Option<Ready>,
+) -> anyhow::Result<RunReport> {
+    let mut swarm = build_swarm(&o);
+    let (stop_tx, _) = broadcast::channel::<()>(1);
+    let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(8192);
+    let mut ep_tx: Vec<mpsc::Sender<Outbound>> = Vec::new();
+    let mut tasks = Vec::new();
+    let mut bound = Vec::new();
+    for (i, url) in o.endpoints.iter().enumerate() {
+        let (tx, rx) = mpsc::channel::<Outbound>(8192);
+        let (rtx, rrx) = oneshot::channel();
+        tasks.push(tokio::spawn(endpoint::run(
+            i as EpId,
+            url.clone(),
+            in_tx.clone(),
+            rx,
+            stop_tx.subscribe(),
+            rtx,
+        )));
+        let addr = rrx
+            .await
+            .context("endpoint task ended")?
+            .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+        bound.push(addr);
+        ep_tx.push(tx);
+    }
+    drop(in_tx);
+    if let Some(r) = ready {
+        let _ = r.send(bound.clone());
+    }
+    let mut tlog = match &o.tlog {
+        Some(p) => Some(tlog::Tlog::create(p)?),
+        None => None,
+    };
+    let mut hub = Hub::new(o.endpoints.len());
+    while let Ok(m) = in_rx.try_recv() {
+        hub.inbound(m, &mut swarm, 0, &mut tlog, &o.endpoints)?;
+    }
+    let mut demo = o.demo.then(|| demo::DemoPilot::new(swarm.vehicles.len()));
+
+    let start = Instant::now();
+    let us = |t: Instant| t.duration_since(start).as_micros() as u64;
+    let speedup = o.config.clock.speedup;
+    let lockstep = o.config.clock.lockstep;
+    let keepalive_us = (o.config.link.keepalive * 1e6) as u64;
+    let step_us = swarm.step_us;
+    let stats_every = o.config.link.stats_interval;
+    let mut next_stats = Duration::from_secs_f64(stats_every.max(0.001));
+    let mut next_demo_log = Duration::from_secs(5);
+    let end_steps = o
+        .duration
+        .map(|d| (d * 1e6 / step_us as f64).round() as u64);
+    let mut behind_warned = false;
+    tokio::pin!(shutdown);
+
+    loop {
+        let now = us(Instant::now());
+        // 1. Simulation steps due: exact steps of one control period.
+        let due_steps = if lockstep {
+            swarm.stats.steps + 20
+        } else {
+            ((now as f64 * speedup) / step_us as f64) as u64
+        };
+        let mut n = 0;
+        while swarm.stats.steps < due_steps && n < 50 {
+            if let Some(d) = demo.as_mut() {
+                d.tick(&mut swarm, now);
+            }
+            swarm.step(now);
+            n += 1;
+        }
+        if !lockstep && due_steps > swarm.stats.steps + 10 && !behind_warned {
+            behind_warned = true;
+            tracing::warn!(
+                behind_steps = due_steps - swarm.stats.steps,
+                "simulation is falling behind wall time (too many vehicles for this CPU at this speed-up?)"
+            );
+        }
+        if end_steps.is_some_and(|e| swarm.stats.steps >= e) {
+            break;
+        }
+        // 2. Telemetry and protocol timers.
+        swarm.handle_timeout(now, keepalive_us);
+        // 3. Output.
+        while let Some(out) = swarm.poll_transmit() {
+            if let Some(t) = tlog.as_mut() {
+                t.write(&out.bytes)?;
+            }
+            hub.send(&out.links, &out.bytes, &ep_tx);
+        }
+        // 4. Logs.
+        let el = Instant::now().duration_since(start);
+        if stats_every > 0.0 && el >= next_stats {
+            next_stats += Duration::from_secs_f64(stats_every);
+            log_stats(&o.endpoints, &hub.eps, &swarm);
+        }
+        if o.demo && el >= next_demo_log {
+            next_demo_log += Duration::from_secs(5);
+            demo::log_progress(&swarm);
+        }
+        // 5. Wait for input or the next deadline.
+        let next_step_at = if lockstep {
+            now
+        } else {
+            (((swarm.stats.steps + 1) * step_us) as f64 / speedup) as u64
+        };
+        let deadline = swarm
+            .poll_timeout()
+            .unwrap_or(u64::MAX)
+            .min(next_step_at)
+            .min(now + 1_000_000);
+        let sleep = tokio::time::sleep_until(start + Duration::from_micros(deadline));
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => break,
+            m = in_rx.recv() => {
+                let Some(m) = m else { break };
+                let mut batch = vec![m];
+                // Drain what else is waiting (bounded) before stepping again.
+                while batch.len() < 256 {
+                    match in_rx.try_recv() {
+                        Ok(m) => batch.push(m),
+                        Err(_) => break,
+                    }
+                }
+                let now = us(Instant::now());
+                for m in batch {
+                    hub.inbound(m, &mut swarm, now, &mut tlog, &o.endpoints)?;
+                }
+            }
+            _ = sleep => {}
+        }
+    }
+    // Drain: stop the endpoint tasks, flush the log.
+    let _ = stop_tx.send(());
+    drop(ep_tx);
+    for t in tasks {
+        let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
+    }
+    if let Some(t) = tlog.as_mut() {
+        t.flush()?;
+    }
+    let wall = Instant::now().duration_since(start).as_secs_f64();
+    log_stats(&o.endpoints, &hub.eps, &swarm);
+    Ok(RunReport {
+        sim_time: swarm.sim_us as f64 * 1e-6,
+        wall_time: wall,
+        steps: swarm.stats.steps,
+        vehicles: swarm.vehicles.len(),
+        endpoints: o
+            .endpoints
+            .iter()
+            .map(|u| u.to_string())
+            .zip(hub.eps.iter().copied())
+            .collect(),
+        slot_errors: swarm.slot_errors(),
+    })
+}
+
+/// Resolves on Ctrl-C (SIGINT) or SIGTERM.
+pub async fn shutdown_signal() {
+    #[cfg(unix)]
+    {
+        use tokio::signal::unix::{signal, SignalKind};
+        let mut term = match signal(SignalKind::terminate()) {
+            Ok(s) => s,
+            Err(_) => {
+                let _ = tokio::signal::ctrl_c().await;
+                return;
+            }
+        };
+        tokio::select! {
+            _ = tokio::signal::ctrl_c() => {}
+            _ = term.recv() => {}
+        }
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = tokio::signal::ctrl_c().await;
+    }
+    tracing::info!("shutting down");
+}
+
+/// The hub's link table: which endpoint peer each router link is.
+struct Hub {
+    eps: Vec<EndpointStats>,
+    link_of: BTreeMap<(EpId, Option<SocketAddr>), LinkId>,
+    peer_of: BTreeMap<LinkId, (EpId, Option<SocketAddr>)>,
+    next_link: LinkId,
+}
+
+impl Hub {
+    fn new(n: usize) -> Hub {
+        Hub {
+            eps: vec![EndpointStats::default(); n],
+            link_of: BTreeMap::new(),
+            peer_of: BTreeMap::new(),
+            next_link: 0,
+        }
+    }
+
+    fn link(&mut self, ep: EpId, peer: Option<SocketAddr>, swarm: &mut Swarm) -> LinkId {
+        if let Some(&l) = self.link_of.get(&(ep, peer)) {
+            return l;
+        }
+        let l = self.next_link;
+        self.next_link += 1;
+        self.link_of.insert((ep, peer), l);
+        self.peer_of.insert(l, (ep, peer));
+        swarm.router.add_link(l);
+        l
+    }
+
+    fn send(&mut self, links: &[LinkId], bytes: &Arc<[u8]>, ep_tx: &[mpsc::Sender<Outbound>]) {
+        for l in links {
+            if let Some(&(ep, peer)) = self.peer_of.get(l) {
+                let m = Outbound {
+                    peer,
+                    bytes: bytes.clone(),
+                };
+                match ep_tx[ep as usize].try_send(m) {
+                    Ok(()) => self.eps[ep as usize].frames_out += 1,
+                    Err(_) => self.eps[ep as usize].queue_drops += 1,
+                }
+            }
+        }
+    }
+
+    fn inbound(
+        &mut self,
+        m: Inbound,
+        swarm: &mut Swarm,
+        now: u64,
+        tlog: &mut Option<tlog::Tlog>,
+        urls: &[EndpointUrl],
+    ) -> anyhow::Result<()> {
+        match m {
+            Inbound::Frames {
+                ep,
+                peer,
+                frames,
+                bytes,
+                stats,
+            } => {
+                let e = &mut self.eps[ep as usize];
+                e.bytes_in += bytes as u64;
+                e.frames_in += frames.len() as u64;
+                e.parse.add(&stats);
+                if stats.dropped() > 0 {
+                    tracing::debug!(endpoint = %urls[ep as usize], ?stats, "dropped bad bytes");
+                }
+                let link = self.link(ep, peer, swarm);
+                for f in frames {
+                    if let Some(t) = tlog.as_mut() {
+                        t.write(&f.bytes)?;
+                    }
+                    swarm.handle_frame(now, link, &f);
+                }
+            }
+            Inbound::Up { ep, peer } => {
+                self.link(ep, peer, swarm);
+                tracing::info!(endpoint = %urls[ep as usize], peer = ?peer, "link up");
+            }
+            Inbound::Down { ep, peer } => {
+                if let Some(l) = self.link_of.remove(&(ep, peer)) {
+                    self.peer_of.remove(&l);
+                    swarm.router.remove_link(l);
+                }
+                tracing::info!(endpoint = %urls[ep as usize], peer = ?peer, "link down");
+            }
+            Inbound::Failed { ep, error } => {
+                tracing::error!(endpoint = %urls[ep as usize], %error, "endpoint failed");
+            }
+        }
+        Ok(())
+    }
+}
+
+fn log_stats(urls: &[EndpointUrl], eps: &[EndpointStats], swarm: &Swarm) {
+    for (u, e) in urls.iter().zip(eps) {
+        tracing::info!(
+            endpoint = %u,
+            frames_in = e.frames_in,
+            frames_out = e.frames_out,
+            crc_errors = e.parse.crc_errors,
+            truncated = e.parse.truncated,
+            unknown_ids = e.parse.unknown_ids,
+            junk_bytes = e.parse.junk_bytes,
+            queue_drops = e.queue_drops,
+            "link counters"
+        );
+    }
+    let r = &swarm.router.stats;
+    tracing::info!(
+        sim_time = format!("{:.1}", swarm.sim_us as f64 * 1e-6),
+        forwarded = r.forwarded,
+        unknown_target = r.unknown_target,
+        sysid_conflicts = r.sysid_conflicts,
+        undecodable = swarm.stats.undecodable,
+        "swarm counters"
+    );
+}

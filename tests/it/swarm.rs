@@ -1,0 +1,676 @@
+//! The swarm as a sans-IO machine, driven by an in-memory GCS with injected
+//! link time and exact simulation steps: no sockets, no sleeps.
+
+// Frame 6 (GLOBAL_RELATIVE_ALT_INT) is deprecated but what MAVSDK sends.
+#![allow(deprecated)]
+
+use std::sync::Arc;
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
+use swarmgate::service::{build_swarm, SitlConfig, SitlOptions};
+use swarmgate::swarm::Swarm;
+
+const GCS_LINK: u32 = 0;
+
+pub fn options(vehicles: usize, flavour: &str) -> SitlOptions {
+    let mut config = SitlConfig::default();
+    config.swarm.vehicles = vehicles;
+    config.swarm.flavour = flavour.parse().unwrap();
+    let source = swarmgate::cli::FormationSource { formations: None };
+    SitlOptions {
+        config,
+        endpoints: vec![],
+        model: swarmgate::agent::shipped_model(swarmgate::sensors::SensorKind::Localization)
+            .unwrap(),
+        library: Arc::new(swarmgate::cli::sitl_library(&source).unwrap()),
+        tlog: None,
+        demo: false,
+        duration: None,
+    }
+}
+
+/// A ground station on link 0 with its own clock.
+pub struct Gcs {
+    pub swarm: Swarm,
+    pub now: u64,
+    seq: u8,
+    /// Every message the GCS link received, with its sender.
+    pub rx: Vec<(u8, MavMessage)>,
+    pub raw_rx: Vec<codec::RawFrame>,
+    /// Drop every k-th frame in both directions (0 = no loss).
+    pub drop_every: usize,
+    n: usize,
+}
+
+impl Gcs {
+    pub fn new(vehicles: usize, flavour: &str) -> Gcs {
+        let mut swarm = build_swarm(&options(vehicles, flavour));
+        swarm.router.add_link(GCS_LINK);
+        Gcs {
+            swarm,
+            now: 0,
+            seq: 0,
+            rx: vec![],
+            raw_rx: vec![],
+            drop_every: 0,
+            n: 0,
+        }
+    }
+
+    fn lose(&mut self) -> bool {
+        self.n += 1;
+        self.drop_every > 0 && self.n.is_multiple_of(self.drop_every)
+    }
+
+    pub fn send(&mut self, msg: MavMessage) {
+        let f = codec::encode_frame(
+            MavHeader {
+                system_id: 255,
+                component_id: 190,
+                sequence: self.seq,
+            },
+            &msg,
+        );
+        self.seq = self.seq.wrapping_add(1);
+        if self.lose() {
+            return;
+        }
+        self.swarm.handle_frame(self.now, GCS_LINK, &f);
+        self.collect();
+    }
+
+    pub fn send_raw(&mut self, bytes: &[u8]) {
+        let mut st = ParseStats::default();
+        for f in parse_datagram(bytes, &mut st) {
+            self.swarm.handle_frame(self.now, GCS_LINK, &f);
+        }
+        self.collect();
+    }
+
+    fn collect(&mut self) {
+        while let Some(o) = self.swarm.poll_transmit() {
+            if !o.links.contains(&GCS_LINK) || self.lose() {
+                continue;
+            }
+            let mut st = ParseStats::default();
+            for f in parse_datagram(&o.bytes, &mut st) {
+                if let Ok(m) = f.decode() {
+                    self.rx.push((f.sysid, m));
+                }
+                self.raw_rx.push(f);
+            }
+        }
+    }
+
+    /// Advances link time by `us` (timers fire), without simulation steps.
+    pub fn wait(&mut self, us: u64) {
+        let end = self.now + us;
+        while self.now < end {
+            let next = self
+                .swarm
+                .poll_timeout()
+                .unwrap_or(end)
+                .clamp(self.now + 1, end);
+            self.now = next;
+            self.swarm.handle_timeout(self.now, 1_000_000);
+            self.collect();
+        }
+    }
+
+    /// `n` simulation steps, 100 ms of link time each (real time).
+    pub fn fly(&mut self, n: usize) {
+        for _ in 0..n {
+            self.swarm.step(self.now);
+            self.wait(self.swarm.step_us);
+        }
+    }
+
+    pub fn take(&mut self) -> Vec<(u8, MavMessage)> {
+        std::mem::take(&mut self.rx)
+    }
+
+    pub fn command(&mut self, target: u8, cmd: MavCmd, p: [f32; 7]) -> Vec<(u8, COMMAND_ACK_DATA)> {
+        self.take();
+        self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+            param1: p[0],
+            param2: p[1],
+            param3: p[2],
+            param4: p[3],
+            param5: p[4],
+            param6: p[5],
+            param7: p[6],
+            command: cmd,
+            target_system: target,
+            target_component: 1,
+            confirmation: 0,
+        }));
+        self.take()
+            .into_iter()
+            .filter_map(|(s, m)| match m {
+                MavMessage::COMMAND_ACK(a) => Some((s, a)),
+                _ => None,
+            })
+            .collect()
+    }
+
+    pub fn ok(&mut self, target: u8, cmd: MavCmd, p: [f32; 7]) {
+        let acks = self.command(target, cmd, p);
+        assert!(!acks.is_empty(), "no ack for {cmd:?}");
+        for (s, a) in acks {
+            assert_eq!(a.command, cmd);
+            assert_eq!(
+                a.result,
+                MavResult::MAV_RESULT_ACCEPTED,
+                "vehicle {s} refused {cmd:?}"
+            );
+            assert_eq!((a.target_system, a.target_component), (255, 190));
+        }
+    }
+
+    pub fn set_param(&mut self, target: u8, name: &str, v: f32) -> Vec<MavMessage> {
+        self.take();
+        self.send(MavMessage::PARAM_SET(PARAM_SET_DATA {
+            param_value: v,
+            target_system: target,
+            target_component: 1,
+            param_id: name.into(),
+            param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
+        }));
+        self.take().into_iter().map(|(_, m)| m).collect()
+    }
+
+    /// Arms every vehicle in GUIDED and takes off to 10 m.
+    pub fn launch(&mut self) {
+        self.ok(
+            0,
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        self.ok(
+            0,
+            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+        );
+        self.ok(
+            0,
+            MavCmd::MAV_CMD_NAV_TAKEOFF,
+            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+        );
+        self.fly(60);
+        for v in &self.swarm.vehicles {
+            assert!(
+                (v.alt - 10.0).abs() < 0.2,
+                "vehicle {} at {} m",
+                v.sysid,
+                v.alt
+            );
+        }
+    }
+}
+
+const P0: [f32; 7] = [0.0; 7];
+
+#[test]
+fn every_vehicle_heartbeats_with_its_own_sysid_and_sequence() {
+    let mut g = Gcs::new(4, "ardupilot");
+    g.wait(3_000_000);
+    let mut seqs: std::collections::BTreeMap<u8, Vec<u8>> = Default::default();
+    for f in &g.raw_rx {
+        seqs.entry(f.sysid).or_default().push(f.seq);
+    }
+    assert_eq!(seqs.keys().copied().collect::<Vec<_>>(), vec![1, 2, 3, 4]);
+    for (s, q) in &seqs {
+        // Each system's own counter runs 0, 1, 2, ... with no gaps.
+        let want: Vec<u8> = (0..q.len()).map(|i| i as u8).collect();
+        assert_eq!(q, &want, "sysid {s}");
+    }
+    let hbs: Vec<_> =
+        g.rx.iter()
+            .filter_map(|(s, m)| match m {
+                MavMessage::HEARTBEAT(h) => Some((*s, h.autopilot, h.custom_mode)),
+                _ => None,
+            })
+            .collect();
+    // 1 Hz over 3 s: at least 3 per vehicle.
+    for s in 1..=4 {
+        let n = hbs.iter().filter(|h| h.0 == s).count();
+        assert!(n >= 3, "sysid {s}: {n} heartbeats");
+    }
+    assert!(hbs
+        .iter()
+        .all(|h| h.1 == MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA && h.2 == 0));
+}
+
+#[test]
+fn parameters_list_read_set_and_refusals() {
+    let mut g = Gcs::new(2, "ardupilot");
+    g.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 2,
+        target_component: 1,
+    }));
+    let vals: Vec<PARAM_VALUE_DATA> = g
+        .take()
+        .into_iter()
+        .filter_map(|(s, m)| match m {
+            MavMessage::PARAM_VALUE(v) if s == 2 => Some(v),
+            _ => None,
+        })
+        .collect();
+    let count = vals[0].param_count as usize;
+    assert_eq!(vals.len(), count);
+    assert!(vals
+        .iter()
+        .enumerate()
+        .all(|(i, v)| v.param_index as usize == i));
+    // Set answers with PARAM_VALUE holding the new value.
+    let r = g.set_param(2, "MPC_XY_CRUISE", 6.5);
+    assert!(
+        matches!(&r[..], [MavMessage::PARAM_VALUE(v)] if v.param_value == 6.5 && v.param_id.to_str().unwrap() == "MPC_XY_CRUISE"),
+        "{r:?}"
+    );
+    // Unknown names: PARAM_ERROR; NaN: refused, current value returned.
+    let r = g.set_param(2, "NO_SUCH_PARAM", 1.0);
+    assert!(
+        matches!(&r[..], [MavMessage::PARAM_ERROR(e)] if e.error == MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST),
+        "{r:?}"
+    );
+    let r = g.set_param(2, "MPC_XY_CRUISE", f32::NAN);
+    assert!(
+        matches!(&r[0], MavMessage::PARAM_VALUE(v) if v.param_value == 6.5),
+        "{r:?}"
+    );
+    assert!(r.iter().any(|m| matches!(m, MavMessage::PARAM_ERROR(_))));
+    // Persistent for the run, per vehicle.
+    g.send(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "MPC_XY_CRUISE".into(),
+    }));
+    let r = g.take();
+    assert!(
+        matches!(&r[..], [(1, MavMessage::PARAM_VALUE(v))] if v.param_value == 3.0),
+        "{r:?}"
+    );
+    // Parameter count never changes.
+    g.send(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+        target_system: 2,
+        target_component: 1,
+    }));
+    assert_eq!(g.take().len(), count);
+}
+
+#[test]
+fn commands_are_acked_with_the_right_result() {
+    let mut g = Gcs::new(3, "ardupilot");
+    // Take-off before arming: denied; arming, take-off in GUIDED: accepted.
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    // Unsupported command: UNSUPPORTED, id echoed.
+    let a = g.command(1, MavCmd::MAV_CMD_DO_SET_SERVO, P0);
+    assert_eq!(
+        (a[0].1.command, a[0].1.result),
+        (
+            MavCmd::MAV_CMD_DO_SET_SERVO,
+            MavResult::MAV_RESULT_UNSUPPORTED
+        )
+    );
+    // Unknown mode number: denied; NaN where a number is needed: denied.
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 99.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    // Target 0: every vehicle answers for itself.
+    let a = g.command(
+        0,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [148.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut who: Vec<u8> = a.iter().map(|(s, _)| *s).collect();
+    who.sort();
+    assert_eq!(who, vec![1, 2, 3]);
+    // REQUEST_MESSAGE sends the message itself.
+    g.take();
+    g.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 242.0,
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 2,
+        target_component: 1,
+        ..Default::default()
+    }));
+    let r = g.take();
+    assert!(
+        r.iter()
+            .any(|(s, m)| *s == 2 && matches!(m, MavMessage::HOME_POSITION(_))),
+        "{r:?}"
+    );
+    // AUTOPILOT_VERSION advertises ArduPilot's C-cast parameter encoding.
+    g.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 148.0,
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 3,
+        target_component: 1,
+        ..Default::default()
+    }));
+    let caps = g.take().into_iter().find_map(|(_, m)| match m {
+        MavMessage::AUTOPILOT_VERSION(v) => Some(v.capabilities),
+        _ => None,
+    });
+    assert!(caps
+        .unwrap()
+        .contains(MavProtocolCapability::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST));
+}
+
+#[test]
+fn a_command_id_the_dialect_lacks_is_answered_unsupported_with_its_id() {
+    let mut g = Gcs::new(1, "ardupilot");
+    let mut p = [0u8; 33];
+    p[28..30].copy_from_slice(&61234u16.to_le_bytes());
+    p[30] = 1;
+    p[31] = 1;
+    let bytes = codec::encode_raw(
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: 0,
+        },
+        76,
+        &p,
+    )
+    .unwrap();
+    g.send_raw(&bytes);
+    let ack = g.raw_rx.iter().find(|f| f.msgid == 77).expect("an ack");
+    assert_eq!(codec::raw_u16(ack.payload(), 0), 61234);
+    assert_eq!(ack.payload()[2], MavResult::MAV_RESULT_UNSUPPORTED as u8);
+}
+
+#[test]
+fn set_message_interval_changes_a_stream() {
+    let mut g = Gcs::new(1, "ardupilot");
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [32.0, 100_000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.take();
+    g.wait(2_000_000);
+    let n = g
+        .take()
+        .iter()
+        .filter(|(_, m)| matches!(m, MavMessage::LOCAL_POSITION_NED(_)))
+        .count();
+    assert!(
+        (19..=21).contains(&n),
+        "{n} LOCAL_POSITION_NED in 2 s at 10 Hz"
+    );
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [32.0, -1.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.wait(2_000_000);
+    assert_eq!(
+        g.take()
+            .iter()
+            .filter(|(_, m)| matches!(m, MavMessage::LOCAL_POSITION_NED(_)))
+            .count(),
+        0
+    );
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [9999.0, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+}
+
+#[test]
+fn library_formation_started_by_parameter_and_mode_converges() {
+    let mut g = Gcs::new(5, "ardupilot");
+    g.launch();
+    // FORM_ID picks the figure-eight by its index in the library.
+    let id = g
+        .swarm
+        .library
+        .names()
+        .iter()
+        .position(|n| *n == "figure-eight-5")
+        .unwrap();
+    for s in 1..=5 {
+        let r = g.set_param(s, "FORM_ID", id as f32);
+        assert!(matches!(&r[..], [MavMessage::PARAM_VALUE(_)]), "{r:?}");
+    }
+    g.ok(
+        0,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let hb = g.swarm.vehicles[0].heartbeat();
+    assert!(matches!(hb, MavMessage::HEARTBEAT(h) if h.custom_mode == 23));
+    g.fly(600);
+    let e = g.swarm.slot_errors();
+    let mean = e.iter().sum::<f64>() / e.len() as f64;
+    assert!(
+        mean < 1.0,
+        "mean distance to slot after 60 s: {mean:.2} m ({e:?})"
+    );
+    // The streamed target is the slot.
+    let v = &g.swarm.vehicles[2];
+    let slot = v.target.at(g.swarm.sim_us);
+    match v.message(85, g.swarm.sim_us).unwrap() {
+        MavMessage::POSITION_TARGET_LOCAL_NED(t) => {
+            assert!((t.x as f64 - slot.x).abs() < 1e-3 && (t.y as f64 - slot.y).abs() < 1e-3)
+        }
+        o => panic!("{o:?}"),
+    }
+}
+
+fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
+    let g = swarmgate::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]);
+    let (lat, lon) = g.to_global(swarmgate::sim::Vec2::new(north, east));
+    MISSION_ITEM_INT_DATA {
+        seq,
+        command: MavCmd::MAV_CMD_NAV_WAYPOINT,
+        frame: MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+        x: (lat * 1e7).round() as i32,
+        y: (lon * 1e7).round() as i32,
+        z: 10.0,
+        target_system: 0,
+        target_component: 1,
+        autocontinue: 1,
+        ..Default::default()
+    }
+}
+
+/// Uploads by the mission protocol, answering requests as a GCS would
+/// (and re-sending after its own timeout when frames are lost).
+fn upload(g: &mut Gcs, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
+    g.take();
+    g.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: sysid,
+        target_component: 1,
+        ..Default::default()
+    }));
+    for _ in 0..200 {
+        for (s, m) in g.take() {
+            if s != sysid {
+                continue;
+            }
+            match m {
+                MavMessage::MISSION_REQUEST_INT(r) => {
+                    let mut it = items[r.seq as usize].clone();
+                    it.target_system = sysid;
+                    g.send(MavMessage::MISSION_ITEM_INT(it));
+                }
+                MavMessage::MISSION_ACK(a) => return a.mavtype,
+                _ => {}
+            }
+        }
+        g.wait(100_000);
+    }
+    panic!("upload to {sysid} never ended");
+}
+
+#[test]
+fn waypoint_missions_start_together_on_a_broadcast_mission_start() {
+    let mut g = Gcs::new(3, "ardupilot");
+    g.launch();
+    for s in 1..=3u8 {
+        let e = (s as f64 - 2.0) * 3.0;
+        // Item 0 is home in the ArduPilot flavour, as `wp load` sends it.
+        let items = [
+            wp(0, 0.0, 0.0),
+            wp(1, 0.0, e),
+            wp(2, 20.0, e),
+            wp(3, 20.0, e + 15.0),
+        ];
+        assert_eq!(
+            upload(&mut g, s, &items),
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        );
+        assert_eq!(g.swarm.vehicles[s as usize - 1].missions.items.len(), 4);
+    }
+    g.ok(0, MavCmd::MAV_CMD_MISSION_START, P0);
+    let epochs: Vec<u64> = g
+        .swarm
+        .vehicles
+        .iter()
+        .map(|v| match &v.target {
+            swarmgate::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
+            o => panic!("{o:?}"),
+        })
+        .collect();
+    assert!(epochs.iter().all(|&e| e == epochs[0]), "{epochs:?}");
+    g.take();
+    g.fly(300);
+    let reached: Vec<(u8, u16)> = g
+        .take()
+        .into_iter()
+        .filter_map(|(s, m)| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => Some((s, r.seq)),
+            _ => None,
+        })
+        .collect();
+    for s in 1..=3 {
+        let seqs: Vec<u16> = reached.iter().filter(|r| r.0 == s).map(|r| r.1).collect();
+        assert_eq!(seqs, vec![1, 2, 3], "vehicle {s}");
+    }
+    let e = g.swarm.slot_errors();
+    assert!(e.iter().all(|&d| d < 1.5), "{e:?}");
+}
+
+#[test]
+fn mission_upload_survives_loss_and_a_bad_upload_keeps_the_old_plan() {
+    let mut g = Gcs::new(1, "ardupilot");
+    g.drop_every = 4; // 25% of frames lost each way
+    let items: Vec<_> = (0..8).map(|k| wp(k, k as f64 * 5.0, 0.0)).collect();
+    let mut ok = false;
+    for _ in 0..10 {
+        if upload(&mut g, 1, &items) == MavMissionResult::MAV_MISSION_ACCEPTED {
+            ok = true;
+            break;
+        }
+    }
+    assert!(ok, "upload never completed at 25% loss");
+    g.drop_every = 0;
+    assert_eq!(g.swarm.vehicles[0].missions.items.len(), 8);
+    let mut bad = items.clone();
+    bad[5].command = MavCmd::MAV_CMD_DO_SET_SERVO;
+    assert_eq!(
+        upload(&mut g, 1, &bad),
+        MavMissionResult::MAV_MISSION_UNSUPPORTED
+    );
+    let mut bad = items.clone();
+    bad[3].x = 1_000_000_000;
+    assert_eq!(
+        upload(&mut g, 1, &bad),
+        MavMissionResult::MAV_MISSION_INVALID_PARAM5_X
+    );
+    let kept = &g.swarm.vehicles[0].missions.items;
+    assert_eq!(kept.len(), 8);
+    assert!(kept
+        .iter()
+        .zip(&items)
+        .all(|(a, b)| a.x == b.x && a.command == b.command));
+}
+
+#[test]
+fn garbage_and_frames_for_unknown_systems_are_counted_not_fatal() {
+    let mut g = Gcs::new(2, "ardupilot");
+    g.send_raw(&[0xFD, 0xFF, 0, 0, 0, 1, 1, 0, 0, 0]);
+    g.send_raw(&[0xFE; 300]);
+    g.send_raw(b"hello world");
+    // A command for system 99 (nobody) is dropped and counted.
+    g.command(
+        99,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(g.swarm.router.stats.unknown_target, 1);
+    // The vehicles still answer.
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+}
+
+#[test]
+fn px4_flavour_encodes_modes_and_integer_parameters_like_px4() {
+    let mut g = Gcs::new(1, "px4");
+    g.wait(1_100_000);
+    let hb = g.take().into_iter().find_map(|(_, m)| match m {
+        MavMessage::HEARTBEAT(h) => Some(h),
+        _ => None,
+    });
+    assert_eq!(hb.unwrap().autopilot, MavAutopilot::MAV_AUTOPILOT_PX4);
+    g.send(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 1,
+        target_component: 1,
+        param_id: "FORM_SLOT".into(),
+    }));
+    let r = g.take();
+    // Slot 0 of vehicle 1, encoded bytewise.
+    assert!(
+        matches!(&r[..], [(1, MavMessage::PARAM_VALUE(v))] if v.param_value.to_bits() == 0 && v.param_type == MavParamType::MAV_PARAM_TYPE_INT32),
+        "{r:?}"
+    );
+    // MAVSDK's PX4 take-off: all params NaN, altitude from MIS_TAKEOFF_ALT.
+    g.set_param(1, "MIS_TAKEOFF_ALT", 7.0);
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [
+            1.0,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+        ],
+    );
+    g.ok(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    g.fly(60);
+    assert!(
+        (g.swarm.vehicles[0].alt - 7.0).abs() < 0.2,
+        "{}",
+        g.swarm.vehicles[0].alt
+    );
+}
