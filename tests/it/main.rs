@@ -5,6 +5,7 @@
 mod cli;
 mod props;
 mod swarm;
+mod udp;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Output};

@@ -1,0 +1,206 @@
+//! End to end over real sockets on 127.0.0.1: the service started in
+//! process, a Rust client on UDP and on TCP.
+
+use std::net::SocketAddr;
+use std::time::Duration;
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+use swarmgate::mav::codec::{self, parse_datagram, ParseStats, StreamParser};
+use tokio::io::{AsyncReadExt, AsyncWriteExt};
+use tokio::net::{TcpStream, UdpSocket};
+
+use crate::swarm::options;
+
+fn frame(seq: u8, m: &MavMessage) -> Vec<u8> {
+    codec::encode(
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        },
+        m,
+    )
+}
+
+async fn start(
+    endpoints: &[&str],
+) -> (
+    Vec<SocketAddr>,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<anyhow::Result<swarmgate::service::RunReport>>,
+) {
+    let mut o = options(3, "ardupilot");
+    o.endpoints = endpoints.iter().map(|e| e.parse().unwrap()).collect();
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let h = tokio::spawn(swarmgate::service::run(
+        o,
+        async {
+            let _ = stop_rx.await;
+        },
+        Some(ready_tx),
+    ));
+    (ready_rx.await.unwrap(), stop_tx, h)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn udpin_serves_several_peers_and_survives_garbage() {
+    let (addrs, stop, h) = start(&["udpin:127.0.0.1:0"]).await;
+    let server = addrs[0];
+    let a = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let b = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..Default::default()
+    });
+    // Garbage first, then a real frame in the same datagram.
+    let mut d = vec![0xFD, 200, 0, 0, 1, 2, 3];
+    d.extend(frame(0, &hb));
+    a.send_to(&d, server).await.unwrap();
+    b.send_to(&frame(0, &hb), server).await.unwrap();
+    b.send_to(b"\xfe\xfe\xfe not mavlink", server)
+        .await
+        .unwrap();
+    // Peer b asks vehicle 2 for AUTOPILOT_VERSION.
+    let req = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+        param1: 148.0,
+        command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+        target_system: 2,
+        target_component: 1,
+        ..Default::default()
+    });
+    b.send_to(&frame(1, &req), server).await.unwrap();
+    // Both peers get every vehicle's heartbeat; b gets the ack.
+    for (name, sock) in [("a", &a), ("b", &b)] {
+        let mut hb_from = std::collections::BTreeSet::new();
+        let mut acked = false;
+        let mut buf = vec![0u8; 2048];
+        let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+        while (hb_from.len() < 3 || (name == "b" && !acked))
+            && tokio::time::Instant::now() < deadline
+        {
+            let Ok(Ok((n, _))) =
+                tokio::time::timeout(Duration::from_secs(2), sock.recv_from(&mut buf)).await
+            else {
+                break;
+            };
+            let mut st = ParseStats::default();
+            for f in parse_datagram(&buf[..n], &mut st) {
+                match f.decode() {
+                    // (Each peer also gets the other's GCS heartbeat, forwarded.)
+                    Ok(MavMessage::HEARTBEAT(_)) if f.sysid <= 3 => {
+                        hb_from.insert(f.sysid);
+                    }
+                    Ok(MavMessage::COMMAND_ACK(k)) if f.sysid == 2 => {
+                        assert_eq!(k.result, MavResult::MAV_RESULT_ACCEPTED);
+                        acked = true;
+                    }
+                    _ => {}
+                }
+            }
+        }
+        assert_eq!(
+            hb_from.into_iter().collect::<Vec<_>>(),
+            vec![1, 2, 3],
+            "peer {name}"
+        );
+        if name == "b" {
+            assert!(acked, "no COMMAND_ACK on peer b");
+        }
+    }
+    stop.send(()).unwrap();
+    let r = h.await.unwrap().unwrap();
+    let st = r.endpoints[0].1;
+    assert!(st.parse.truncated >= 1 && st.parse.junk_bytes > 0, "{st:?}");
+    assert_eq!(st.frames_in, 3);
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tcpin_serves_a_client_byte_by_byte() {
+    let (addrs, stop, h) = start(&["tcpin:127.0.0.1:0"]).await;
+    let mut s = TcpStream::connect(addrs[0]).await.unwrap();
+    let req = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+        param_index: -1,
+        target_system: 3,
+        target_component: 1,
+        param_id: "SYSID_THISMAV".into(),
+    });
+    // One byte per write: the stream parser must reassemble the frame.
+    for b in frame(0, &req) {
+        s.write_all(&[b]).await.unwrap();
+        s.flush().await.unwrap();
+    }
+    let mut p = StreamParser::default();
+    let mut buf = [0u8; 4096];
+    let mut value = None;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(5);
+    while value.is_none() && tokio::time::Instant::now() < deadline {
+        let n = tokio::time::timeout(Duration::from_secs(2), s.read(&mut buf))
+            .await
+            .unwrap()
+            .unwrap();
+        for f in p.push(&buf[..n]) {
+            if let Ok(MavMessage::PARAM_VALUE(v)) = f.decode() {
+                value = Some((f.sysid, v.param_value));
+            }
+        }
+    }
+    assert_eq!(value, Some((3, 3.0)));
+    stop.send(()).unwrap();
+    h.await.unwrap().unwrap();
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn traffic_between_endpoints_is_forwarded_not_echoed() {
+    let (addrs, stop, h) = start(&["udpin:127.0.0.1:0", "udpin:127.0.0.1:0"]).await;
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let other = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = |sys: u32| {
+        codec::encode(
+            MavHeader {
+                system_id: sys,
+                component_id: 190,
+                sequence: 0,
+            },
+            &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()),
+        )
+    };
+    // `other` (system 200) speaks on endpoint 2 first so it is a known peer.
+    other.send_to(&hb(200), addrs[1]).await.unwrap();
+    tokio::time::sleep(Duration::from_millis(200)).await;
+    gcs.send_to(&hb(255), addrs[0]).await.unwrap();
+    let mut buf = vec![0u8; 2048];
+    let mut got_255_on_other = false;
+    let mut echo_on_gcs = false;
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(3);
+    while tokio::time::Instant::now() < deadline && !got_255_on_other {
+        if let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(500), other.recv_from(&mut buf)).await
+        {
+            let mut st = ParseStats::default();
+            got_255_on_other |= parse_datagram(&buf[..n], &mut st)
+                .iter()
+                .any(|f| f.sysid == 255);
+        }
+    }
+    // Vehicle telemetry keeps coming: read for a bounded time.
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(1);
+    while tokio::time::Instant::now() < deadline {
+        if let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await
+        {
+            let mut st = ParseStats::default();
+            echo_on_gcs |= parse_datagram(&buf[..n], &mut st)
+                .iter()
+                .any(|f| f.sysid == 255);
+        }
+    }
+    assert!(
+        got_255_on_other,
+        "GCS heartbeat not forwarded to the other endpoint"
+    );
+    assert!(!echo_on_gcs, "GCS heartbeat echoed back");
+    stop.send(()).unwrap();
+    h.await.unwrap().unwrap();
+}

@@ -1,0 +1,73 @@
+"""MAVProxy 1.8.75 headless against `swarmgate sitl`: the commands a user
+types (`param show`, `wp load`/`wp list`, `mode`, `arm throttle`,
+`takeoff`), piped to its stdin as the client transcripts were recorded."""
+
+import os
+import subprocess
+import sys
+import time
+
+from conftest import BIN, free_udp_port
+
+WPL = """QGC WPL 110
+0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
+1\t0\t3\t22\t0\t0\t0\t0\t47.397742\t8.545594\t10.0\t1
+2\t0\t3\t16\t0\t2\t0\t0\t47.398000\t8.545594\t10.0\t1
+3\t0\t3\t16\t0\t2\t0\t0\t47.398000\t8.546000\t10.0\t1
+4\t0\t3\t20\t0\t0\t0\t0\t0\t0\t0\t1
+"""
+
+
+def mavproxy():
+    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "MAVProxy.mavproxy"]
+
+
+def test_mavproxy_session(tmp_path):
+    port = free_udp_port()
+    (tmp_path / "m.wpl").write_text(WPL)
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "3", "--endpoint", f"udpout:127.0.0.1:{port}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    mp = subprocess.Popen(mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--target-system=1"],
+                          cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True)
+    script = [
+        (8, "param show SYSID_THISMAV"),
+        (1, "param set MPC_XY_CRUISE 4.5"),
+        (1, "param show MPC_XY_CRUISE"),
+        (1, "wp load m.wpl"),
+        (3, "wp list"),
+        (2, "mode GUIDED"),
+        (1, "arm throttle"),
+        (2, "takeoff 10"),
+        (5, "mode AUTO"),
+        (3, "vehicle 2"),
+        (3, "param show SYSID_THISMAV"),
+        (2, "exit"),
+    ]
+    try:
+        for wait, line in script:
+            time.sleep(wait)
+            mp.stdin.write(line + "\n")
+            mp.stdin.flush()
+        out, _ = mp.communicate(timeout=20)
+    finally:
+        if mp.poll() is None:
+            mp.kill()
+        sitl.send_signal(2)
+        _, err = sitl.communicate(timeout=10)
+    print(out)
+    assert sitl.returncode == 0, err
+    # Parameters came over the parameter protocol after the MAVFTP NAK.
+    assert "Received 14 parameters" in out, out
+    assert "SYSID_THISMAV    1.0" in out
+    assert "MPC_XY_CRUISE    4.5" in out
+    assert "Got MISSION_ACK: TYPE_MISSION: ACCEPTED" in out
+    assert "Requesting 5 waypoints" in out and "47.3980000000 8.5460000000" in out
+    assert "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED" in out
+    assert "Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED" in out
+    assert "Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED" in out
+    assert "AUTO>" in out
+    assert "SYSID_THISMAV    2.0" in out
+    # The geofence sensor is healthy: MAVProxy reports no breach.
+    assert "breach" not in out.lower()

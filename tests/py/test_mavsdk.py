@@ -1,0 +1,68 @@
+"""MAVSDK 4.1.0 (the native binding) against `swarmgate sitl`: connect,
+telemetry position, a parameter, arm, take-off, mission_raw upload and
+download, in both autopilot flavours."""
+
+import signal
+import subprocess
+import time
+
+import pytest
+from mavsdk import ComponentType, Configuration, ConnectionResult, Mavsdk
+from mavsdk.plugins.action import Action
+from mavsdk.plugins.mission_raw import MissionItem, MissionRaw
+from mavsdk.plugins.param import Param
+from mavsdk.plugins.telemetry import Telemetry
+
+from conftest import BIN, free_udp_port
+
+LAT, LON = 47.397742, 8.545594
+
+
+def wait_for(pred, timeout, what):
+    end = time.time() + timeout
+    while time.time() < end:
+        v = pred()
+        if v:
+            return v
+        time.sleep(0.1)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_mavsdk_flies_one_vehicle(flavour):
+    port = free_udp_port()
+    mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    assert mav.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2", "--flavour", flavour, "--speedup", "2",
+                             "--endpoint", f"udpout:127.0.0.1:{port}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: mav.system_count() >= 2, 10, "two systems")
+        system = [s for s in mav.get_systems() if s.get_system_id() == 2][0]
+        wait_for(system.is_connected, 5, "connection")
+        telemetry, action, param, mission = Telemetry(system), Action(system), Param(system), MissionRaw(system)
+        pos = wait_for(lambda: (lambda p: p if abs(p.latitude_deg - LAT) < 1e-3 else None)(telemetry.position()),
+                       10, "a position")
+        assert abs(pos.longitude_deg - LON) < 1e-3
+        param.set_param_float("MPC_XY_CRUISE", 6.0)
+        assert param.get_param_float("MPC_XY_CRUISE") == pytest.approx(6.0)
+        items = [MissionItem(seq=i, frame=6, command=16, current=int(i == 0), autocontinue=1, param2=2.0,
+                             x=int((LAT + i * 1e-4) * 1e7), y=int(LON * 1e7), z=10.0, mission_type=0)
+                 for i in range(3)]
+        mission.upload_mission(items)
+        got = mission.download_mission()
+        assert [i.x for i in got] == [i.x for i in items]
+        if flavour == "ardupilot":
+            # MAVSDK takes ArduPilot's take-off altitude from param7 in GUIDED.
+            action.set_takeoff_altitude(5.0)
+        else:
+            param.set_param_float("MIS_TAKEOFF_ALT", 5.0)
+        action.arm()
+        wait_for(telemetry.armed, 5, "armed")
+        action.takeoff()
+        wait_for(lambda: telemetry.position().relative_altitude_m > 4.5, 20, "altitude 5 m")
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        _, err = sitl.communicate(timeout=10)
+        mav.destroy()
+    assert sitl.returncode == 0, err

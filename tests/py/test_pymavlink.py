@@ -1,0 +1,168 @@
+"""`swarmgate sitl` driven by pymavlink 2.4.50, as user scripts drive it."""
+
+import math
+import subprocess
+import sys
+import time
+
+import pytest
+from pymavlink import mavutil, mavwp
+
+M = mavutil.mavlink
+
+
+def test_every_vehicle_heartbeats_with_its_own_sysid(sitl):
+    seen = {}
+    end = time.time() + 4
+    while time.time() < end and len(seen) < sitl.vehicles:
+        m = sitl.gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+        if m:
+            seen[m.get_srcSystem()] = m
+    assert sorted(seen) == list(range(1, sitl.vehicles + 1)), sitl.output()
+    for m in seen.values():
+        assert m.autopilot == M.MAV_AUTOPILOT_ARDUPILOTMEGA
+        assert m.type == M.MAV_TYPE_QUADROTOR
+        assert m.get_srcComponent() == 1
+
+
+def test_parameters_full_list_set_and_errors(sitl):
+    sitl.recv("HEARTBEAT")
+    sitl.gcs.mav.param_request_list_send(3, 1)
+    got = {}
+    count = None
+    end = time.time() + 5
+    while time.time() < end and (count is None or len(got) < count):
+        m = sitl.gcs.recv_match(type="PARAM_VALUE", blocking=True, timeout=1)
+        if m and m.get_srcSystem() == 3:
+            got[m.param_id] = m.param_value
+            count = m.param_count
+    assert count and len(got) == count, got
+    assert got["SYSID_THISMAV"] == 3
+    sitl.gcs.mav.param_set_send(3, 1, b"MPC_XY_CRUISE", 6.5, M.MAV_PARAM_TYPE_REAL32)
+    m = sitl.recv("PARAM_VALUE", cond=lambda m: m.get_srcSystem() == 3 and m.param_id == "MPC_XY_CRUISE")
+    assert m.param_value == pytest.approx(6.5)
+    sitl.gcs.mav.param_request_read_send(3, 1, b"WPNAV_SPEED", -1)
+    m = sitl.recv("PARAM_VALUE", cond=lambda m: m.param_id == "WPNAV_SPEED")
+    assert m.param_value == pytest.approx(650.0)
+    sitl.gcs.mav.param_set_send(3, 1, b"NOT_A_PARAM", 1.0, M.MAV_PARAM_TYPE_REAL32)
+    e = sitl.recv("PARAM_ERROR", cond=lambda m: m.get_srcSystem() == 3)
+    assert e.error == M.MAV_PARAM_ERROR_DOES_NOT_EXIST
+    sitl.gcs.mav.param_set_send(3, 1, b"FORM_ORIG_N", float("nan"), M.MAV_PARAM_TYPE_REAL32)
+    m = sitl.recv("PARAM_VALUE", cond=lambda m: m.param_id == "FORM_ORIG_N")
+    assert m.param_value == 0.0
+
+
+def test_mission_upload_download_and_refusal(sitl):
+    sitl.recv("HEARTBEAT")
+    loader = mavwp.MAVWPLoader(target_system=2, target_component=1)
+    lat, lon = 47.397742, 8.545594
+    for i, (dn, de) in enumerate([(0, 0), (0, 0), (20, 0), (20, 15), (0, 15)]):
+        loader.add(M.MAVLink_mission_item_int_message(
+            2, 1, i, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+            0, 0, 0, 0, int((lat + dn / 111111.0) * 1e7), int((lon + de / 75000.0) * 1e7), 10.0))
+    sitl.gcs.mav.mission_count_send(2, 1, loader.count(), M.MAV_MISSION_TYPE_MISSION)
+    while True:
+        m = sitl.recv(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                      cond=lambda m: m.get_srcSystem() == 2)
+        if m.get_type() == "MISSION_ACK":
+            assert m.type == M.MAV_MISSION_ACCEPTED
+            break
+        sitl.gcs.mav.send(loader.wp(m.seq))
+    # Download it back.
+    sitl.gcs.mav.mission_request_list_send(2, 1)
+    c = sitl.recv("MISSION_COUNT", cond=lambda m: m.get_srcSystem() == 2)
+    assert c.count == 5
+    items = []
+    for s in range(c.count):
+        sitl.gcs.mav.mission_request_int_send(2, 1, s)
+        items.append(sitl.recv("MISSION_ITEM_INT", cond=lambda m, s=s: m.seq == s))
+    sitl.gcs.mav.mission_ack_send(2, 1, M.MAV_MISSION_ACCEPTED)
+    assert [i.x for i in items] == [loader.wp(i).x for i in range(5)]
+    # An item with a command the vehicle cannot fly is refused; the plan stays.
+    sitl.gcs.mav.mission_count_send(2, 1, 2, M.MAV_MISSION_TYPE_MISSION)
+    sitl.recv("MISSION_REQUEST_INT", cond=lambda m: m.seq == 0)
+    sitl.gcs.mav.send(loader.wp(0))
+    sitl.recv("MISSION_REQUEST_INT", cond=lambda m: m.seq == 1)
+    sitl.gcs.mav.mission_item_int_send(2, 1, 1, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
+                                       M.MAV_CMD_DO_SET_SERVO, 0, 1, 0, 0, 0, 0, 0, 0, 0)
+    a = sitl.recv("MISSION_ACK", cond=lambda m: m.get_srcSystem() == 2)
+    assert a.type == M.MAV_MISSION_UNSUPPORTED
+    sitl.gcs.mav.mission_request_list_send(2, 1)
+    assert sitl.recv("MISSION_COUNT", cond=lambda m: m.get_srcSystem() == 2).count == 5
+
+
+def test_commands_arm_takeoff_and_results(sitl):
+    sitl.recv("HEARTBEAT")
+    assert sitl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 10).result == M.MAV_RESULT_DENIED
+    assert sitl.command(1, M.MAV_CMD_DO_SET_MODE, 1, 4).result == M.MAV_RESULT_ACCEPTED
+    assert sitl.command(1, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert sitl.command(1, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result == M.MAV_RESULT_ACCEPTED
+    assert sitl.command(1, M.MAV_CMD_DO_SET_SERVO, 1, 1500).result == M.MAV_RESULT_UNSUPPORTED
+    hb = sitl.recv("HEARTBEAT", cond=lambda m: m.get_srcSystem() == 1 and m.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED)
+    assert hb.custom_mode == 4
+    p = sitl.recv("GLOBAL_POSITION_INT", timeout=10, cond=lambda m: m.get_srcSystem() == 1 and m.relative_alt > 4500)
+    assert abs(p.lat - 473977420) < 100
+
+
+@pytest.mark.sitl_args("--speedup", "4")
+def test_library_formation_converges(sitl):
+    """FORM_ID picks a formation, DO_SET_MODE FOLLOW (23) to system 0 starts
+    all vehicles at once; distances to the slots come from telemetry."""
+    sitl.recv("HEARTBEAT")
+    names = subprocess.run([sitl.cmd[0], "formations", "list", "--set", "all"],
+                           capture_output=True, text=True, check=True).stdout.splitlines()[1:]
+    fid = [l.split()[1] for l in names].index("figure-eight-5")
+    for s in range(1, 6):
+        sitl.gcs.mav.param_set_send(s, 1, b"FORM_ID", float(fid), M.MAV_PARAM_TYPE_INT32)
+        sitl.recv("PARAM_VALUE", cond=lambda m, s=s: m.get_srcSystem() == s and m.param_id == "FORM_ID")
+    acks = {}
+    sitl.gcs.mav.command_long_send(0, 0, M.MAV_CMD_DO_SET_MODE, 0, 1, 4, 0, 0, 0, 0, 0)
+    sitl.gcs.mav.command_long_send(0, 0, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 0, 0, 0, 0, 0, 0)
+    sitl.gcs.mav.command_long_send(0, 0, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 0, 10)
+    end = time.time() + 5
+    while time.time() < end and len(acks) < 15:
+        m = sitl.gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=1)
+        if m:
+            acks[(m.get_srcSystem(), m.command)] = m.result
+    assert len(acks) == 15 and set(acks.values()) == {0}, acks
+    sitl.recv("GLOBAL_POSITION_INT", timeout=15, cond=lambda m: m.relative_alt > 9000)
+    time.sleep(1.5)
+    sitl.drain()
+    sitl.gcs.mav.command_long_send(0, 0, M.MAV_CMD_DO_SET_MODE, 0, 1, 23, 0, 0, 0, 0, 0)
+    acks = set()
+    while len(acks) < 5:
+        a = sitl.recv("COMMAND_ACK", cond=lambda m: m.command == M.MAV_CMD_DO_SET_MODE)
+        assert a.result == M.MAV_RESULT_ACCEPTED, a
+        acks.add(a.get_srcSystem())
+    # 40 s of simulation at 4x.
+    time.sleep(10)
+    sitl.drain()
+    pos, tgt = {}, {}
+    end = time.time() + 3
+    while time.time() < end and (len(pos) < 5 or len(tgt) < 5):
+        m = sitl.gcs.recv_match(type=["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED", "HEARTBEAT"], blocking=True, timeout=1)
+        if m is None:
+            continue
+        if m.get_type() == "HEARTBEAT":
+            assert m.custom_mode == 23, m
+        elif m.get_type() == "LOCAL_POSITION_NED":
+            pos[m.get_srcSystem()] = m
+        else:
+            tgt[m.get_srcSystem()] = m
+    errs = [math.hypot(pos[s].x - tgt[s].x, pos[s].y - tgt[s].y) for s in range(1, 6)]
+    # Telemetry of position and target may be up to one stream period apart.
+    assert max(errs) < 2.5, errs
+
+
+def test_tlog_is_readable_by_mavlogdump(sitl):
+    sitl.recv("HEARTBEAT")
+    sitl.command(2, M.MAV_CMD_REQUEST_MESSAGE, 148)
+    assert sitl.stop() == 0
+    out = subprocess.run([sys.executable, "-m", "pymavlink.tools.mavlogdump", "--types", "HEARTBEAT,COMMAND_LONG,COMMAND_ACK", sitl.tlog],
+                         capture_output=True, text=True)
+    if out.returncode != 0:
+        # Older layouts ship mavlogdump only as a script.
+        out = subprocess.run(["mavlogdump.py", "--types", "HEARTBEAT,COMMAND_LONG,COMMAND_ACK", sitl.tlog], capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    assert "HEARTBEAT" in out.stdout
+    assert "COMMAND_LONG" in out.stdout and "COMMAND_ACK" in out.stdout, out.stdout[-2000:]
