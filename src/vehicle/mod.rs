@@ -30,6 +30,10 @@ use geo::Geo;
 use mission::{Micros, Missions, Peer};
 use params::{Encoding, Params, SetError};
 
+/// A waypoint is reached when the vehicle is this close to its slot after
+/// the slot passed the waypoint, m.
+pub const ACCEPT_RADIUS: f64 = 2.0;
+
 /// Component id of every simulated autopilot.
 pub const COMPID: u8 = 1;
 
@@ -87,11 +91,20 @@ pub enum Target {
         items: Vec<u16>,
         speed: f64,
         epoch_us: u64,
+        /// A formation-centre mission: the slot is the path point plus this
+        /// slot's offset from the shape's centre at the same formation time.
+        shape: Option<(Arc<Formation>, usize)>,
     },
 }
 
 impl Target {
-    fn path(points: Vec<Vec2>, items: Vec<u16>, speed: f64, epoch_us: u64) -> Target {
+    fn path(
+        points: Vec<Vec2>,
+        items: Vec<u16>,
+        speed: f64,
+        epoch_us: u64,
+        shape: Option<(Arc<Formation>, usize)>,
+    ) -> Target {
         let mut cum = Vec::with_capacity(points.len());
         let mut s = 0.0;
         for (k, p) in points.iter().enumerate() {
@@ -106,6 +119,7 @@ impl Target {
             items,
             speed,
             epoch_us,
+            shape,
         }
     }
 
@@ -127,23 +141,29 @@ impl Target {
                 cum,
                 speed,
                 epoch_us,
+                shape,
                 ..
             } => {
-                let s = t_us.saturating_sub(*epoch_us) as f64 * 1e-6 * speed;
+                let t = t_us.saturating_sub(*epoch_us) as f64 * 1e-6;
+                let s = t * speed;
                 let k = cum.partition_point(|&c| c <= s);
-                if k == 0 {
-                    return points[0];
-                }
-                if k >= points.len() {
-                    return points[points.len() - 1];
-                }
-                let seg = cum[k] - cum[k - 1];
-                let a = if seg > 0.0 {
-                    (s - cum[k - 1]) / seg
+                let on_path = if k == 0 {
+                    points[0]
+                } else if k >= points.len() {
+                    points[points.len() - 1]
                 } else {
-                    1.0
+                    let seg = cum[k] - cum[k - 1];
+                    let a = if seg > 0.0 {
+                        (s - cum[k - 1]) / seg
+                    } else {
+                        1.0
+                    };
+                    points[k - 1] * (1.0 - a) + points[k] * a
                 };
-                points[k - 1] * (1.0 - a) + points[k] * a
+                match shape {
+                    Some((f, slot)) => on_path + f.position(*slot, t) - f.centre(t),
+                    None => on_path,
+                }
             }
         }
     }
@@ -419,7 +439,10 @@ impl Vehicle {
                 Target::Path { items, .. } => items.clone(),
                 _ => Vec::new(),
             };
-            while self.reached_next <= k && self.reached_next < items.len() {
+            // A waypoint counts as reached once the slot has passed it and
+            // the vehicle is with its slot (within the acceptance radius).
+            let with_slot = (self.target.at(ctx.sim_us) - self.state.pos).norm() <= ACCEPT_RADIUS;
+            while with_slot && self.reached_next <= k && self.reached_next < items.len() {
                 let seq = items[self.reached_next];
                 self.reached_next += 1;
                 if self.mode == Mode::Auto {
@@ -431,7 +454,7 @@ impl Vehicle {
                     self.missions.current = next;
                 }
             }
-            if done {
+            if done && self.reached_next >= items.len() {
                 match self.mode {
                     Mode::Rtl => {
                         self.set_mode(ctx, Mode::Land);
@@ -497,8 +520,13 @@ impl Vehicle {
             }
             Mode::Rtl => {
                 let home = self.cfg.spawn;
-                self.target =
-                    Target::path(vec![self.state.pos, home], vec![], self.speed(), ctx.sim_us);
+                self.target = Target::path(
+                    vec![self.state.pos, home],
+                    vec![],
+                    self.speed(),
+                    ctx.sim_us,
+                    None,
+                );
                 self.reached_next = 0;
                 if self.in_air() {
                     let rtl = self.params.value("RTL_ALT") / 100.0;
@@ -556,9 +584,13 @@ impl Vehicle {
     /// are the formation centre's path and the slot keeps its place in the
     /// FORM_ID shape around it.
     fn start_mission(&mut self, ctx: &Ctx<'_>, from: u16) -> bool {
+        // ArduPilot treats item 0 as home (MAVProxy's `wp load` sends it so).
         let skip_home = self.cfg.flavour == Flavour::ArduPilot;
-        let mut points = vec![self.state.pos];
+        let mut points = vec![];
         let mut items = vec![];
+        // Items before the first waypoint (take-off, speed) count as
+        // reached when the mission starts.
+        let mut reached_now = vec![];
         let mut speed = self.speed();
         let mut alt = None;
         for (k, it) in self.missions.items.iter().enumerate() {
@@ -566,15 +598,19 @@ impl Vehicle {
                 continue;
             }
             match it.command {
-                MavCmd::MAV_CMD_DO_CHANGE_SPEED if it.param2 > 0.0 && points.len() == 1 => {
-                    speed = it.param2 as f64;
+                MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                    if it.param2 > 0.0 && points.is_empty() {
+                        speed = it.param2 as f64;
+                    }
+                    if points.is_empty() {
+                        reached_now.push(k as u16);
+                    }
                 }
                 MavCmd::MAV_CMD_NAV_WAYPOINT
                 | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
                 | MavCmd::MAV_CMD_NAV_LOITER_TIME
                 | MavCmd::MAV_CMD_NAV_LAND => {
-                    let p = self.item_local(it);
-                    points.push(p);
+                    points.push(self.item_local(it));
                     items.push(k as u16);
                     if alt.is_none() && it.command != MavCmd::MAV_CMD_NAV_LAND {
                         alt = Some(self.item_alt(it));
@@ -582,26 +618,27 @@ impl Vehicle {
                 }
                 MavCmd::MAV_CMD_NAV_TAKEOFF => {
                     alt = Some(self.item_alt(it));
-                    items.push(k as u16);
-                    points.push(*points.last().expect("start point"));
+                    if points.is_empty() {
+                        reached_now.push(k as u16);
+                    }
                 }
                 _ => {}
             }
         }
-        if items.is_empty() {
+        if points.is_empty() {
             self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Mission: no waypoints");
             return false;
         }
-        if self.params.value("FORM_CENTRE") >= 1.0 {
-            let Some((f, slot)) = self.formation(ctx) else {
+        // A formation-centre mission: the waypoints are the centre's path
+        // and the slot keeps its place in the FORM_ID shape around it.
+        let shape = if self.params.value("FORM_CENTRE") >= 1.0 {
+            let Some(fs) = self.formation(ctx) else {
                 return false;
             };
-            // The shape at its start, relative to its centre.
-            let off = f.position(slot, 0.0) - f.centre(0.0);
-            for p in points.iter_mut().skip(1) {
-                *p += off;
-            }
-        }
+            Some(fs)
+        } else {
+            None
+        };
         if let Some(a) = alt {
             if a.is_finite() && a > 0.5 {
                 self.alt_target = a;
@@ -611,10 +648,19 @@ impl Vehicle {
             self.alt_target = self.alt_target.max(self.takeoff_alt());
         }
         self.speed_override = Some(speed);
-        self.reached_next = 1; // point 0 is where the vehicle is
-        let mut items_full = vec![from];
-        items_full.extend(items);
-        self.target = Target::path(points, items_full, speed, ctx.sim_us);
+        for seq in reached_now {
+            self.send(
+                None,
+                MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
+            );
+        }
+        self.reached_next = 0;
+        // The slot starts at the first waypoint and moves along the path at
+        // the mission speed (DESIGN.md section 6); the agent closes the gap.
+        // Vehicles first gather at their start slots for FORM_ASSEMBLE
+        // seconds, then every slot sets off at the same instant.
+        let wait_us = (self.params.value("FORM_ASSEMBLE").max(0.0) * 1e6) as u64;
+        self.target = Target::path(points, items, speed, ctx.sim_us + wait_us, shape);
         self.missions.current = from;
         true
     }

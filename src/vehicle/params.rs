@@ -75,6 +75,7 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
         p("FORM_SLOT", i32t, slot as f64, 0.0, 253.0, "this vehicle's slot in the formation"),
         p("FORM_ORIG_N", f, 0.0, -1e5, 1e5, "formation origin north of home, m"),
         p("FORM_ORIG_E", f, 0.0, -1e5, 1e5, "formation origin east of home, m"),
+        p("FORM_ASSEMBLE", f, 10.0, 0.0, 600.0, "after MISSION_START, slots wait this long at their first waypoint before moving, s (the same for every vehicle, so they still set off together)"),
         p("FORM_CENTRE", i32t, 0.0, 0.0, 1.0, "1: the uploaded mission is the formation centre's path, flown with the FORM_ID shape"),
         p("WPNAV_SPEED", f, speed * 100.0, 10.0, 2000.0, "mission speed, cm/s (ArduPilot name; DO_CHANGE_SPEED overrides)"),
         p("MPC_XY_CRUISE", f, speed, 0.1, 20.0, "mission speed, m/s (PX4 name; kept equal to WPNAV_SPEED/100)"),

@@ -674,3 +674,67 @@ fn px4_flavour_encodes_modes_and_integer_parameters_like_px4() {
         g.swarm.vehicles[0].alt
     );
 }
+
+#[test]
+fn a_formation_centre_mission_carries_the_library_shape_along_the_path() {
+    let mut g = Gcs::new(3, "ardupilot");
+    g.launch();
+    let names = g
+        .swarm
+        .library
+        .names()
+        .iter()
+        .map(|s| s.to_string())
+        .collect::<Vec<_>>();
+    let id = names
+        .iter()
+        .position(|n| n == "rotating-triangle-3")
+        .unwrap();
+    // The same centre path for every vehicle (item 0 is home).
+    let mut speed = wp(1, 0.0, 0.0);
+    speed.command = MavCmd::MAV_CMD_DO_CHANGE_SPEED;
+    speed.frame = MavFrame::MAV_FRAME_MISSION;
+    speed.param2 = 1.5;
+    let centre = [
+        wp(0, 0.0, 0.0),
+        speed,
+        wp(2, 0.0, 0.0),
+        wp(3, 25.0, 0.0),
+        wp(4, 25.0, 25.0),
+    ];
+    for s in 1..=3u8 {
+        g.set_param(s, "FORM_ID", id as f32);
+        g.set_param(s, "FORM_CENTRE", 1.0);
+        assert_eq!(
+            upload(&mut g, s, &centre),
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        );
+    }
+    g.ok(0, MavCmd::MAV_CMD_MISSION_START, P0);
+    g.fly(600);
+    let f = g.swarm.library.get("rotating-triangle-3").unwrap().clone();
+    let t = g.swarm.sim_us;
+    let slots: Vec<_> = g.swarm.vehicles.iter().map(|v| v.target.at(t)).collect();
+    let centre_now = (slots[0] + slots[1] + slots[2]) / 3.0;
+    let epoch = match &g.swarm.vehicles[0].target {
+        swarmgate::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
+        o => panic!("{o:?}"),
+    };
+    let ft = (t - epoch) as f64 * 1e-6;
+    // The slots form the library shape (same offsets from the centre) ...
+    for (i, s) in slots.iter().enumerate() {
+        let want = f.position(i, ft) - f.centre(ft);
+        assert!(((s - centre_now) - want).norm() < 1e-6, "slot {i}");
+    }
+    // ... whose centre has moved along the path (25 m north, then east).
+    let (lat, lon) = (centre[4].x as f64 * 1e-7, centre[4].y as f64 * 1e-7);
+    let end = swarmgate::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]).to_local(lat, lon);
+    assert!(
+        (centre_now - end).norm() < 1.0,
+        "centre {centre_now} vs path end {end}"
+    );
+    // The agent keeps the rotating shape to within a couple of metres
+    // (this training formation is tracked less tightly than the figure-eight).
+    let e = g.swarm.slot_errors();
+    assert!(e.iter().all(|&d| d < 2.5), "{e:?}");
+}
