@@ -213,7 +213,11 @@ pub async fn run(
             .poll_timeout()
             .unwrap_or(u64::MAX)
             .min(next_step_at)
-            .min(now + 1_000_000);
+            .min(now + 1_000_000)
+            // Timers closer together than 2 ms are served in one wake-up:
+            // 250 phased vehicles would otherwise wake the hub thousands
+            // of times a second (telemetry jitter of 2 ms is harmless).
+            .max(if lockstep { now } else { now + 2_000 });
         let sleep = tokio::time::sleep_until(start + Duration::from_micros(deadline));
         tokio::select! {
             biased;

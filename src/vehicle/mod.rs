@@ -280,13 +280,19 @@ impl Vehicle {
             encoding,
         );
         let mut streams = BTreeMap::new();
+        // Each vehicle's streams run at their own phase (a deterministic
+        // spread by system id), so a swarm does not send every heartbeat
+        // in the same instant: bursts of hundreds of datagrams overflow a
+        // GCS's receive buffer.
+        let phase = (sysid as u64 * 7919) % 1000;
         for (&id, &hz) in &cfg.rates {
             if hz > 0.0 {
+                let interval_us = (1e6 / hz) as u64;
                 streams.insert(
                     id,
                     Stream {
-                        interval_us: (1e6 / hz) as u64,
-                        next_us: 0,
+                        interval_us,
+                        next_us: interval_us * phase / 1000,
                     },
                 );
             }
@@ -312,7 +318,8 @@ impl Vehicle {
             streams,
             out: Vec::new(),
             stats: VehicleStats::default(),
-            last_hb_us: None,
+            // Counted from start: the phased heartbeat stream goes first.
+            last_hb_us: Some(0),
             cfg,
         }
     }

@@ -197,8 +197,60 @@ fn formations_plot_writes_a_png() {
 }
 
 #[test]
+fn sitl_runs_stops_and_says_where_to_connect() {
+    let port = std::net::UdpSocket::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let ep = format!("udpout:127.0.0.1:{port}");
+    run(&[
+        "sitl",
+        "--lockstep",
+        "--duration",
+        "30",
+        "--demo",
+        "--endpoint",
+        &ep,
+    ])
+    .ok()
+    .stderr_has("5 vehicles, system ids 1..=5")
+    .stderr_has("QGroundControl listens there")
+    .stderr_has("stopped after 30.0 s of simulation");
+}
+
+#[test]
+fn sitl_refuses_bad_settings_before_starting() {
+    run(&["sitl", "--endpoint", "serial:/dev/ttyS0"])
+        .fails_with(2)
+        .stderr_has("serial:/dev/ttyS0");
+    run(&["sitl", "--vehicles", "300"])
+        .fails_with(2)
+        .stderr_has("1..=254");
+    run(&["sitl", "--formation", "no-such"])
+        .fails_with(2)
+        .stderr_has("not in the library");
+    run(&["sitl", "--flavour", "betaflight"])
+        .fails_with(2)
+        .stderr_has("unknown flavour");
+    let d = tempfile::tempdir().unwrap();
+    let f = write(
+        d.path(),
+        "bad.toml",
+        "[swarm]\nvehicles = 3\n[link]\nkeepalive = -1.0\n",
+    );
+    run(&["sitl", "--config", f.to_str().unwrap()])
+        .fails_with(2)
+        .stderr_has("bad.toml:4")
+        .stderr_has("link.keepalive");
+    // A landmarks model on a localization swarm is refused up front.
+    run(&["sitl", "--model", "models/landmarks.safetensors"])
+        .fails_with(2)
+        .stderr_has("landmarks");
+}
+
+#[test]
 fn commands_not_built_yet_say_so() {
-    run(&["sitl"]).fails_with(1).stderr_has("not built yet");
     run(&["--help"]).ok().stdout_has("formations");
     for sub in ["formations", "eval", "train", "sitl", "agent"] {
         run(&[sub, "--help"]).ok();

@@ -1,0 +1,353 @@
+//! Load benchmark of `swarmgate sitl` (a bench binary that prints its
+//! figures; `cargo bench --bench sitl_load`). Measures, on this machine:
+//!
+//! 1. lockstep throughput of the swarm machine with agents and MAVLink
+//!    encoding (telemetry at its default rates, one link), single thread,
+//!    for 5, 50 and 250 vehicles;
+//! 2. CPU of the real service with 250 vehicles at 10 Hz control in real
+//!    time, default telemetry to one udpout GCS endpoint;
+//! 3. how long a GCS on loopback needs to know all 250 vehicles
+//!    (heartbeat, full parameter list, mission download);
+//! 4. COMMAND_LONG -> COMMAND_ACK round trip, p50 and p99, while all 250
+//!    stream telemetry.
+//!
+//! `SITL_LOAD_SECS` sets the real-time measurement window (default 20 s).
+
+use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use mavlink::dialects::common::*;
+use mavlink::MavHeader;
+use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
+use swarmgate::service::{self, SitlConfig, SitlOptions};
+use tokio::net::UdpSocket;
+
+fn options(n: usize) -> SitlOptions {
+    let mut config = SitlConfig::default();
+    config.swarm.vehicles = n;
+    config.link.stats_interval = 0.0;
+    let source = swarmgate::cli::FormationSource { formations: None };
+    SitlOptions {
+        config,
+        endpoints: vec![],
+        model: swarmgate::agent::shipped_model(swarmgate::sensors::SensorKind::Localization)
+            .unwrap(),
+        library: Arc::new(swarmgate::cli::sitl_library(&source).unwrap()),
+        tlog: None,
+        demo: true,
+        duration: None,
+    }
+}
+
+/// CPU time (user + system) of a process, from /proc/PID/stat.
+fn cpu_time(pid: u32) -> Duration {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    let f: Vec<&str> = s
+        .rsplit(')')
+        .next()
+        .unwrap_or("")
+        .split_whitespace()
+        .collect();
+    let ticks: u64 = f.get(11).and_then(|x| x.parse().ok()).unwrap_or(0)
+        + f.get(12).and_then(|x| x.parse().ok()).unwrap_or(0);
+    Duration::from_secs_f64(ticks as f64 / 100.0)
+}
+
+fn rss_mb(pid: u32) -> f64 {
+    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
+    s.lines()
+        .find(|l| l.starts_with("VmRSS:"))
+        .and_then(|l| l.split_whitespace().nth(1))
+        .and_then(|k| k.parse::<f64>().ok())
+        .map(|k| k / 1024.0)
+        .unwrap_or(f64::NAN)
+}
+
+fn lockstep(n: usize) {
+    let o = options(n);
+    let mut swarm = service::build_swarm(&o);
+    swarm.router.add_link(0);
+    let mut demo = service::demo::DemoPilot::new(n);
+    // Take off and enter the formation first (not timed).
+    let mut link_us = 0;
+    for _ in 0..200 {
+        demo.tick(&mut swarm, link_us);
+        swarm.step(link_us);
+        link_us += swarm.step_us;
+        swarm.handle_timeout(link_us, 1_000_000);
+        while swarm.poll_transmit().is_some() {}
+    }
+    let steps = (200_000 / n).max(200);
+    let mut bytes = 0usize;
+    let t0 = Instant::now();
+    for _ in 0..steps {
+        swarm.step(link_us);
+        // Link time advances with simulation time: telemetry as at 1x.
+        link_us += swarm.step_us;
+        swarm.handle_timeout(link_us, 1_000_000);
+        while let Some(o) = swarm.poll_transmit() {
+            bytes += o.bytes.len();
+        }
+    }
+    let el = t0.elapsed().as_secs_f64();
+    let vs = (steps * n) as f64 / el;
+    println!(
+        "lockstep {n:>3} vehicles: {:>9.0} vehicle-steps/s on one core ({:.1}x real time at 10 Hz), {:.1} MB/s of MAVLink",
+        vs,
+        vs / (n as f64 * 10.0),
+        bytes as f64 / el / 1e6
+    );
+}
+
+fn hb(seq: u8) -> Vec<u8> {
+    codec::encode(
+        MavHeader {
+            system_id: 255,
+            component_id: 190,
+            sequence: seq,
+        },
+        &MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            mavtype: MavType::MAV_TYPE_GCS,
+            ..Default::default()
+        }),
+    )
+}
+
+async fn realtime(n: usize, secs: f64) {
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    // The service in its own process (release build), so its CPU is its own.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_swarmgate"))
+        .args(["sitl", "--vehicles", &n.to_string(), "--endpoint"])
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start swarmgate sitl");
+    let pid = child.id();
+    let mut buf = vec![0u8; 65536];
+    let mut seq = 0u8;
+    let t0 = Instant::now();
+    let mut server = None;
+    let mut hb_seen = BTreeSet::new();
+    let mut params: BTreeMap<u8, (usize, BTreeSet<u16>)> = BTreeMap::new();
+    let mut missions = BTreeSet::new();
+    let mut t_heartbeats = None;
+    let mut t_all = None;
+    let mut requested_params = BTreeSet::new();
+    let mut next_retry = Instant::now() + Duration::from_secs(1);
+    let mut retries = 0u64;
+    // Phase A: discover every vehicle, its parameters and its mission,
+    // re-asking for what got lost as a GCS does (UDP bursts lose frames).
+    while t_all.is_none() && t0.elapsed() < Duration::from_secs(60) {
+        if let (Some(to), true) = (server, Instant::now() >= next_retry) {
+            next_retry = Instant::now() + Duration::from_secs(1);
+            let mut asks = Vec::new();
+            for &sys in &hb_seen {
+                match params.get(&sys) {
+                    Some((c, got)) if *c > 0 => {
+                        for i in (0..*c as u16).filter(|i| !got.contains(i)) {
+                            asks.push(MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
+                                param_index: i as i16,
+                                target_system: sys,
+                                target_component: 1,
+                                param_id: "".into(),
+                            }));
+                        }
+                    }
+                    _ => asks.push(MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+                        target_system: sys,
+                        target_component: 1,
+                    })),
+                }
+                if !missions.contains(&sys) {
+                    asks.push(MavMessage::MISSION_REQUEST_LIST(
+                        MISSION_REQUEST_LIST_DATA {
+                            target_system: sys,
+                            target_component: 1,
+                            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                        },
+                    ));
+                }
+            }
+            retries += asks.len() as u64;
+            for m in asks {
+                let b = codec::encode(
+                    MavHeader {
+                        system_id: 255,
+                        component_id: 190,
+                        sequence: seq,
+                    },
+                    &m,
+                );
+                seq = seq.wrapping_add(1);
+                gcs.send_to(&b, to).await.unwrap();
+            }
+        }
+        let Ok(Ok((len, from))) =
+            tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        if server.is_none() {
+            server = Some(from);
+            gcs.send_to(&hb(seq), from).await.unwrap();
+            seq = seq.wrapping_add(1);
+        }
+        let mut st = ParseStats::default();
+        for f in parse_datagram(&buf[..len], &mut st) {
+            match f.decode() {
+                Ok(MavMessage::HEARTBEAT(_)) => {
+                    hb_seen.insert(f.sysid);
+                    if requested_params.insert(f.sysid) {
+                        // As a GCS does on first sight: the parameter list and the mission.
+                        let m = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
+                            target_system: f.sysid,
+                            target_component: 1,
+                        });
+                        let m2 = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
+                            target_system: f.sysid,
+                            target_component: 1,
+                            mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                        });
+                        for m in [m, m2] {
+                            let b = codec::encode(
+                                MavHeader {
+                                    system_id: 255,
+                                    component_id: 190,
+                                    sequence: seq,
+                                },
+                                &m,
+                            );
+                            seq = seq.wrapping_add(1);
+                            gcs.send_to(&b, from).await.unwrap();
+                        }
+                    }
+                }
+                Ok(MavMessage::PARAM_VALUE(v)) => {
+                    let e = params.entry(f.sysid).or_default();
+                    e.0 = v.param_count as usize;
+                    e.1.insert(v.param_index);
+                }
+                Ok(MavMessage::MISSION_COUNT(_)) => {
+                    missions.insert(f.sysid);
+                }
+                _ => {}
+            }
+        }
+        if t_heartbeats.is_none() && hb_seen.len() == n {
+            t_heartbeats = Some(t0.elapsed());
+        }
+        let params_done =
+            params.len() == n && params.values().all(|(c, s)| *c > 0 && s.len() == *c);
+        if hb_seen.len() == n && params_done && missions.len() == n {
+            t_all = Some(t0.elapsed());
+        }
+    }
+    let server = server.expect("the swarm sent something");
+    println!(
+        "GCS on loopback, {n} vehicles: all heartbeats after {:.2} s; heartbeat + full parameter list + mission download of all after {} ({retries} re-requests for lost frames)",
+        t_heartbeats.map(|d| d.as_secs_f64()).unwrap_or(f64::NAN),
+        t_all
+            .map(|d| format!("{:.2} s", d.as_secs_f64()))
+            .unwrap_or_else(|| format!(
+                "(incomplete after 60 s: {} heartbeats, {} parameter lists, {} missions)",
+                hb_seen.len(),
+                params.values().filter(|(c, s)| *c > 0 && s.len() == *c).count(),
+                missions.len()
+            ))
+    );
+    // Phase B: CPU over a window of steady streaming, with command round trips.
+    let cpu0 = cpu_time(pid);
+    let w0 = Instant::now();
+    let mut rtts = Vec::new();
+    let mut next_cmd = Instant::now();
+    let mut pending: Option<(u8, Instant)> = None;
+    let mut k = 0u32;
+    let mut frames_b = 0u64;
+    while w0.elapsed() < Duration::from_secs_f64(secs) {
+        if pending.is_none() && Instant::now() >= next_cmd {
+            let target = (k % n as u32) as u8 + 1;
+            k += 1;
+            let m = MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                param1: 245.0, // REQUEST_MESSAGE EXTENDED_SYS_STATE
+                command: MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                target_system: target,
+                target_component: 1,
+                ..Default::default()
+            });
+            let b = codec::encode(
+                MavHeader {
+                    system_id: 255,
+                    component_id: 190,
+                    sequence: seq,
+                },
+                &m,
+            );
+            seq = seq.wrapping_add(1);
+            pending = Some((target, Instant::now()));
+            gcs.send_to(&b, server).await.unwrap();
+            next_cmd = Instant::now() + Duration::from_millis(20);
+        }
+        let Ok(Ok((len, _))) =
+            tokio::time::timeout(Duration::from_millis(50), gcs.recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        let mut st = ParseStats::default();
+        for f in parse_datagram(&buf[..len], &mut st) {
+            frames_b += 1;
+            if let (Some((t, at)), 77) = (pending, f.msgid) {
+                if f.sysid == t {
+                    rtts.push(at.elapsed().as_secs_f64() * 1e3);
+                    pending = None;
+                }
+            }
+        }
+    }
+    let wall = w0.elapsed().as_secs_f64();
+    let cpu = (cpu_time(pid) - cpu0).as_secs_f64();
+    let rss = rss_mb(pid);
+    // SIGINT: the graceful path.
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+    let _ = child.wait();
+    rtts.sort_by(|a, b| a.partial_cmp(b).unwrap());
+    let pct = |p: f64| {
+        rtts.get(((rtts.len() as f64 - 1.0) * p) as usize)
+            .copied()
+            .unwrap_or(f64::NAN)
+    };
+    println!(
+        "real time, {n} vehicles, 10 Hz control, default telemetry to one udpout GCS: {:.1}% of one core ({:.3}% per vehicle), {:.0} frames/s received, RSS {:.0} MB",
+        cpu / wall * 100.0,
+        cpu / wall * 100.0 / n as f64,
+        frames_b as f64 / wall,
+        rss
+    );
+    println!(
+        "command round trip (COMMAND_LONG -> COMMAND_ACK) with {n} vehicles streaming: p50 {:.2} ms, p99 {:.2} ms over {} commands",
+        pct(0.5),
+        pct(0.99),
+        rtts.len()
+    );
+}
+
+fn main() {
+    // `cargo bench` passes --bench; nothing else to parse.
+    let secs: f64 = std::env::var("SITL_LOAD_SECS")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(20.0);
+    println!("swarmgate sitl load benchmark");
+    for n in [5, 50, 250] {
+        lockstep(n);
+    }
+    let rt = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()
+        .unwrap();
+    rt.block_on(realtime(250, secs));
+}
