@@ -39,6 +39,16 @@ pub struct Outgoing {
     pub bytes: Arc<[u8]>,
 }
 
+/// The agent was trained with vehicles starting within 10 m of their slots.
+/// Farther out it is outside what it has seen and can run away (measured:
+/// a formation-centre mission with the figure-eight shape drove vehicles
+/// kilometres off). Beyond `GUARD_ENTER` m the vehicle is flown back by the
+/// classical tracking controller (the baseline of `swarmgate eval`, same
+/// action set) until it is within `GUARD_EXIT` m, then the agent resumes.
+/// Engagements are counted, logged and announced by STATUSTEXT.
+pub const GUARD_ENTER: f64 = 12.0;
+pub const GUARD_EXIT: f64 = 3.0;
+
 /// Counters for `swarmgate sitl` status lines and tests.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct SwarmStats {
@@ -49,12 +59,18 @@ pub struct SwarmStats {
     /// Frames addressed to a component we do not have.
     pub other_component: u64,
     pub steps: u64,
+    /// Times a vehicle was handed to the catch-up guard, and steps it flew so.
+    pub guard_engagements: u64,
+    pub guard_steps: u64,
 }
 
 pub struct Swarm {
     pub vehicles: Vec<Vehicle>,
     /// One agent instance per vehicle: no shared state between them.
     agents: Vec<AgentPolicy>,
+    /// Vehicles currently flown by the catch-up guard.
+    pub guarded: Vec<bool>,
+    guard_gains: crate::policy::ClassicalGains,
     spec: ObsSpec,
     obs: Vec<f32>,
     pub library: Arc<FormationSet>,
@@ -91,6 +107,8 @@ impl Swarm {
         Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),
             seq: vec![0; vehicles.len()],
+            guarded: vec![false; vehicles.len()],
+            guard_gains: crate::policy::ClassicalGains::default(),
             obs: vec![0.0; spec.dim()],
             spec,
             agents,
@@ -242,11 +260,50 @@ impl Swarm {
         };
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let accel = if v.agent_active() {
+                let h = dt as f64 * 1e-6;
+                let (prev, now_p, next) = (
+                    v.target.at(t.saturating_sub(dt)),
+                    v.target.at(t),
+                    v.target.at(t + dt),
+                );
+                let vel = (next - prev) / (2.0 * h);
+                let dist = (now_p - v.state.pos).norm();
+                if !self.guarded[i] && dist > GUARD_ENTER {
+                    self.guarded[i] = true;
+                    self.stats.guard_engagements += 1;
+                    tracing::warn!(sysid = v.sysid, distance_m = format!("{dist:.1}"), "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m");
+                    v.notice(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Slot {dist:.0} m away: catch-up"),
+                    );
+                } else if self.guarded[i] && dist < GUARD_EXIT {
+                    self.guarded[i] = false;
+                    v.notice(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
+                }
+                if self.guarded[i] {
+                    self.stats.guard_steps += 1;
+                    let acc = (next - now_p * 2.0 + prev) / (h * h);
+                    let g = self.guard_gains;
+                    let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;
+                    let a = crate::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max);
+                    v.step(&ctx, a);
+                    continue;
+                }
                 let tgt = &v.target;
-                let vel =
-                    (tgt.at(t + dt) - tgt.at(t.saturating_sub(dt))) / (2.0 * dt as f64 * 1e-6);
-                self.spec
-                    .observe_at(&v.state, |j| tgt.at(t + j as u64 * dt), vel, &mut self.obs);
+                // Seen from the target's formation frame (see
+                // `Target::frame_origin`): a mission 100 m from home looks
+                // to the agent like a formation at the origin.
+                let o = tgt.frame_origin(t);
+                let local = crate::sim::VehicleState {
+                    pos: v.state.pos - o,
+                    vel: v.state.vel,
+                };
+                self.spec.observe_at(
+                    &local,
+                    |j| tgt.at(t + j as u64 * dt) - o,
+                    vel,
+                    &mut self.obs,
+                );
                 self.agents[i].decide(&self.obs).acceleration(v.cfg.a_max)
             } else {
                 Vec2::zeros()

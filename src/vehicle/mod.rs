@@ -168,6 +168,33 @@ impl Target {
         }
     }
 
+    /// Where this target's formation frame is at `t_us`: the translation
+    /// that puts the slot back where the agent was trained (formations
+    /// around the origin). Physics and reward are translation invariant,
+    /// so the agent sees positions relative to this point.
+    pub fn frame_origin(&self, t_us: u64) -> Vec2 {
+        match self {
+            Target::Hold(p) => *p,
+            Target::Formation { origin, .. } => *origin,
+            Target::Path { shape, .. } => {
+                let p = self.at(t_us);
+                match shape {
+                    // The centre's point on the path (the slot minus its offset).
+                    Some((f, slot)) => {
+                        let t = match self {
+                            Target::Path { epoch_us, .. } => {
+                                t_us.saturating_sub(*epoch_us) as f64 * 1e-6
+                            }
+                            _ => 0.0,
+                        };
+                        p - (f.position(*slot, t) - f.centre(t))
+                    }
+                    None => p,
+                }
+            }
+        }
+    }
+
     /// Path progress: index of the last point passed and whether the end is reached.
     fn progress(&self, t_us: u64) -> Option<(usize, bool)> {
         match self {
@@ -353,6 +380,11 @@ impl Vehicle {
 
     fn send(&mut self, to: Option<Peer>, m: MavMessage) {
         self.out.push((to, m));
+    }
+
+    /// A STATUSTEXT from outside the machine (the swarm's guard).
+    pub fn notice(&mut self, sev: MavSeverity, text: &str) {
+        self.statustext(sev, text);
     }
 
     fn statustext(&mut self, sev: MavSeverity, text: &str) {

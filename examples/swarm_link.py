@@ -1,0 +1,116 @@
+"""Shared helpers of the example scripts: a pymavlink link to a swarm of
+vehicles (ArduPilot-flavour mode numbers, the swarmgate default)."""
+
+import math
+import time
+
+from pymavlink import mavutil
+
+M = mavutil.mavlink
+GUIDED, AUTO, FORMATION = 4, 3, 23  # ArduPilot copter custom modes (FOLLOW = formation)
+
+
+class Swarm:
+    def __init__(self, url, vehicles, timeout=30):
+        self.link = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
+        self.n = vehicles
+        self.sysids = set()
+        end = time.time() + timeout
+        while len(self.sysids) < vehicles:
+            if time.time() > end:
+                raise SystemExit(f"only heard vehicles {sorted(self.sysids)} within {timeout} s")
+            m = self.link.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if m and m.type != M.MAV_TYPE_GCS:
+                self.sysids.add(m.get_srcSystem())
+        self.sysids = sorted(self.sysids)[:vehicles]
+        print(f"vehicles: {self.sysids}")
+
+    def send(self, msg):
+        self.link.mav.send(msg)
+
+    def wait(self, types, cond=lambda m: True, timeout=5):
+        end = time.time() + timeout
+        while time.time() < end:
+            m = self.link.recv_match(type=types, blocking=True, timeout=0.5)
+            if m is not None and cond(m):
+                return m
+        return None
+
+    def command_all(self, cmd, *p, timeout=5):
+        """One COMMAND_LONG to system 0 (every vehicle); each one's ack."""
+        p = list(p) + [0.0] * (7 - len(p))
+        self.link.mav.command_long_send(0, 0, cmd, 0, *p)
+        results = {}
+        end = time.time() + timeout
+        while len(results) < self.n and time.time() < end:
+            a = self.wait("COMMAND_ACK", lambda m: m.command == cmd, timeout=end - time.time())
+            if a:
+                results[a.get_srcSystem()] = a.result
+        bad = {s: r for s, r in results.items() if r != M.MAV_RESULT_ACCEPTED}
+        if len(results) < self.n or bad:
+            raise SystemExit(f"command {cmd}: acks {results}")
+
+    def set_param(self, sysid, name, value, kind=M.MAV_PARAM_TYPE_REAL32):
+        for _ in range(3):
+            self.link.mav.param_set_send(sysid, 1, name.encode(), float(value), kind)
+            v = self.wait("PARAM_VALUE", lambda m: m.get_srcSystem() == sysid and m.param_id == name, 2)
+            if v is not None:
+                return v.param_value
+        raise SystemExit(f"no PARAM_VALUE for {name} from {sysid}")
+
+    def upload(self, sysid, items):
+        """Mission upload by the mission protocol; returns the MISSION_ACK type."""
+        self.link.mav.mission_count_send(sysid, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+        while True:
+            m = self.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
+                          lambda m: m.get_srcSystem() == sysid, 5)
+            if m is None:
+                raise SystemExit(f"vehicle {sysid}: mission upload stalled")
+            if m.get_type() == "MISSION_ACK":
+                return m.type
+            self.send(items[m.seq])
+
+    def launch(self, alt=10.0):
+        self.command_all(M.MAV_CMD_DO_SET_MODE, 1, GUIDED)
+        self.command_all(M.MAV_CMD_COMPONENT_ARM_DISARM, 1)
+        self.command_all(M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, alt)
+        up = set()
+        while len(up) < self.n:
+            m = self.wait("GLOBAL_POSITION_INT", lambda m: m.relative_alt > alt * 900, 30)
+            if m is None:
+                raise SystemExit(f"take-off: only {sorted(up)} reached {alt} m")
+            up.add(m.get_srcSystem())
+        print(f"all {self.n} vehicles at {alt:.0f} m")
+
+    def distances(self, window=1.0):
+        """Each vehicle's distance to its slot, from LOCAL_POSITION_NED and
+        POSITION_TARGET_LOCAL_NED (the slot the agent tracks) of the same
+        instant (matched by time_boot_ms)."""
+        pos, tgt = {}, {}
+        end = time.time() + window
+        while time.time() < end:
+            m = self.wait(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], timeout=end - time.time())
+            if m is None:
+                break
+            d = pos if m.get_type() == "LOCAL_POSITION_NED" else tgt
+            d.setdefault(m.get_srcSystem(), {})[m.time_boot_ms] = m
+        out = {}
+        for s in self.sysids:
+            common = set(pos.get(s, {})) & set(tgt.get(s, {}))
+            if common:
+                t = max(common)
+                p, q = pos[s][t], tgt[s][t]
+                out[s] = math.hypot(p.x - q.x, p.y - q.y)
+        return out
+
+
+def waypoint(sysid, seq, lat, lon, alt=10.0):
+    return M.MAVLink_mission_item_int_message(
+        sysid, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+        0, 0, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
+
+
+def offset(home, north, east):
+    """lat, lon of a point north/east of home, m (flat earth)."""
+    lat0, lon0 = home
+    return lat0 + north / 111_319.5, lon0 + east / (111_319.5 * math.cos(math.radians(lat0)))
