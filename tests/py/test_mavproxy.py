@@ -41,7 +41,9 @@ def test_mavproxy_session(tmp_path):
         (2, "mode GUIDED"),
         (1, "arm throttle"),
         (2, "takeoff 10"),
-        (5, "mode AUTO"),
+        (5, "param set FORM_ID 14"),
+        (1, "mode FOLLOW"),
+        (3, "mode AUTO"),
         (3, "vehicle 2"),
         (3, "param show SYSID_THISMAV"),
         (2, "exit"),
@@ -69,6 +71,7 @@ def test_mavproxy_session(tmp_path):
     assert "Got COMMAND_ACK: DO_SET_MODE: ACCEPTED" in out
     assert "Got COMMAND_ACK: COMPONENT_ARM_DISARM: ACCEPTED" in out
     assert "Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED" in out
+    assert "FOLLOW> Mode FOLLOW" in out
     assert "AUTO>" in out
     assert "SYSID_THISMAV    2.0" in out
     # The geofence sensor is healthy: MAVProxy reports no breach.
