@@ -130,6 +130,9 @@ pub struct SitlArgs {
     /// Swarm home: LAT,LON,ALT (degrees, degrees, metres AMSL).
     #[arg(long, value_name = "LAT,LON,ALT")]
     pub home: Option<String>,
+    /// Telemetry rate override, repeatable: NAME=HZ (e.g. LOCAL_POSITION_NED=10; 0 = off).
+    #[arg(long = "rate", value_name = "NAME=HZ")]
+    pub rates: Vec<String>,
     /// Record every packet in and out to this .tlog file.
     #[arg(long)]
     pub tlog: Option<PathBuf>,
@@ -333,6 +336,28 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
     }
     if !a.endpoints.is_empty() {
         cfg.link.endpoints = a.endpoints.clone();
+    }
+    for r in &a.rates {
+        let (name, hz) = r
+            .split_once('=')
+            .ok_or_else(|| CliError::Usage(format!("--rate `{r}`: expected NAME=HZ")))?;
+        let hz: f64 = hz
+            .trim()
+            .parse()
+            .map_err(|_| CliError::Usage(format!("--rate `{r}`: `{hz}` is not a number")))?;
+        let known: Vec<&str> = crate::vehicle::STREAMS.iter().map(|(_, n)| *n).collect();
+        if !known.contains(&name) {
+            return Err(CliError::Usage(format!(
+                "--rate `{r}`: unknown stream `{name}` (known: {})",
+                known.join(", ")
+            )));
+        }
+        if !(hz.is_finite() && (0.0..=50.0).contains(&hz)) {
+            return Err(CliError::Usage(format!(
+                "--rate `{r}`: rate must be in [0, 50] Hz"
+            )));
+        }
+        cfg.streams.insert(name.to_string(), hz);
     }
     let endpoints = cfg
         .link

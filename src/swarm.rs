@@ -68,6 +68,8 @@ pub struct Swarm {
     pub vehicles: Vec<Vehicle>,
     /// One agent instance per vehicle: no shared state between them.
     agents: Vec<AgentPolicy>,
+    /// One tracing span per vehicle: everything a vehicle logs carries its sysid.
+    spans: Vec<tracing::Span>,
     /// Vehicles currently flown by the catch-up guard.
     pub guarded: Vec<bool>,
     guard_gains: crate::policy::ClassicalGains,
@@ -108,6 +110,10 @@ impl Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),
             seq: vec![0; vehicles.len()],
             guarded: vec![false; vehicles.len()],
+            spans: vehicles
+                .iter()
+                .map(|v| tracing::info_span!("vehicle", sysid = v.sysid))
+                .collect(),
             guard_gains: crate::policy::ClassicalGains::default(),
             obs: vec![0.0; spec.dim()],
             spec,
@@ -214,6 +220,7 @@ impl Swarm {
             running: &self.running,
         };
         for &i in &targets {
+            let _span = self.spans[i].enter();
             match &decoded {
                 Ok(m) => self.vehicles[i].handle_message(&ctx, peer, m),
                 Err(ParserError::InvalidEnum { enum_type, .. }) => {
@@ -259,6 +266,7 @@ impl Swarm {
             running: &self.running,
         };
         for (i, v) in self.vehicles.iter_mut().enumerate() {
+            let _span = self.spans[i].enter();
             let accel = if v.agent_active() {
                 let h = dt as f64 * 1e-6;
                 let (prev, now_p, next) = (
@@ -344,7 +352,10 @@ impl Swarm {
             library: &self.library,
             running: &self.running,
         };
-        let r = self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd);
+        let r = {
+            let _span = self.spans[i].enter();
+            self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd)
+        };
         self.flush(i);
         self.update_running();
         r

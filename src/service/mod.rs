@@ -157,6 +157,10 @@ pub async fn run(
         .map(|d| (d * 1e6 / step_us as f64).round() as u64);
     let mut behind_warned = false;
     tokio::pin!(shutdown);
+    // SIGUSR1 logs the counters on request (`kill -USR1 PID`).
+    #[cfg(unix)]
+    let mut usr1 =
+        tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1()).ok();
 
     loop {
         let now = us(Instant::now());
@@ -238,6 +242,14 @@ pub async fn run(
                 }
             }
             _ = sleep => {}
+            _ = async {
+                #[cfg(unix)]
+                if let Some(u) = usr1.as_mut() {
+                    u.recv().await;
+                    return;
+                }
+                std::future::pending::<()>().await
+            } => log_stats(&o.endpoints, &hub.eps, &swarm),
         }
     }
     // Drain: stop the endpoint tasks, flush the log.

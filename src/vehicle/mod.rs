@@ -388,6 +388,8 @@ impl Vehicle {
     }
 
     fn statustext(&mut self, sev: MavSeverity, text: &str) {
+        // Also the vehicle's log line (inside its span: the sysid is there).
+        tracing::info!(severity = ?sev, "{text}");
         let mut t = text.to_string();
         t.truncate(50);
         self.send(

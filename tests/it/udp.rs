@@ -204,3 +204,61 @@ async fn traffic_between_endpoints_is_forwarded_not_echoed() {
     stop.send(()).unwrap();
     h.await.unwrap().unwrap();
 }
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn a_garbage_flood_does_not_stall_the_telemetry() {
+    let (addrs, stop, h) = start(&["udpin:127.0.0.1:0"]).await;
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let flood = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    gcs.send_to(
+        &frame(0, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default())),
+        addrs[0],
+    )
+    .await
+    .unwrap();
+    let server = addrs[0];
+    // 20,000 bad datagrams (bad CRC, truncated, random) from another peer.
+    let f = tokio::spawn(async move {
+        let mut good = frame(1, &MavMessage::HEARTBEAT(HEARTBEAT_DATA::default()));
+        let n = good.len();
+        good[n - 1] ^= 0x55;
+        for k in 0..20_000u32 {
+            let d: Vec<u8> = match k % 3 {
+                0 => good.clone(),
+                1 => good[..n / 2].to_vec(),
+                _ => k.to_le_bytes().repeat(16),
+            };
+            let _ = flood.send_to(&d, server).await;
+            if k % 500 == 0 {
+                tokio::task::yield_now().await;
+            }
+        }
+    });
+    let mut seen = std::collections::BTreeMap::<u8, u32>::new();
+    let mut buf = vec![0u8; 2048];
+    let deadline = tokio::time::Instant::now() + Duration::from_secs(4);
+    while tokio::time::Instant::now() < deadline {
+        if let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await
+        {
+            let mut st = ParseStats::default();
+            for fr in parse_datagram(&buf[..n], &mut st) {
+                if fr.msgid == 0 && fr.sysid <= 3 {
+                    *seen.entry(fr.sysid).or_default() += 1;
+                }
+            }
+        }
+    }
+    f.await.unwrap();
+    // 1 Hz heartbeats over 4 s: every vehicle kept sending through the flood.
+    for s in 1..=3 {
+        assert!(
+            seen.get(&s).copied().unwrap_or(0) >= 3,
+            "vehicle {s}: {seen:?}"
+        );
+    }
+    stop.send(()).unwrap();
+    let r = h.await.unwrap().unwrap();
+    let st = r.endpoints[0].1.parse;
+    assert!(st.crc_errors > 1000 && st.truncated > 1000, "{st:?}");
+}
