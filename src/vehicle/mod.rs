@@ -512,6 +512,10 @@ impl Vehicle {
                 }
             }
         }
+        // PX4 leaves AUTO.TAKEOFF for AUTO.LOITER at the take-off altitude.
+        if self.mode == Mode::Takeoff && self.alt >= self.alt_target - 0.3 {
+            self.set_mode(ctx, Mode::Loiter);
+        }
         // Touchdown in LAND disarms, as both autopilots do.
         if self.mode == Mode::Land && self.armed && self.alt <= 0.05 && self.alt_target <= 0.0 {
             self.armed = false;
