@@ -389,6 +389,20 @@ mod tests {
     }
 
     #[test]
+    fn unknown_message_ids_are_counted_and_skipped() {
+        // A well-formed frame whose id (60123) is in no dialect we know:
+        // its CRC cannot be checked, so it is dropped, and the real frame
+        // after it still parses.
+        let mut d = vec![STX_V2, 2, 0, 0, 0, 9, 1, 0xDB, 0xEA, 0x00, 1, 2, 0x11, 0x22];
+        d.extend(hb(4, 0));
+        let mut st = ParseStats::default();
+        let f = parse_datagram(&d, &mut st);
+        assert_eq!(f.len(), 1);
+        assert_eq!(f[0].sysid, 4);
+        assert_eq!(st.unknown_ids, 1);
+    }
+
+    #[test]
     fn v1_frames_parse() {
         let mut raw = ::mavlink::MAVLinkV1MessageRaw::new();
         raw.serialize_message(

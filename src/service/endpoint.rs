@@ -53,6 +53,9 @@ pub struct Outbound {
     pub bytes: Arc<[u8]>,
 }
 
+/// Peers a `udpin` endpoint serves at once.
+pub const MAX_UDP_PEERS: usize = 64;
+
 /// Per-connection writer queue length; a slow TCP client loses packets
 /// (counted) instead of stalling the swarm.
 const CONN_QUEUE: usize = 4096;
@@ -156,6 +159,14 @@ async fn udp_loop(
                         None
                     } else {
                         if !peers.contains(&from) {
+                            // Bounded: a flood from many source ports must
+                            // not grow the peer list (and the router) without
+                            // end; the longest-known peer goes first.
+                            if peers.len() >= MAX_UDP_PEERS {
+                                let old = peers.remove(0);
+                                tracing::warn!(peer = %old, "udpin: too many peers, forgetting the oldest");
+                                let _ = to_hub.send(Inbound::Down { ep, peer: Some(old) }).await;
+                            }
                             peers.push(from);
                             let _ = to_hub.send(Inbound::Up { ep, peer: Some(from) }).await;
                         }
