@@ -14,30 +14,19 @@
 //! `SITL_LOAD_SECS` sets the real-time measurement window (default 20 s).
 
 use std::collections::{BTreeMap, BTreeSet};
-use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
-use swarmgate::service::{self, SitlConfig, SitlOptions};
+use swarmgate::service::{self, SitlOptions};
 use tokio::net::UdpSocket;
 
 fn options(n: usize) -> SitlOptions {
-    let mut config = SitlConfig::default();
-    config.swarm.vehicles = n;
-    config.link.stats_interval = 0.0;
-    let source = swarmgate::cli::FormationSource { formations: None };
-    SitlOptions {
-        config,
-        endpoints: vec![],
-        model: swarmgate::agent::shipped_model(swarmgate::sensors::SensorKind::Localization)
-            .unwrap(),
-        library: Arc::new(swarmgate::cli::sitl_library(&source).unwrap()),
-        tlog: None,
-        demo: true,
-        duration: None,
-    }
+    let mut o = SitlOptions::shipped(n).unwrap();
+    o.config.link.stats_interval = 0.0;
+    o.demo = true;
+    o
 }
 
 /// CPU time (user + system) of a process, from /proc/PID/stat.
@@ -98,6 +87,17 @@ fn lockstep(n: usize) {
         vs / (n as f64 * 10.0),
         bytes as f64 / el / 1e6
     );
+}
+
+/// One frame from the benchmark's GCS (255:190), advancing its sequence.
+fn gcs_frame(seq: &mut u8, m: &MavMessage) -> Vec<u8> {
+    let h = MavHeader {
+        system_id: 255,
+        component_id: 190,
+        sequence: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    codec::encode(h, m)
 }
 
 fn hb(seq: u8) -> Vec<u8> {
@@ -172,15 +172,7 @@ async fn realtime(n: usize, secs: f64) {
             }
             retries += asks.len() as u64;
             for m in asks {
-                let b = codec::encode(
-                    MavHeader {
-                        system_id: 255,
-                        component_id: 190,
-                        sequence: seq,
-                    },
-                    &m,
-                );
-                seq = seq.wrapping_add(1);
+                let b = gcs_frame(&mut seq, &m);
                 gcs.send_to(&b, to).await.unwrap();
             }
         }
@@ -211,15 +203,7 @@ async fn realtime(n: usize, secs: f64) {
                             mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
                         });
                         for m in [m, m2] {
-                            let b = codec::encode(
-                                MavHeader {
-                                    system_id: 255,
-                                    component_id: 190,
-                                    sequence: seq,
-                                },
-                                &m,
-                            );
-                            seq = seq.wrapping_add(1);
+                            let b = gcs_frame(&mut seq, &m);
                             gcs.send_to(&b, from).await.unwrap();
                         }
                     }
@@ -276,15 +260,7 @@ async fn realtime(n: usize, secs: f64) {
                 target_component: 1,
                 ..Default::default()
             });
-            let b = codec::encode(
-                MavHeader {
-                    system_id: 255,
-                    component_id: 190,
-                    sequence: seq,
-                },
-                &m,
-            );
-            seq = seq.wrapping_add(1);
+            let b = gcs_frame(&mut seq, &m);
             pending = Some((target, Instant::now()));
             gcs.send_to(&b, server).await.unwrap();
             next_cmd = Instant::now() + Duration::from_millis(20);

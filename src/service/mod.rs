@@ -45,6 +45,27 @@ pub struct SitlOptions {
     pub duration: Option<f64>,
 }
 
+impl SitlOptions {
+    /// The shipped defaults (config, library, localization model) with
+    /// `vehicles` vehicles and no endpoints: for tests and benchmarks.
+    pub fn shipped(vehicles: usize) -> Result<SitlOptions, crate::cli::CliError> {
+        let mut config = SitlConfig::default();
+        config.swarm.vehicles = vehicles;
+        let library = crate::cli::sitl_library(&crate::cli::FormationSource { formations: None })?;
+        let model = crate::agent::shipped_model(config.swarm.sensor)
+            .map_err(|e| crate::cli::CliError::Runtime(e.into()))?;
+        Ok(SitlOptions {
+            config,
+            endpoints: vec![],
+            model,
+            library: Arc::new(library),
+            tlog: None,
+            demo: false,
+            duration: None,
+        })
+    }
+}
+
 /// Counters of one endpoint.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct EndpointStats {

@@ -4,31 +4,18 @@
 // Frame 6 (GLOBAL_RELATIVE_ALT_INT) is deprecated but what MAVSDK sends.
 #![allow(deprecated)]
 
-use std::sync::Arc;
-
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
-use swarmgate::service::{build_swarm, SitlConfig, SitlOptions};
+use swarmgate::service::{build_swarm, SitlOptions};
 use swarmgate::swarm::Swarm;
 
 const GCS_LINK: u32 = 0;
 
 pub fn options(vehicles: usize, flavour: &str) -> SitlOptions {
-    let mut config = SitlConfig::default();
-    config.swarm.vehicles = vehicles;
-    config.swarm.flavour = flavour.parse().unwrap();
-    let source = swarmgate::cli::FormationSource { formations: None };
-    SitlOptions {
-        config,
-        endpoints: vec![],
-        model: swarmgate::agent::shipped_model(swarmgate::sensors::SensorKind::Localization)
-            .unwrap(),
-        library: Arc::new(swarmgate::cli::sitl_library(&source).unwrap()),
-        tlog: None,
-        demo: false,
-        duration: None,
-    }
+    let mut o = SitlOptions::shipped(vehicles).unwrap();
+    o.config.swarm.flavour = flavour.parse().unwrap();
+    o
 }
 
 /// A ground station on link 0 with its own clock.
