@@ -270,6 +270,12 @@ fn pending(cmd: &str, issue: u32) -> CliError {
 /// The formation library the SITL flies: the training set, then the
 /// test set (FORM_ID indexes this order, as `formations list --set all` prints it).
 pub fn sitl_library(source: &FormationSource) -> Result<FormationSet, CliError> {
+    // `--formations DIR` may also be a plain folder of formation files.
+    if let Some(dir) = &source.formations {
+        if !dir.join("train").is_dir() && !dir.join("test").is_dir() {
+            return Ok(FormationSet::load_dir(dir)?);
+        }
+    }
     let train = source.load("train")?;
     let test = source.load("test")?;
     let mut all = train.formations.clone();

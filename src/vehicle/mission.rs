@@ -104,6 +104,9 @@ pub fn validate(it: &MISSION_ITEM_INT_DATA) -> Result<(), MavMissionResult> {
         MAV_CMD_NAV_WAYPOINT
             | MAV_CMD_NAV_LOITER_UNLIM
             | MAV_CMD_NAV_LOITER_TIME
+            | MAV_CMD_NAV_LOITER_TURNS
+            | MAV_CMD_NAV_LOITER_TO_ALT
+            | MAV_CMD_NAV_SPLINE_WAYPOINT
             | MAV_CMD_NAV_RETURN_TO_LAUNCH
             | MAV_CMD_NAV_LAND
             | MAV_CMD_NAV_TAKEOFF

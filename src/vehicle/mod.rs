@@ -654,6 +654,11 @@ impl Vehicle {
                 MavCmd::MAV_CMD_NAV_WAYPOINT
                 | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
                 | MavCmd::MAV_CMD_NAV_LOITER_TIME
+                // Loiters and splines are flown as waypoints: the slot passes
+                // through their position (no circling, no curve fitting).
+                | MavCmd::MAV_CMD_NAV_LOITER_TURNS
+                | MavCmd::MAV_CMD_NAV_LOITER_TO_ALT
+                | MavCmd::MAV_CMD_NAV_SPLINE_WAYPOINT
                 | MavCmd::MAV_CMD_NAV_LAND => {
                     points.push(self.item_local(it));
                     items.push(k as u16);
