@@ -116,6 +116,10 @@ pub struct SitlArgs {
     /// Step as fast as possible (exactly stepped, no wall-clock pacing).
     #[arg(long)]
     pub lockstep: bool,
+    /// No in-process agents: vehicles fly external acceleration setpoints
+    /// (SET_POSITION_TARGET_LOCAL_NED in PX4 OFFBOARD / ArduPilot GUIDED).
+    #[arg(long)]
+    pub external: bool,
     /// Autopilot flavour: ardupilot (default) or px4.
     #[arg(long)]
     pub flavour: Option<String>,
@@ -332,6 +336,9 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
     }
     if a.lockstep {
         cfg.clock.lockstep = true;
+    }
+    if a.external {
+        cfg.swarm.control = crate::service::config::Control::External;
     }
     if let Some(d) = a.duration {
         if !(d.is_finite() && d > 0.0) {

@@ -267,6 +267,11 @@ impl Swarm {
         };
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let _span = self.spans[i].enter();
+            // External setpoints (gateway mode) come first when in force.
+            if let Some(a) = v.external_setpoint(&ctx) {
+                v.step(&ctx, a);
+                continue;
+            }
             let accel = if v.agent_active() {
                 let h = dt as f64 * 1e-6;
                 let (prev, now_p, next) = (
@@ -276,7 +281,7 @@ impl Swarm {
                 );
                 let vel = (next - prev) / (2.0 * h);
                 let dist = (now_p - v.state.pos).norm();
-                if !self.guarded[i] && dist > GUARD_ENTER {
+                if !v.cfg.external && !self.guarded[i] && dist > GUARD_ENTER {
                     self.guarded[i] = true;
                     self.stats.guard_engagements += 1;
                     tracing::warn!(sysid = v.sysid, distance_m = format!("{dist:.1}"), "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m");
@@ -288,8 +293,10 @@ impl Swarm {
                     self.guarded[i] = false;
                     v.notice(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
                 }
-                if self.guarded[i] {
-                    self.stats.guard_steps += 1;
+                if self.guarded[i] || v.cfg.external {
+                    if self.guarded[i] {
+                        self.stats.guard_steps += 1;
+                    }
                     let acc = (next - now_p * 2.0 + prev) / (h * h);
                     let g = self.guard_gains;
                     let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;

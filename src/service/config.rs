@@ -14,6 +14,17 @@ use crate::vehicle::{Flavour, STREAMS};
 
 pub const EMBEDDED_SITL_CONFIG: &str = include_str!("../../config/sitl.toml");
 
+/// Who flies the vehicles.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Control {
+    /// One in-process agent instance per vehicle.
+    Agent,
+    /// External acceleration setpoints (`swarmgate agent`, PX4 offboard
+    /// style); the vehicle's own position controller holds otherwise.
+    External,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwarmSection {
@@ -27,6 +38,7 @@ pub struct SwarmSection {
     pub spacing: f64,
     pub takeoff_alt: f64,
     pub mission_speed: f64,
+    pub control: Control,
 }
 
 impl Default for SwarmSection {
@@ -42,6 +54,7 @@ impl Default for SwarmSection {
             spacing: 3.0,
             takeoff_alt: 10.0,
             mission_speed: 3.0,
+            control: Control::Agent,
         }
     }
 }

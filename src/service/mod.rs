@@ -110,6 +110,7 @@ pub fn vehicle_configs(cfg: &SitlConfig, dt: f64, a_max: f64) -> Vec<VehicleConf
             formation: s.formation.clone(),
             dt,
             a_max,
+            external: s.control == config::Control::External,
         })
         .collect()
 }

@@ -41,12 +41,16 @@ pub enum Mode {
     Land,
     /// ArduPilot FOLLOW (23) / PX4 AUTO.FOLLOW_TARGET: flies the library formation slot.
     Formation,
+    /// PX4 OFFBOARD: flies the external acceleration setpoints (ArduPilot
+    /// takes them in GUIDED, so there it is GUIDED).
+    Offboard,
 }
 
 // PX4 custom_mode: main mode in bits 16-23, sub mode in bits 24-31.
 const PX4_MANUAL: u32 = 1;
 const PX4_POSCTL: u32 = 3;
 const PX4_AUTO: u32 = 4;
+const PX4_OFFBOARD: u32 = 6;
 const PX4_AUTO_TAKEOFF: u32 = 2;
 const PX4_AUTO_LOITER: u32 = 3;
 const PX4_AUTO_MISSION: u32 = 4;
@@ -84,7 +88,7 @@ impl Flavour {
             Flavour::ArduPilot => match m {
                 Mode::Stabilize => 0,
                 Mode::Auto => 3,
-                Mode::Guided | Mode::Takeoff => 4,
+                Mode::Guided | Mode::Takeoff | Mode::Offboard => 4,
                 Mode::Loiter => 5,
                 Mode::Rtl => 6,
                 Mode::Land => 9,
@@ -99,6 +103,7 @@ impl Flavour {
                 Mode::Rtl => px4(PX4_AUTO, PX4_AUTO_RTL),
                 Mode::Land => px4(PX4_AUTO, PX4_AUTO_LAND),
                 Mode::Formation => px4(PX4_AUTO, PX4_AUTO_FOLLOW),
+                Mode::Offboard => px4(PX4_OFFBOARD, 0),
             },
         }
     }
@@ -129,6 +134,7 @@ impl Flavour {
                 Some(match (main, sub) {
                     (PX4_MANUAL, _) | (2, _) | (7, _) => Mode::Stabilize,
                     (PX4_POSCTL, _) => Mode::Guided,
+                    (PX4_OFFBOARD, _) => Mode::Offboard,
                     (PX4_AUTO, PX4_AUTO_TAKEOFF) => Mode::Takeoff,
                     (PX4_AUTO, PX4_AUTO_LOITER) | (PX4_AUTO, 0) => Mode::Loiter,
                     (PX4_AUTO, PX4_AUTO_MISSION) => Mode::Auto,
@@ -145,7 +151,7 @@ impl Flavour {
         match self {
             Flavour::ArduPilot => match m {
                 Mode::Stabilize => "STABILIZE",
-                Mode::Guided | Mode::Takeoff => "GUIDED",
+                Mode::Guided | Mode::Takeoff | Mode::Offboard => "GUIDED",
                 Mode::Loiter => "LOITER",
                 Mode::Auto => "AUTO",
                 Mode::Rtl => "RTL",
@@ -161,6 +167,7 @@ impl Flavour {
                 Mode::Rtl => "AUTO.RTL",
                 Mode::Land => "AUTO.LAND",
                 Mode::Formation => "AUTO.FOLLOW_TARGET (formation)",
+                Mode::Offboard => "OFFBOARD",
             },
         }
     }
@@ -189,6 +196,13 @@ mod tests {
                 );
             }
         }
+        // OFFBOARD is PX4's; ArduPilot flies setpoints in GUIDED.
+        assert_eq!(Flavour::Px4.decode_mode(6, Some(0)), Some(Mode::Offboard));
+        assert_eq!(
+            Flavour::Px4.decode_mode(Flavour::Px4.encode_mode(Mode::Offboard), None),
+            Some(Mode::Offboard)
+        );
+        assert_eq!(Flavour::ArduPilot.encode_mode(Mode::Offboard), 4);
         // MAVProxy's `mode GUIDED` / `mode AUTO` with ArduPilot numbers.
         assert_eq!(
             Flavour::ArduPilot.decode_mode(4, Some(0)),

@@ -68,6 +68,18 @@ pub struct VehicleConfig {
     pub formation: String,
     pub dt: f64,
     pub a_max: f64,
+    /// No in-process agent: the vehicle flies external acceleration
+    /// setpoints (PX4 OFFBOARD, ArduPilot GUIDED) and its own position
+    /// controller otherwise (gateway mode, issue #5).
+    pub external: bool,
+}
+
+/// An external acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED).
+#[derive(Debug, Clone, Copy)]
+pub struct Setpoint {
+    pub accel: Vec2,
+    /// Link time it arrived.
+    pub at_us: Micros,
 }
 
 /// What the vehicle's slot follows.
@@ -237,6 +249,10 @@ pub struct VehicleStats {
     pub messages_out: u64,
     pub commands: u64,
     pub commands_refused: u64,
+    pub setpoints: u64,
+    /// Setpoints ignored: wrong type_mask or frame, non-finite, wrong mode.
+    pub setpoints_refused: u64,
+    pub setpoint_timeouts: u64,
 }
 
 pub struct Vehicle {
@@ -257,6 +273,8 @@ pub struct Vehicle {
     pub target: Target,
     /// Last commanded acceleration (for POSITION_TARGET_LOCAL_NED).
     pub accel: Vec2,
+    /// The newest external setpoint.
+    pub setpoint: Option<Setpoint>,
     pub params: Params,
     pub missions: Missions,
     /// Mission speed set by DO_CHANGE_SPEED (command), m/s.
@@ -338,6 +356,7 @@ impl Vehicle {
             mode: cfg.flavour.initial_mode(),
             target: Target::Hold(spawn),
             accel: Vec2::zeros(),
+            setpoint: None,
             params,
             missions: Missions::default(),
             speed_override: None,
@@ -523,6 +542,84 @@ impl Vehicle {
         }
     }
 
+    // --------------------------------------------------- external control
+
+    /// Seconds without a setpoint before the failsafe (PX4 COM_OF_LOSS_T,
+    /// ArduPilot GUID_TIMEOUT).
+    fn setpoint_timeout_us(&self) -> Micros {
+        let s = match self.cfg.flavour {
+            Flavour::Px4 => self.params.value("COM_OF_LOSS_T"),
+            Flavour::ArduPilot => self.params.value("GUID_TIMEOUT"),
+        };
+        (s.max(0.05) * 1e6) as Micros
+    }
+
+    fn setpoint_fresh(&self, link_us: Micros) -> bool {
+        self.setpoint
+            .is_some_and(|s| link_us.saturating_sub(s.at_us) <= self.setpoint_timeout_us())
+    }
+
+    /// The mode in which setpoints are flown.
+    fn setpoint_mode(&self) -> bool {
+        match self.cfg.flavour {
+            Flavour::Px4 => self.mode == Mode::Offboard,
+            Flavour::ArduPilot => self.mode == Mode::Guided,
+        }
+    }
+
+    /// The external acceleration to fly this step, if a fresh setpoint is
+    /// in force. A stream that stopped trips the failsafe once: PX4 falls
+    /// back to AUTO.LOITER, ArduPilot holds position in GUIDED.
+    pub fn external_setpoint(&mut self, ctx: &Ctx<'_>) -> Option<Vec2> {
+        if !(self.setpoint_mode() && self.agent_active()) {
+            return None;
+        }
+        let sp = self.setpoint?;
+        if self.setpoint_fresh(ctx.link_us) {
+            return Some(sp.accel);
+        }
+        self.setpoint = None;
+        self.stats.setpoint_timeouts += 1;
+        self.statustext(
+            MavSeverity::MAV_SEVERITY_WARNING,
+            "Setpoint timeout: holding position",
+        );
+        match self.cfg.flavour {
+            Flavour::Px4 => {
+                self.set_mode(ctx, Mode::Loiter);
+            }
+            Flavour::ArduPilot => self.target = self.hold_here(),
+        }
+        None
+    }
+
+    fn on_setpoint(&mut self, ctx: &Ctx<'_>, m: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
+        use PositionTargetTypemask as T;
+        // Acceleration only: position and velocity ignored, x/y acceleration used.
+        let ignore = T::POSITION_TARGET_TYPEMASK_X_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+            | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
+        let used = T::POSITION_TARGET_TYPEMASK_AX_IGNORE | T::POSITION_TARGET_TYPEMASK_AY_IGNORE;
+        let accel_only = m.type_mask.contains(ignore) && !m.type_mask.intersects(used);
+        let frame_ok = m.coordinate_frame == MavFrame::MAV_FRAME_LOCAL_NED;
+        let finite = m.afx.is_finite() && m.afy.is_finite();
+        // ArduPilot takes setpoints only in GUIDED; PX4 takes them in any
+        // mode (the stream must run before OFFBOARD is entered).
+        let mode_ok = self.cfg.flavour == Flavour::Px4 || self.mode == Mode::Guided;
+        if !(accel_only && frame_ok && finite && mode_ok) {
+            self.stats.setpoints_refused += 1;
+            return;
+        }
+        self.stats.setpoints += 1;
+        self.setpoint = Some(Setpoint {
+            accel: Vec2::new(m.afx as f64, m.afy as f64),
+            at_us: ctx.link_us,
+        });
+    }
+
     // ------------------------------------------------------------- modes
 
     fn hold_here(&self) -> Target {
@@ -583,6 +680,17 @@ impl Vehicle {
             Mode::Land => {
                 self.target = self.hold_here();
                 self.alt_target = 0.0;
+            }
+            Mode::Offboard => {
+                // PX4 refuses OFFBOARD unless setpoints are already streaming.
+                if !self.setpoint_fresh(ctx.link_us) {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Offboard: no setpoint stream",
+                    );
+                    return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+                }
+                self.target = self.hold_here();
             }
             Mode::Guided | Mode::Loiter | Mode::Stabilize | Mode::Takeoff => {
                 self.target = self.hold_here();
@@ -770,6 +878,7 @@ impl Vehicle {
                 };
                 self.handle_command(ctx, from, cmd);
             }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint(ctx, m),
             MavMessage::SET_MODE(m) => {
                 if let Some(mode) = self.cfg.flavour.decode_mode(m.custom_mode, None) {
                     self.set_mode(ctx, mode);

@@ -84,6 +84,8 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
         p("WPNAV_SPEED_UP", f, 250.0, 10.0, 1000.0, "climb rate, cm/s"),
         p("WPNAV_SPEED_DN", f, 150.0, 10.0, 500.0, "descent rate, cm/s"),
         p("RTL_ALT", f, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current)"),
+        p("COM_OF_LOSS_T", f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
+        p("GUID_TIMEOUT", f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
         p("COM_RC_IN_MODE", i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
     ];
     v.sort_by_key(|p| p.name);

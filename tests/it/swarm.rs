@@ -33,7 +33,11 @@ pub struct Gcs {
 
 impl Gcs {
     pub fn new(vehicles: usize, flavour: &str) -> Gcs {
-        let mut swarm = build_swarm(&options(vehicles, flavour));
+        Gcs::with(&options(vehicles, flavour))
+    }
+
+    pub fn with(o: &SitlOptions) -> Gcs {
+        let mut swarm = build_swarm(o);
         swarm.router.add_link(GCS_LINK);
         Gcs {
             swarm,
@@ -724,4 +728,148 @@ fn a_formation_centre_mission_carries_the_library_shape_along_the_path() {
     // (this training formation is tracked less tightly than the figure-eight).
     let e = g.swarm.slot_errors();
     assert!(e.iter().all(|&d| d < 2.5), "{e:?}");
+}
+
+fn accel_setpoint(target: u8, ax: f32, ay: f32, mask: PositionTargetTypemask) -> MavMessage {
+    MavMessage::SET_POSITION_TARGET_LOCAL_NED(SET_POSITION_TARGET_LOCAL_NED_DATA {
+        afx: ax,
+        afy: ay,
+        type_mask: mask,
+        target_system: target,
+        target_component: 1,
+        coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        ..Default::default()
+    })
+}
+
+fn accel_only() -> PositionTargetTypemask {
+    use PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+}
+
+fn external(flavour: &str) -> Gcs {
+    let mut o = options(2, flavour);
+    o.config.swarm.control = swarmgate::service::config::Control::External;
+    Gcs::with(&o)
+}
+
+#[test]
+fn px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops() {
+    let mut g = external("px4");
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [
+            1.0,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+            f32::NAN,
+        ],
+    );
+    g.ok(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    g.fly(60);
+    let v = &g.swarm.vehicles[0];
+    assert!(
+        v.alt > 9.5 && v.state.vel.norm() < 0.05,
+        "hover: alt {} vel {}",
+        v.alt,
+        v.state.vel
+    );
+    // No stream yet: OFFBOARD (main mode 6) is refused.
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+    // Stream 2 m/s^2 north at 10 Hz, then switch: accepted, and flown.
+    g.send(accel_setpoint(1, 2.0, 0.0, accel_only()));
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 6.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    for _ in 0..20 {
+        g.send(accel_setpoint(1, 2.0, 0.0, accel_only()));
+        g.fly(1);
+    }
+    let v = &g.swarm.vehicles[0];
+    assert!(
+        (v.state.vel.x - 4.0).abs() < 0.3 && v.state.vel.y.abs() < 1e-9,
+        "vel {}",
+        v.state.vel
+    );
+    // A position setpoint (not acceleration-only) is ignored and counted.
+    g.send(accel_setpoint(
+        1,
+        -2.0,
+        0.0,
+        PositionTargetTypemask::empty(),
+    ));
+    assert_eq!(g.swarm.vehicles[0].stats.setpoints_refused, 1);
+    // The stream stops: after COM_OF_LOSS_T (1 s) the vehicle leaves
+    // OFFBOARD for AUTO.LOITER and stops.
+    g.take();
+    g.fly(15);
+    let v = &g.swarm.vehicles[0];
+    assert_eq!(v.mode, swarmgate::vehicle::Mode::Loiter);
+    assert_eq!(v.stats.setpoint_timeouts, 1);
+    assert!(g.take().iter().any(|(_, m)| matches!(m, MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap_or("").contains("Setpoint timeout"))));
+    g.fly(100);
+    assert!(
+        g.swarm.vehicles[0].state.vel.norm() < 0.3,
+        "still moving: {}",
+        g.swarm.vehicles[0].state.vel
+    );
+    // Vehicle 2 never saw a setpoint and never moved.
+    assert_eq!(g.swarm.vehicles[1].state.pos, g.swarm.vehicles[1].cfg.spawn);
+}
+
+#[test]
+fn ardupilot_guided_flies_setpoints_only_in_guided_and_holds_after_the_timeout() {
+    let mut g = external("ardupilot");
+    // Outside GUIDED, setpoints are ignored.
+    g.send(accel_setpoint(1, 1.0, 1.0, accel_only()));
+    assert_eq!(g.swarm.vehicles[0].stats.setpoints_refused, 1);
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+    );
+    g.fly(60);
+    for _ in 0..10 {
+        g.send(accel_setpoint(1, 0.0, -1.5, accel_only()));
+        g.fly(1);
+    }
+    let v = &g.swarm.vehicles[0];
+    assert!((v.state.vel.y + 1.5).abs() < 0.2, "vel {}", v.state.vel);
+    // GUID_TIMEOUT is 3 s: still flying the last setpoint after 2 s ...
+    g.fly(20);
+    assert!(g.swarm.vehicles[0].state.vel.y < -3.0);
+    // ... holding (still GUIDED) after it.
+    g.fly(150);
+    let v = &g.swarm.vehicles[0];
+    assert_eq!(v.mode, swarmgate::vehicle::Mode::Guided);
+    assert!(v.state.vel.norm() < 0.3, "vel {}", v.state.vel);
 }
