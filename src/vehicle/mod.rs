@@ -514,15 +514,21 @@ impl Vehicle {
                     self.missions.current = next;
                 }
             }
-            if done && self.reached_next >= items.len() {
+            // The end counts once the vehicle itself is there, not just
+            // its slot: landing then starts where the path ended.
+            let end = self.target.at(ctx.sim_us);
+            let arrived = (end - self.state.pos).norm() <= ACCEPT_RADIUS;
+            if done && arrived && self.reached_next >= items.len() {
                 match self.mode {
                     Mode::Rtl => {
                         self.set_mode(ctx, Mode::Land);
+                        self.target = Target::Hold(end);
                     }
                     Mode::Auto => {
                         let last = self.missions.items.last().map(|i| i.command);
                         if last == Some(MavCmd::MAV_CMD_NAV_LAND) {
                             self.set_mode(ctx, Mode::Land);
+                            self.target = Target::Hold(end);
                         } else if last == Some(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH) {
                             self.set_mode(ctx, Mode::Rtl);
                         }

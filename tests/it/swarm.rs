@@ -873,3 +873,60 @@ fn ardupilot_guided_flies_setpoints_only_in_guided_and_holds_after_the_timeout()
     assert_eq!(v.mode, swarmgate::vehicle::Mode::Guided);
     assert!(v.state.vel.norm() < 0.3, "vel {}", v.state.vel);
 }
+
+#[test]
+fn rtl_flies_home_and_lands_and_land_disarms_on_touchdown() {
+    let mut g = Gcs::new(2, "ardupilot");
+    g.launch();
+    // Fly away in the formation, then return.
+    g.ok(
+        0,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.fly(150);
+    let away = (g.swarm.vehicles[0].state.pos - g.swarm.vehicles[0].cfg.spawn).norm();
+    assert!(away > 3.0, "only {away} m from home");
+    g.ok(1, MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH, P0);
+    g.ok(2, MavCmd::MAV_CMD_NAV_LAND, P0);
+    let hb = g.swarm.vehicles[0].heartbeat();
+    assert!(matches!(hb, MavMessage::HEARTBEAT(h) if h.custom_mode == 6));
+    g.fly(400);
+    let (v1, v2) = (&g.swarm.vehicles[0], &g.swarm.vehicles[1]);
+    assert!(
+        (v1.state.pos - v1.cfg.spawn).norm() < 1.0,
+        "RTL ended {} from home",
+        (v1.state.pos - v1.cfg.spawn).norm()
+    );
+    for v in [v1, v2] {
+        assert_eq!(
+            v.mode,
+            swarmgate::vehicle::Mode::Land,
+            "vehicle {}",
+            v.sysid
+        );
+        assert!(
+            v.alt < 0.05 && !v.armed,
+            "vehicle {}: alt {} armed {}",
+            v.sysid,
+            v.alt,
+            v.armed
+        );
+    }
+    // Disarmed on the ground: take-off is refused until armed again.
+    let a = g.command(
+        1,
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+    );
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    // Disarming in the air needs force.
+    g.launch();
+    let a = g.command(1, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, P0);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+}
