@@ -495,15 +495,22 @@ impl Vehicle {
     fn flight_logic(&mut self, ctx: &Ctx<'_>) {
         // Path progress: MISSION_ITEM_REACHED and the end of a mission.
         if let Some((k, done)) = self.target.progress(ctx.sim_us) {
-            let items = match &self.target {
-                Target::Path { items, .. } => items.clone(),
-                _ => Vec::new(),
+            // Item numbers of the path's points (no copy on this per-step path).
+            let item = |t: &Target, j: usize| match t {
+                Target::Path { items, .. } => items.get(j).copied(),
+                _ => None,
+            };
+            let n_items = match &self.target {
+                Target::Path { items, .. } => items.len(),
+                _ => 0,
             };
             // A waypoint counts as reached once the slot has passed it and
             // the vehicle is with its slot (within the acceptance radius).
             let with_slot = (self.target.at(ctx.sim_us) - self.state.pos).norm() <= ACCEPT_RADIUS;
-            while with_slot && self.reached_next <= k && self.reached_next < items.len() {
-                let seq = items[self.reached_next];
+            while with_slot && self.reached_next <= k && self.reached_next < n_items {
+                let Some(seq) = item(&self.target, self.reached_next) else {
+                    break;
+                };
                 self.reached_next += 1;
                 if self.mode == Mode::Auto {
                     self.send(
@@ -518,7 +525,7 @@ impl Vehicle {
             // its slot: landing then starts where the path ended.
             let end = self.target.at(ctx.sim_us);
             let arrived = (end - self.state.pos).norm() <= ACCEPT_RADIUS;
-            if done && arrived && self.reached_next >= items.len() {
+            if done && arrived && self.reached_next >= n_items {
                 match self.mode {
                     Mode::Rtl => {
                         self.set_mode(ctx, Mode::Land);
