@@ -41,3 +41,66 @@ proptest! {
         let _ = Config::from_toml_str("c.toml", &text);
     }
 }
+
+/// Message ids a GCS sends to vehicles: the handlers' inputs.
+const GCS_IDS: &[u32] = &[
+    0, 11, 20, 21, 23, 37, 38, 39, 40, 41, 43, 44, 45, 47, 51, 73, 75, 76, 84, 110, 111, 2, 4,
+];
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+
+    /// Arbitrary bytes, and well-formed frames with arbitrary payloads for
+    /// the messages vehicles handle, never panic the swarm; the parameter
+    /// count never changes and a stored mission is only ever replaced by a
+    /// complete, valid one.
+    #[test]
+    fn network_input_never_panics_the_swarm(
+        junk in proptest::collection::vec(any::<u8>(), 0..600),
+        msgs in proptest::collection::vec((0usize..23, 1u8..4, proptest::collection::vec(any::<u8>(), 0..60)), 0..120),
+        steps in 0usize..30,
+    ) {
+        use mavlink::dialects::common::MavMessage;
+        use mavlink::{MavHeader, Message};
+        use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
+        let mut g = crate::swarm::Gcs::new(3, "ardupilot");
+        let nparams = g.swarm.vehicles[0].params.len();
+        g.send_raw(&junk);
+        for (k, (idx, target, bytes)) in msgs.iter().enumerate() {
+            let id = GCS_IDS[*idx];
+            let Some(m) = MavMessage::default_message_from_id(id) else { continue };
+            // The default payload with random bytes written over it, target set.
+            let mut p = vec![0u8; 255];
+            let n = m.ser(mavlink::MavlinkVersion::V2, &mut p);
+            let len = n.max(bytes.len()).min(255);
+            for (i, b) in bytes.iter().enumerate() {
+                p[i] = *b;
+            }
+            let mut f = codec::encode_raw(MavHeader { system_id: 255, component_id: 190, sequence: k as u8 }, id, &p[..len]).unwrap();
+            if let Ok(mut dm) = {
+                let mut st = ParseStats::default();
+                parse_datagram(&f, &mut st).first().map(|r| r.decode()).unwrap_or(Err(mavlink::error::ParserError::UnknownMessage { id }))
+            } {
+                if let Some(t) = dm.target_system_id_mut() {
+                    *t = *target;
+                    f = codec::encode(MavHeader { system_id: 255, component_id: 190, sequence: k as u8 }, &dm);
+                }
+            }
+            let before: Vec<usize> = g.swarm.vehicles.iter().map(|v| v.missions.items.len()).collect();
+            g.send_raw(&f);
+            for (v, b) in g.swarm.vehicles.iter().zip(&before) {
+                // Either unchanged, cleared, or a complete stored plan.
+                let now = v.missions.items.len();
+                prop_assert!(now == *b || now == 0 || v.missions.items.iter().all(|it| swarmgate::vehicle::mission::validate(it).is_ok()));
+            }
+            if k % 10 == 0 {
+                g.wait(200_000);
+            }
+        }
+        g.fly(steps);
+        for v in &g.swarm.vehicles {
+            prop_assert_eq!(v.params.len(), nparams);
+            prop_assert!(v.state.pos.x.is_finite() && v.state.pos.y.is_finite() && v.alt.is_finite());
+        }
+    }
+}
