@@ -60,8 +60,8 @@ pub enum Command {
     Train(TrainArgs),
     /// Run the SITL swarm service: N MAVLink 2 vehicles, each flown by its own agent instance.
     Sitl(SitlArgs),
-    /// Gateway mode: agents for external vehicles (arrives with issue #5).
-    Agent(PendingArgs),
+    /// Gateway mode: the agent as the onboard computer of vehicles that live elsewhere.
+    Agent(AgentArgs),
 }
 
 #[derive(Args, Debug)]
@@ -151,9 +151,29 @@ pub struct SitlArgs {
 }
 
 #[derive(Args, Debug)]
-pub struct PendingArgs {
-    #[arg(trailing_var_arg = true, allow_hyphen_values = true, hide = true)]
-    rest: Vec<String>,
+pub struct AgentArgs {
+    /// Where the vehicle is: udpout:HOST:PORT towards a swarmgate sitl udpin,
+    /// udpin:0.0.0.0:14540 for PX4 SITL, tcp:HOST:5760 for ArduPilot SITL, ...
+    #[arg(long, value_name = "URL")]
+    pub endpoint: String,
+    /// System id of a vehicle to fly, repeatable (one agent instance each).
+    #[arg(long = "sysid", required = true)]
+    pub sysids: Vec<u8>,
+    /// Library formation to fly.
+    #[arg(long, default_value = "figure-eight-5")]
+    pub formation: String,
+    /// Slot of the first --sysid (the next ones take the following slots; default: sysid - 1).
+    #[arg(long)]
+    pub slot: Option<usize>,
+    /// Start the formation as soon as the vehicle reports its state (else on MAV_CMD_MISSION_START to component 191).
+    #[arg(long)]
+    pub start: bool,
+    #[arg(long)]
+    pub model: Option<PathBuf>,
+    #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
+    pub sensor: SensorKind,
+    #[command(flatten)]
+    pub source: FormationSource,
 }
 
 #[derive(Args, Debug)]
@@ -261,14 +281,8 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Eval(a) => eval_cmd(a),
         Command::Train(a) => train_cmd(a),
         Command::Sitl(a) => sitl_cmd(a),
-        Command::Agent(_) => Err(pending("agent", 5)),
+        Command::Agent(a) => agent_cmd(a),
     }
-}
-
-fn pending(cmd: &str, issue: u32) -> CliError {
-    CliError::Runtime(anyhow::anyhow!(
-        "`swarmgate {cmd}` is not built yet (tracked in issue #{issue}); `swarmgate formations` and `swarmgate eval` work today"
-    ))
 }
 
 /// The formation library the SITL flies: the training set, then the
@@ -456,6 +470,65 @@ fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
         report.sim_time, report.wall_time, report.steps, mean
     );
     Ok(())
+}
+
+fn agent_cmd(a: AgentArgs) -> Result<(), CliError> {
+    let url: crate::mav::url::EndpointUrl = a
+        .endpoint
+        .parse()
+        .map_err(|e: crate::mav::url::UrlError| CliError::Usage(e.to_string()))?;
+    let model = match &a.model {
+        Some(p) => Model::load(p).map_err(|e| CliError::Usage(e.to_string()))?,
+        None => crate::agent::shipped_model(a.sensor).map_err(|e| CliError::Runtime(e.into()))?,
+    };
+    if model.info.obs.sensor != a.sensor {
+        return Err(CliError::Usage(format!(
+            "the model is for the {} sensor, not {} (--sensor)",
+            model.info.obs.sensor, a.sensor
+        )));
+    }
+    let library = sitl_library(&a.source)?;
+    let f = library.get(&a.formation).cloned().ok_or_else(|| {
+        CliError::Usage(format!(
+            "formation `{}` is not in the library (known: {})",
+            a.formation,
+            library.names().join(", ")
+        ))
+    })?;
+    let mut links = Vec::new();
+    for (k, &sysid) in a.sysids.iter().enumerate() {
+        let slot = a
+            .slot
+            .map(|s| s + k)
+            .unwrap_or((sysid as usize).saturating_sub(1));
+        if sysid == 0 || slot >= f.vehicles {
+            return Err(CliError::Usage(format!(
+                "--sysid {sysid}: slot {slot} is not in `{}` ({} slots)",
+                f.name, f.vehicles
+            )));
+        }
+        links.push(crate::gateway::AgentLink::new(
+            sysid,
+            f.clone(),
+            slot,
+            &model,
+            a.start,
+        ));
+    }
+    eprintln!(
+        "swarmgate agent: flying system ids {:?} in `{}` through {url}",
+        a.sysids, f.name
+    );
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    rt.block_on(crate::service::agent::run(
+        url,
+        links,
+        crate::service::shutdown_signal(),
+    ))
+    .map_err(CliError::Runtime)
 }
 
 fn load_config(path: &Option<PathBuf>) -> Result<Config, CliError> {

@@ -13,6 +13,7 @@ pub mod diag;
 pub mod env;
 pub mod eval;
 pub mod formation;
+pub mod gateway;
 pub mod mav;
 pub mod plot;
 pub mod policy;

@@ -8,6 +8,9 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use super::codec::RawFrame;
 
+/// Component id of our own vehicles (autopilots).
+pub const LOCAL_COMPID: u8 = 1;
+
 /// One link: an endpoint, or one peer of a `udpin`/`tcpin` endpoint.
 pub type LinkId = u32;
 
@@ -87,7 +90,10 @@ impl Router {
 
     /// A frame arrived on `from`.
     pub fn route_in(&mut self, from: LinkId, f: &RawFrame) -> Route {
-        if self.local.contains(&f.sysid) {
+        // Another component of one of our systems (a companion computer
+        // running `swarmgate agent`: same sysid, component 191) is fine;
+        // a frame claiming to be the autopilot itself is a loop or an impostor.
+        if self.local.contains(&f.sysid) && f.compid == LOCAL_COMPID {
             self.stats.sysid_conflicts += 1;
             return Route {
                 local: Local::None,
@@ -95,16 +101,29 @@ impl Router {
             };
         }
         self.links.entry(from).or_default().insert(f.sysid);
-        let (ts, _) = f.target();
+        let (ts, tc) = f.target();
         let r = match ts {
             None | Some(0) => Route {
                 local: Local::All,
                 links: self.all_but(Some(from)),
             },
-            Some(t) if self.local.contains(&t) => Route {
-                local: Local::One(t),
-                links: vec![],
-            },
+            // For one of our systems: the autopilot (component 1) here; any
+            // other component of it lives behind the links it was heard on;
+            // component 0 is both.
+            Some(t) if self.local.contains(&t) => {
+                let remote = match tc {
+                    Some(c) if c == LOCAL_COMPID => vec![],
+                    _ => self.links_of(t, Some(from)),
+                };
+                let local = match tc {
+                    Some(c) if c != 0 && c != LOCAL_COMPID && !remote.is_empty() => Local::None,
+                    _ => Local::One(t),
+                };
+                Route {
+                    local,
+                    links: remote,
+                }
+            }
             Some(t) => {
                 let links = self.links_of(t, Some(from));
                 if links.is_empty() {
@@ -211,8 +230,48 @@ mod tests {
         assert_eq!(r.route_local(Some(255)), vec![10]);
         assert_eq!(r.route_local(None), vec![10, 11, 12]);
         assert_eq!(r.route_local(Some(99)), vec![10, 11, 12]);
-        // A remote frame claiming a local sysid is dropped.
-        assert_eq!(r.route_in(10, &frame(2, cmd(0))).local, Local::None);
+        // A remote frame claiming a local autopilot (sysid 2, component 1) is dropped.
+        let mut own = frame(2, cmd(0));
+        own = encode_frame(
+            MavHeader {
+                system_id: 2,
+                component_id: 1,
+                sequence: 0,
+            },
+            &own.decode().unwrap(),
+        );
+        assert_eq!(r.route_in(10, &own).local, Local::None);
         assert_eq!(r.stats.sysid_conflicts, 1);
+        // A companion of vehicle 3 (3:190 here) on link 12 is learnt; a
+        // command to 3:190 goes there, one to 3:1 stays local.
+        r.route_in(12, &frame(3, MavMessage::HEARTBEAT(Default::default())));
+        let to = |c: u8| {
+            MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
+                target_system: 3,
+                target_component: c,
+                ..Default::default()
+            })
+        };
+        assert_eq!(
+            r.route_in(10, &frame(255, to(190))),
+            Route {
+                local: Local::None,
+                links: vec![12]
+            }
+        );
+        assert_eq!(
+            r.route_in(10, &frame(255, to(1))),
+            Route {
+                local: Local::One(3),
+                links: vec![]
+            }
+        );
+        assert_eq!(
+            r.route_in(10, &frame(255, to(0))),
+            Route {
+                local: Local::One(3),
+                links: vec![12]
+            }
+        );
     }
 }

@@ -4,6 +4,7 @@
 //! locks. Shutdown is a future passed in (mini-redis style): a broadcast
 //! stops the endpoint tasks, the tlog is flushed, the report returned.
 
+pub mod agent;
 pub mod config;
 pub mod demo;
 pub mod endpoint;

@@ -78,8 +78,9 @@ pub struct VehicleConfig {
 #[derive(Debug, Clone, Copy)]
 pub struct Setpoint {
     pub accel: Vec2,
-    /// Link time it arrived.
-    pub at_us: Micros,
+    /// Simulation time it arrived: the failsafe runs on the vehicle's own
+    /// clock, as an autopilot's does, so it means the same at any speed-up.
+    pub at_us: u64,
 }
 
 /// What the vehicle's slot follows.
@@ -567,9 +568,9 @@ impl Vehicle {
         (s.max(0.05) * 1e6) as Micros
     }
 
-    fn setpoint_fresh(&self, link_us: Micros) -> bool {
+    fn setpoint_fresh(&self, sim_us: u64) -> bool {
         self.setpoint
-            .is_some_and(|s| link_us.saturating_sub(s.at_us) <= self.setpoint_timeout_us())
+            .is_some_and(|s| sim_us.saturating_sub(s.at_us) <= self.setpoint_timeout_us())
     }
 
     /// The mode in which setpoints are flown.
@@ -588,7 +589,7 @@ impl Vehicle {
             return None;
         }
         let sp = self.setpoint?;
-        if self.setpoint_fresh(ctx.link_us) {
+        if self.setpoint_fresh(ctx.sim_us) {
             return Some(sp.accel);
         }
         self.setpoint = None;
@@ -629,7 +630,7 @@ impl Vehicle {
         self.stats.setpoints += 1;
         self.setpoint = Some(Setpoint {
             accel: Vec2::new(m.afx as f64, m.afy as f64),
-            at_us: ctx.link_us,
+            at_us: ctx.sim_us,
         });
     }
 
@@ -696,7 +697,7 @@ impl Vehicle {
             }
             Mode::Offboard => {
                 // PX4 refuses OFFBOARD unless setpoints are already streaming.
-                if !self.setpoint_fresh(ctx.link_us) {
+                if !self.setpoint_fresh(ctx.sim_us) {
                     self.statustext(
                         MavSeverity::MAV_SEVERITY_WARNING,
                         "Offboard: no setpoint stream",

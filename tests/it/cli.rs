@@ -250,7 +250,7 @@ fn sitl_refuses_bad_settings_before_starting() {
 }
 
 #[test]
-fn commands_not_built_yet_say_so() {
+fn every_command_has_help() {
     run(&["--help"]).ok().stdout_has("formations");
     for sub in ["formations", "eval", "train", "sitl", "agent"] {
         run(&[sub, "--help"]).ok();

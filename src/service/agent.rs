@@ -1,0 +1,107 @@
+//! `swarmgate agent`: the tokio loop around [`AgentLink`]s, one per vehicle
+//! served, over one endpoint. Each link speaks as its vehicle's onboard
+//! computer (sysid N, component 191) with its own sequence counter.
+
+use std::future::Future;
+use std::time::Duration;
+
+use ::mavlink::MavHeader;
+use tokio::sync::{broadcast, mpsc, oneshot};
+use tokio::time::Instant;
+
+use crate::gateway::{AgentLink, COMPID};
+use crate::mav::codec;
+use crate::mav::url::EndpointUrl;
+
+use super::endpoint::{self, Inbound, Outbound};
+
+pub async fn run(
+    url: EndpointUrl,
+    mut links: Vec<AgentLink>,
+    shutdown: impl Future<Output = ()>,
+) -> anyhow::Result<()> {
+    let (stop_tx, _) = broadcast::channel::<()>(1);
+    let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(4096);
+    let (out_tx, out_rx) = mpsc::channel::<Outbound>(4096);
+    let (rtx, rrx) = oneshot::channel();
+    let task = tokio::spawn(endpoint::run(
+        0,
+        url.clone(),
+        in_tx,
+        out_rx,
+        stop_tx.subscribe(),
+        rtx,
+    ));
+    rrx.await?
+        .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+    let start = Instant::now();
+    let us = || start.elapsed().as_micros() as u64;
+    let mut seq = vec![0u8; links.len()];
+    let mut next_log = Duration::from_secs(5);
+    tokio::pin!(shutdown);
+    loop {
+        let now = us();
+        for l in links.iter_mut() {
+            l.handle_timeout(now);
+        }
+        for (i, l) in links.iter_mut().enumerate() {
+            while let Some(m) = l.poll_transmit() {
+                let h = MavHeader {
+                    system_id: l.sysid as u32,
+                    component_id: COMPID,
+                    sequence: seq[i],
+                };
+                seq[i] = seq[i].wrapping_add(1);
+                let _ = out_tx.try_send(Outbound {
+                    peer: None,
+                    bytes: codec::encode(h, &m).into(),
+                });
+            }
+        }
+        if start.elapsed() >= next_log {
+            next_log += Duration::from_secs(5);
+            for l in &links {
+                tracing::info!(
+                    sysid = l.sysid,
+                    flavour = ?l.flavour,
+                    armed = l.armed,
+                    started = l.epoch_ms.is_some(),
+                    states = l.stats.states,
+                    setpoints = l.stats.setpoints,
+                    "agent"
+                );
+                if l.stats.states == 0 {
+                    tracing::warn!(sysid = l.sysid, endpoint = %url, "no telemetry from the vehicle yet");
+                }
+            }
+        }
+        let deadline = links
+            .iter()
+            .map(|l| l.poll_timeout())
+            .min()
+            .unwrap_or(u64::MAX)
+            .min(now + 200_000);
+        let sleep =
+            tokio::time::sleep_until(start + Duration::from_micros(deadline.max(now + 1_000)));
+        tokio::select! {
+            biased;
+            _ = &mut shutdown => break,
+            m = in_rx.recv() => {
+                let Some(m) = m else { break };
+                if let Inbound::Frames { frames, .. } = m {
+                    let now = us();
+                    for f in frames {
+                        let Ok(msg) = f.decode() else { continue };
+                        for l in links.iter_mut() {
+                            l.handle_message(now, f.sysid, f.compid, &msg);
+                        }
+                    }
+                }
+            }
+            _ = sleep => {}
+        }
+    }
+    let _ = stop_tx.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(2), task).await;
+    Ok(())
+}

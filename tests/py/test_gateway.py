@@ -1,0 +1,109 @@
+"""Gateway mode: a SITL swarm in external control plus one `swarmgate
+agent` process per vehicle. The formation converges (distance of each
+vehicle, from its LOCAL_POSITION_NED, to the slot its agent reports as
+POSITION_TARGET_LOCAL_NED from component 191); killing one agent puts its
+vehicle into the setpoint-loss failsafe while the others keep flying."""
+
+import math
+import signal
+import subprocess
+import time
+
+from pymavlink import mavutil
+
+from conftest import BIN, free_udp_port
+
+M = mavutil.mavlink
+N = 5
+
+
+def distances(gcs, window=1.5):
+    pos, tgt = {}, {}
+    end = time.time() + window
+    while time.time() < end:
+        m = gcs.recv_match(type=["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], blocking=True, timeout=0.3)
+        if m is None:
+            continue
+        if m.get_type() == "LOCAL_POSITION_NED" and m.get_srcComponent() == 1:
+            pos.setdefault(m.get_srcSystem(), {})[m.time_boot_ms] = m
+        elif m.get_type() == "POSITION_TARGET_LOCAL_NED" and m.get_srcComponent() == 191:
+            tgt.setdefault(m.get_srcSystem(), {})[m.time_boot_ms] = m
+    out = {}
+    for s in pos:
+        common = set(pos[s]) & set(tgt.get(s, {}))
+        if common:
+            t = max(common)
+            out[s] = math.hypot(pos[s][t].x - tgt[s][t].x, pos[s][t].y - tgt[s][t].y)
+    return out, pos
+
+
+def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
+    vport, gport = free_udp_port(), free_udp_port()
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", source_system=255, source_component=190, dialect="common")
+    sitl = subprocess.Popen([BIN, "sitl", "--external", "--speedup", "2",
+                             "--endpoint", f"udpin:127.0.0.1:{vport}", "--endpoint", f"udpout:127.0.0.1:{gport}"],
+                            stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sitl.log", "w"))
+    agents = {s: subprocess.Popen([BIN, "agent", "--endpoint", f"udpout:127.0.0.1:{vport}", "--sysid", str(s)],
+                                  stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"agent{s}.log", "w"))
+              for s in range(1, N + 1)}
+    try:
+        seen = set()
+        end = time.time() + 10
+        while len(seen) < N and time.time() < end:
+            m = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
+            if m and m.get_srcComponent() == 191:
+                seen.add(m.get_srcSystem())
+        assert sorted(seen) == list(range(1, N + 1)), f"agent heartbeats: {seen}"
+        for cmd, p in [(M.MAV_CMD_DO_SET_MODE, [1, 4]), (M.MAV_CMD_COMPONENT_ARM_DISARM, [1]),
+                       (M.MAV_CMD_NAV_TAKEOFF, [0, 0, 0, 0, 0, 0, 10])]:
+            gcs.mav.command_long_send(0, 1, cmd, 0, *(p + [0] * (7 - len(p))))
+            time.sleep(0.3)
+        time.sleep(4)
+        # One start for every agent (component 191 of every system).
+        gcs.mav.command_long_send(0, 191, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        acks = set()
+        end = time.time() + 3
+        while len(acks) < N and time.time() < end:
+            a = gcs.recv_match(type="COMMAND_ACK", blocking=True, timeout=0.5)
+            if a and a.get_srcComponent() == 191 and a.command == M.MAV_CMD_MISSION_START:
+                assert a.result == M.MAV_RESULT_ACCEPTED
+                acks.add(a.get_srcSystem())
+        assert len(acks) == N, acks
+        time.sleep(12)  # 24 s of simulation
+        means = []
+        for _ in range(4):
+            d, _ = distances(gcs)
+            assert len(d) == N, d
+            means.append(sum(d.values()) / N)
+        assert max(means) < 1.0, means
+        # Kill agent 3: vehicle 3 trips the failsafe (GUID_TIMEOUT 3 s) and stops.
+        agents[3].kill()
+        agents[3].wait()
+        t_kill = time.time()
+        st = None
+        while time.time() < t_kill + 8 and st is None:
+            m = gcs.recv_match(type="STATUSTEXT", blocking=True, timeout=0.5)
+            if m and m.get_srcSystem() == 3 and "Setpoint timeout" in m.text:
+                st = time.time() - t_kill
+        # GUID_TIMEOUT is 3 s of vehicle time: 1.5 s of wall time at 2x.
+        assert st is not None and st < 4.0, st
+        # Held: after 8 s of braking and return it is (nearly) still.
+        time.sleep(4)
+        d, pos = distances(gcs)
+        v3 = pos[3][max(pos[3])]
+        assert math.hypot(v3.vx, v3.vy) < 1.0, (v3.vx, v3.vy)
+        others = [d[s] for s in (1, 2, 4, 5)]
+        assert sum(others) / 4 < 1.0, d
+    finally:
+        for a in agents.values():
+            if a.poll() is None:
+                a.send_signal(signal.SIGINT)
+        for a in agents.values():
+            try:
+                a.wait(5)
+            except subprocess.TimeoutExpired:
+                a.kill()
+        sitl.send_signal(signal.SIGINT)
+        sitl.wait(10)
+        gcs.close()
+    assert sitl.returncode == 0
