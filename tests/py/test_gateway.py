@@ -17,6 +17,13 @@ M = mavutil.mavlink
 N = 5
 
 
+def drain(gcs):
+    """Drops what piled up while the test slept: a full receive buffer
+    would drop the replies we wait for."""
+    while gcs.recv_match(blocking=False) is not None:
+        pass
+
+
 def distances(gcs, window=1.5):
     pos, tgt = {}, {}
     end = time.time() + window
@@ -59,6 +66,7 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
             gcs.mav.command_long_send(0, 1, cmd, 0, *(p + [0] * (7 - len(p))))
             time.sleep(0.3)
         time.sleep(4)
+        drain(gcs)
         # One start for every agent (component 191 of every system).
         gcs.mav.command_long_send(0, 191, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
         acks = set()
@@ -70,6 +78,7 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
                 acks.add(a.get_srcSystem())
         assert len(acks) == N, acks
         time.sleep(12)  # 24 s of simulation
+        drain(gcs)
         means = []
         for _ in range(4):
             d, _ = distances(gcs)
@@ -77,6 +86,7 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
             means.append(sum(d.values()) / N)
         assert max(means) < 1.0, means
         # Kill agent 3: vehicle 3 trips the failsafe (GUID_TIMEOUT 3 s) and stops.
+        drain(gcs)
         agents[3].kill()
         agents[3].wait()
         t_kill = time.time()
@@ -89,6 +99,7 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
         assert st is not None and st < 4.0, st
         # Held: after 8 s of braking and return it is (nearly) still.
         time.sleep(4)
+        drain(gcs)
         d, pos = distances(gcs)
         v3 = pos[3][max(pos[3])]
         assert math.hypot(v3.vx, v3.vy) < 1.0, (v3.vx, v3.vy)
