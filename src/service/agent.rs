@@ -37,6 +37,9 @@ pub async fn run(
     let start = Instant::now();
     let us = || start.elapsed().as_micros() as u64;
     let mut seq = vec![0u8; links.len()];
+    // Telemetry in -> setpoint out, inside this process, µs.
+    let mut latency: Vec<u64> = Vec::new();
+    let mut rx_at: Option<Instant> = None;
     let mut next_log = Duration::from_secs(5);
     tokio::pin!(shutdown);
     loop {
@@ -52,10 +55,19 @@ pub async fn run(
                     sequence: seq[i],
                 };
                 seq[i] = seq[i].wrapping_add(1);
+                let is_setpoint = matches!(
+                    m,
+                    ::mavlink::dialects::common::MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
+                );
                 let _ = out_tx.try_send(Outbound {
                     peer: None,
                     bytes: codec::encode(h, &m).into(),
                 });
+                if let (true, Some(t)) = (is_setpoint, rx_at) {
+                    if latency.len() < 1_000_000 {
+                        latency.push(t.elapsed().as_micros() as u64);
+                    }
+                }
             }
         }
         if start.elapsed() >= next_log {
@@ -89,6 +101,7 @@ pub async fn run(
             m = in_rx.recv() => {
                 let Some(m) = m else { break };
                 if let Inbound::Frames { frames, .. } = m {
+                    rx_at = Some(Instant::now());
                     let now = us();
                     for f in frames {
                         let Ok(msg) = f.decode() else { continue };
@@ -103,5 +116,15 @@ pub async fn run(
     }
     let _ = stop_tx.send(());
     let _ = tokio::time::timeout(Duration::from_secs(2), task).await;
+    if !latency.is_empty() {
+        latency.sort_unstable();
+        let p = |q: f64| latency[((latency.len() - 1) as f64 * q) as usize];
+        tracing::info!(
+            setpoints = latency.len(),
+            p50_us = p(0.5),
+            p99_us = p(0.99),
+            "telemetry-in to setpoint-out latency inside the agent"
+        );
+    }
     Ok(())
 }
