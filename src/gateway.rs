@@ -252,15 +252,7 @@ impl AgentLink {
         let a = self.agent.decide(&obs).acceleration(self.a_max);
         self.slot_pos = Some(at(t));
         use PositionTargetTypemask as T;
-        let mask = T::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE;
+        let mask = crate::vehicle::accel_only_typemask();
         self.out.push(MavMessage::SET_POSITION_TARGET_LOCAL_NED(
             SET_POSITION_TARGET_LOCAL_NED_DATA {
                 time_boot_ms: s.time_ms,

@@ -74,6 +74,22 @@ pub struct VehicleConfig {
     pub external: bool,
 }
 
+/// The type_mask of an acceleration-only setpoint as PX4 offboard and
+/// ArduPilot guided take it: position, velocity, z acceleration and yaw
+/// ignored; x/y acceleration used.
+pub fn accel_only_typemask() -> PositionTargetTypemask {
+    use PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+}
+
 /// An external acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED).
 #[derive(Debug, Clone, Copy)]
 pub struct Setpoint {

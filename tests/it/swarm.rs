@@ -172,6 +172,15 @@ impl Gcs {
         self.take().into_iter().map(|(_, m)| m).collect()
     }
 
+    /// Arms and takes off one vehicle as MAVSDK does with PX4: every unused
+    /// parameter NaN, the altitude from MIS_TAKEOFF_ALT.
+    pub fn px4_takeoff(&mut self, sysid: u8) {
+        let mut arm = [f32::NAN; 7];
+        arm[0] = 1.0;
+        self.ok(sysid, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, arm);
+        self.ok(sysid, MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    }
+
     /// Arms every vehicle in GUIDED and takes off to 10 m.
     pub fn launch(&mut self) {
         self.ok(
@@ -644,20 +653,7 @@ fn px4_flavour_encodes_modes_and_integer_parameters_like_px4() {
     );
     // MAVSDK's PX4 take-off: all params NaN, altitude from MIS_TAKEOFF_ALT.
     g.set_param(1, "MIS_TAKEOFF_ALT", 7.0);
-    g.ok(
-        1,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [
-            1.0,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-        ],
-    );
-    g.ok(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    g.px4_takeoff(1);
     g.fly(60);
     assert!(
         (g.swarm.vehicles[0].alt - 7.0).abs() < 0.2,
@@ -743,16 +739,7 @@ fn accel_setpoint(target: u8, ax: f32, ay: f32, mask: PositionTargetTypemask) ->
 }
 
 fn accel_only() -> PositionTargetTypemask {
-    use PositionTargetTypemask as T;
-    T::POSITION_TARGET_TYPEMASK_X_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
-        | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+    swarmgate::vehicle::accel_only_typemask()
 }
 
 fn external(flavour: &str) -> Gcs {
@@ -764,20 +751,7 @@ fn external(flavour: &str) -> Gcs {
 #[test]
 fn px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops() {
     let mut g = external("px4");
-    g.ok(
-        1,
-        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-        [
-            1.0,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-            f32::NAN,
-        ],
-    );
-    g.ok(1, MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    g.px4_takeoff(1);
     g.fly(60);
     let v = &g.swarm.vehicles[0];
     assert!(
