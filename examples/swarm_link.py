@@ -1,5 +1,10 @@
 """Shared helpers of the example scripts: a pymavlink link to a swarm of
-vehicles (ArduPilot-flavour mode numbers, the swarmgate default)."""
+vehicles (ArduPilot-flavour mode numbers, the swarmgate default).
+
+`component` is who gets the formation parameters, missions and the start:
+1, the vehicles themselves (`swarmgate sitl`), or 191, the onboard-computer
+component of `swarmgate agent` (gateway mode), which leaves the autopilots'
+own missions alone."""
 
 import math
 import time
@@ -11,19 +16,26 @@ GUIDED, AUTO, FORMATION = 4, 3, 23  # ArduPilot copter custom modes (FOLLOW = fo
 
 
 class Swarm:
-    def __init__(self, url, vehicles, timeout=30):
+    def __init__(self, url, vehicles, timeout=30, component=1):
         self.link = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
         self.n = vehicles
-        self.sysids = set()
+        self.comp = component
+        heard, agents = set(), set()
         end = time.time() + timeout
-        while len(self.sysids) < vehicles:
+        while len(heard) < vehicles or (component != 1 and len(agents & heard) < vehicles):
             if time.time() > end:
-                raise SystemExit(f"only heard vehicles {sorted(self.sysids)} within {timeout} s")
+                raise SystemExit(f"within {timeout} s heard vehicles {sorted(heard)}"
+                                 + (f", agents {sorted(agents)}" if component != 1 else ""))
             m = self.link.recv_match(type="HEARTBEAT", blocking=True, timeout=1)
-            if m and m.type != M.MAV_TYPE_GCS:
-                self.sysids.add(m.get_srcSystem())
-        self.sysids = sorted(self.sysids)[:vehicles]
-        print(f"vehicles: {self.sysids}")
+            if m is None or m.type == M.MAV_TYPE_GCS:
+                continue
+            if m.get_srcComponent() == 1:
+                heard.add(m.get_srcSystem())
+            elif m.get_srcComponent() == component:
+                agents.add(m.get_srcSystem())
+        self.sysids = sorted(heard)[:vehicles]
+        print(f"vehicles: {self.sysids}" + (f", each with its agent (component {component})" if component != 1 else ""),
+              flush=True)
 
     def send(self, msg):
         self.link.mav.send(msg)
@@ -50,20 +62,37 @@ class Swarm:
         if len(results) < self.n or bad:
             raise SystemExit(f"command {cmd}: acks {results}")
 
+    def start_all(self, timeout=5):
+        """MAV_CMD_MISSION_START to system 0 of our component: every vehicle
+        (or every agent) starts at the same instant."""
+        if self.comp == 1:
+            return self.command_all(M.MAV_CMD_MISSION_START, 0, 0, timeout=timeout)
+        self.link.mav.command_long_send(0, self.comp, M.MAV_CMD_MISSION_START, 0, 0, 0, 0, 0, 0, 0, 0)
+        results = {}
+        end = time.time() + timeout
+        while len(results) < self.n and time.time() < end:
+            a = self.wait("COMMAND_ACK", lambda m: m.command == M.MAV_CMD_MISSION_START
+                          and m.get_srcComponent() == self.comp, timeout=end - time.time())
+            if a:
+                results[a.get_srcSystem()] = a.result
+        if len(results) < self.n or any(r != M.MAV_RESULT_ACCEPTED for r in results.values()):
+            raise SystemExit(f"MISSION_START to component {self.comp}: acks {results}")
+
     def set_param(self, sysid, name, value, kind=M.MAV_PARAM_TYPE_REAL32):
         for _ in range(3):
-            self.link.mav.param_set_send(sysid, 1, name.encode(), float(value), kind)
-            v = self.wait("PARAM_VALUE", lambda m: m.get_srcSystem() == sysid and m.param_id == name, 2)
+            self.link.mav.param_set_send(sysid, self.comp, name.encode(), float(value), kind)
+            v = self.wait("PARAM_VALUE", lambda m: m.get_srcSystem() == sysid and m.get_srcComponent() == self.comp
+                          and m.param_id == name, 2)
             if v is not None:
                 return v.param_value
         raise SystemExit(f"no PARAM_VALUE for {name} from {sysid}")
 
     def upload(self, sysid, items):
         """Mission upload by the mission protocol; returns the MISSION_ACK type."""
-        self.link.mav.mission_count_send(sysid, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+        self.link.mav.mission_count_send(sysid, self.comp, len(items), M.MAV_MISSION_TYPE_MISSION)
         while True:
             m = self.wait(["MISSION_REQUEST_INT", "MISSION_REQUEST", "MISSION_ACK"],
-                          lambda m: m.get_srcSystem() == sysid, 5)
+                          lambda m: m.get_srcSystem() == sysid and m.get_srcComponent() == self.comp, 5)
             if m is None:
                 raise SystemExit(f"vehicle {sysid}: mission upload stalled")
             if m.get_type() == "MISSION_ACK":
@@ -92,7 +121,16 @@ class Swarm:
             m = self.wait(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], timeout=end - time.time())
             if m is None:
                 break
-            d = pos if m.get_type() == "LOCAL_POSITION_NED" else tgt
+            if m.get_type() == "LOCAL_POSITION_NED":
+                if m.get_srcComponent() != 1:
+                    continue
+                d = pos
+            else:
+                # The slot: from whoever flies the vehicle (in-process agent
+                # or gateway agent).
+                if m.get_srcComponent() != self.comp:
+                    continue
+                d = tgt
             d.setdefault(m.get_srcSystem(), {})[m.time_boot_ms] = m
         out = {}
         for s in self.sysids:
@@ -104,9 +142,9 @@ class Swarm:
         return out
 
 
-def waypoint(sysid, seq, lat, lon, alt=10.0):
+def waypoint(sysid, seq, lat, lon, alt=10.0, comp=1):
     return M.MAVLink_mission_item_int_message(
-        sysid, 1, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+        sysid, comp, seq, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
         0, 0, 0, math.nan, int(round(lat * 1e7)), int(round(lon * 1e7)), alt)
 
 

@@ -168,6 +168,10 @@ pub struct AgentArgs {
     /// Start the formation as soon as the vehicle reports its state (else on MAV_CMD_MISSION_START to component 191).
     #[arg(long)]
     pub start: bool,
+    /// Keep each agent's parameters, mission and start in DIR/agent-SYSID.json
+    /// (written atomically), so a restarted agent rejoins its formation in phase.
+    #[arg(long, value_name = "DIR")]
+    pub state: Option<PathBuf>,
     #[arg(long)]
     pub model: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
@@ -495,6 +499,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), CliError> {
             library.names().join(", ")
         ))
     })?;
+    let library = std::sync::Arc::new(library);
     let mut links = Vec::new();
     for (k, &sysid) in a.sysids.iter().enumerate() {
         let slot = a
@@ -509,6 +514,7 @@ fn agent_cmd(a: AgentArgs) -> Result<(), CliError> {
         }
         links.push(crate::gateway::AgentLink::new(
             sysid,
+            library.clone(),
             f.clone(),
             slot,
             &model,
@@ -523,9 +529,15 @@ fn agent_cmd(a: AgentArgs) -> Result<(), CliError> {
         .enable_all()
         .build()
         .map_err(|e| CliError::Runtime(e.into()))?;
+    if let Some(dir) = &a.state {
+        std::fs::create_dir_all(dir)
+            .map_err(|e| CliError::Usage(format!("--state {}: {e}", dir.display())))?;
+        crate::service::agent::restore(dir, &mut links).map_err(CliError::Runtime)?;
+    }
     rt.block_on(crate::service::agent::run(
         url,
         links,
+        a.state.clone(),
         crate::service::shutdown_signal(),
     ))
     .map_err(CliError::Runtime)

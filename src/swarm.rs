@@ -83,6 +83,9 @@ pub struct Swarm {
     /// Simulation time, µs, and the control period.
     pub sim_us: u64,
     pub step_us: u64,
+    /// Link time of the last step and between the last two (the pace).
+    last_step_link_us: Option<u64>,
+    step_link_us: u64,
     out: VecDeque<Outgoing>,
     pub stats: SwarmStats,
 }
@@ -123,6 +126,8 @@ impl Swarm {
             running: BTreeMap::new(),
             sim_us: 0,
             step_us,
+            last_step_link_us: None,
+            step_link_us: step_us,
             out: VecDeque::new(),
             stats: SwarmStats::default(),
         }
@@ -216,6 +221,7 @@ impl Swarm {
         let ctx = Ctx {
             link_us,
             sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
             library: &self.library,
             running: &self.running,
         };
@@ -242,6 +248,7 @@ impl Swarm {
         let ctx = Ctx {
             link_us,
             sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
             library: &self.library,
             running: &self.running,
         };
@@ -256,12 +263,29 @@ impl Swarm {
 
     /// One control period for every vehicle: each agent instance sees only
     /// its own vehicle's state vector and slot, then physics advances.
+    /// Simulation time carried on between steps at the pace the steps
+    /// come (real time, speed-up or lockstep), never past the next step.
+    pub fn clock_us(&self, link_us: u64) -> u64 {
+        match self.last_step_link_us {
+            Some(l) if self.step_link_us > 0 => {
+                let since = link_us.saturating_sub(l).min(self.step_link_us);
+                self.sim_us + since * self.step_us / self.step_link_us
+            }
+            _ => self.sim_us,
+        }
+    }
+
     pub fn step(&mut self, link_us: u64) {
+        if let Some(l) = self.last_step_link_us {
+            self.step_link_us = link_us.saturating_sub(l);
+        }
+        self.last_step_link_us = Some(link_us);
         let t = self.sim_us;
         let dt = self.step_us;
         let ctx = Ctx {
             link_us,
             sim_us: t,
+            clock_us: t,
             library: &self.library,
             running: &self.running,
         };
@@ -356,6 +380,7 @@ impl Swarm {
         let ctx = Ctx {
             link_us,
             sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
             library: &self.library,
             running: &self.running,
         };

@@ -3,21 +3,65 @@
 //! computer (sysid N, component 191) with its own sequence counter.
 
 use std::future::Future;
+use std::io::Write;
+use std::path::{Path, PathBuf};
 use std::time::Duration;
 
 use ::mavlink::MavHeader;
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 
-use crate::gateway::{AgentLink, COMPID};
+use crate::gateway::{AgentLink, Saved, COMPID};
 use crate::mav::codec;
 use crate::mav::url::EndpointUrl;
 
 use super::endpoint::{self, Inbound, Outbound};
 
+/// The state file of one agent in `dir`.
+pub fn state_file(dir: &Path, sysid: u8) -> PathBuf {
+    dir.join(format!("agent-{sysid}.json"))
+}
+
+/// Loads each link's saved state, if there is one. A file that does not
+/// parse is an error naming it (a silently dropped mission is worse).
+pub fn restore(dir: &Path, links: &mut [AgentLink]) -> anyhow::Result<()> {
+    for l in links.iter_mut() {
+        let path = state_file(dir, l.sysid);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => anyhow::bail!("{}: {e}", path.display()),
+        };
+        let saved: Saved =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        l.restore(&saved)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        tracing::info!(sysid = l.sysid, file = %path.display(), started = saved.started.is_some(), items = saved.mission.len(), "restored agent state");
+    }
+    Ok(())
+}
+
+/// Writes atomically: a temporary file, flushed to disk, renamed over the
+/// old one, so a crash leaves either the old state or the new.
+fn save(dir: &Path, s: &Saved) -> std::io::Result<()> {
+    let path = state_file(dir, s.sysid);
+    let tmp = path.with_extension("json.tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(
+            serde_json::to_string_pretty(s)
+                .unwrap_or_default()
+                .as_bytes(),
+        )?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, &path)
+}
+
 pub async fn run(
     url: EndpointUrl,
     mut links: Vec<AgentLink>,
+    state_dir: Option<PathBuf>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
     let (stop_tx, _) = broadcast::channel::<()>(1);
@@ -70,6 +114,15 @@ pub async fn run(
                 }
             }
         }
+        if let Some(dir) = &state_dir {
+            for l in links.iter_mut() {
+                if let Some(saved) = l.take_saved() {
+                    if let Err(e) = save(dir, &saved) {
+                        tracing::error!(sysid = l.sysid, dir = %dir.display(), "cannot write the agent state: {e}");
+                    }
+                }
+            }
+        }
         if start.elapsed() >= next_log {
             next_log += Duration::from_secs(5);
             for l in &links {
@@ -77,7 +130,8 @@ pub async fn run(
                     sysid = l.sysid,
                     flavour = ?l.flavour,
                     armed = l.armed,
-                    started = l.epoch_ms.is_some(),
+                    started = l.started.is_some(),
+                    engaged = l.engaged,
                     states = l.stats.states,
                     setpoints = l.stats.setpoints,
                     "agent"
@@ -114,6 +168,23 @@ pub async fn run(
             _ = sleep => {}
         }
     }
+    // Hand the vehicles back before the link goes.
+    for (i, l) in links.iter_mut().enumerate() {
+        l.release();
+        while let Some(m) = l.poll_transmit() {
+            let h = MavHeader {
+                system_id: l.sysid as u32,
+                component_id: COMPID,
+                sequence: seq[i],
+            };
+            seq[i] = seq[i].wrapping_add(1);
+            let _ = out_tx.try_send(Outbound {
+                peer: None,
+                bytes: codec::encode(h, &m).into(),
+            });
+        }
+    }
+    tokio::time::sleep(Duration::from_millis(100)).await;
     let _ = stop_tx.send(());
     let _ = tokio::time::timeout(Duration::from_secs(2), task).await;
     if !latency.is_empty() {

@@ -93,7 +93,12 @@ pub struct RunReport {
 pub type Ready = oneshot::Sender<Vec<SocketAddr>>;
 
 /// Builds the vehicles of a swarm from the configuration.
-pub fn vehicle_configs(cfg: &SitlConfig, dt: f64, a_max: f64) -> Vec<VehicleConfig> {
+pub fn vehicle_configs(
+    cfg: &SitlConfig,
+    dt: f64,
+    a_max: f64,
+    boot_unix_us: u64,
+) -> Vec<VehicleConfig> {
     let s = &cfg.swarm;
     let rates = cfg.rates_by_id();
     (0..s.vehicles)
@@ -112,13 +117,19 @@ pub fn vehicle_configs(cfg: &SitlConfig, dt: f64, a_max: f64) -> Vec<VehicleConf
             dt,
             a_max,
             external: s.control == config::Control::External,
+            boot_unix_us,
         })
         .collect()
 }
 
 pub fn build_swarm(o: &SitlOptions) -> Swarm {
     let info = &o.model.info;
-    let cfgs = vehicle_configs(&o.config, info.dt, info.a_max);
+    // The one wall-clock reading of the simulation: its Unix epoch.
+    let boot_unix_us = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_micros() as u64)
+        .unwrap_or(0);
+    let cfgs = vehicle_configs(&o.config, info.dt, info.a_max, boot_unix_us);
     Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
 }
 

@@ -28,7 +28,7 @@ use crate::sim::{self, Vec2, VehicleState};
 pub use flavour::{Flavour, Mode};
 use geo::Geo;
 use mission::{Micros, Missions, Peer};
-use params::{Encoding, Params, SetError};
+use params::{Encoding, Params};
 
 /// A waypoint is reached when the vehicle is this close to its slot after
 /// the slot passed the waypoint, m.
@@ -72,6 +72,11 @@ pub struct VehicleConfig {
     /// setpoints (PX4 OFFBOARD, ArduPilot GUIDED) and its own position
     /// controller otherwise (gateway mode, issue #5).
     pub external: bool,
+    /// Unix time of simulation time 0, µs (0 = unknown). The service reads
+    /// the wall clock once at start; SYSTEM_TIME then reports this plus
+    /// simulation time, so at any speed-up it stays one consistent clock
+    /// that agents can agree on (formation start times, rejoin).
+    pub boot_unix_us: u64,
 }
 
 /// The type_mask of an acceleration-only setpoint as PX4 offboard and
@@ -127,7 +132,7 @@ pub enum Target {
 }
 
 impl Target {
-    fn path(
+    pub fn path(
         points: Vec<Vec2>,
         items: Vec<u16>,
         speed: f64,
@@ -149,6 +154,17 @@ impl Target {
             speed,
             epoch_us,
             shape,
+        }
+    }
+
+    /// The same target on a clock `d_us` ahead (the gateway moves a
+    /// target from the vehicle's boot clock to Unix time).
+    pub fn shift(&mut self, d_us: i64) {
+        match self {
+            Target::Hold(_) => {}
+            Target::Formation { epoch_us, .. } | Target::Path { epoch_us, .. } => {
+                *epoch_us = epoch_us.saturating_add_signed(d_us);
+            }
         }
     }
 
@@ -246,6 +262,11 @@ impl Target {
 pub struct Ctx<'a> {
     pub link_us: Micros,
     pub sim_us: u64,
+    /// The vehicle clock as an autopilot's runs: simulation time carried on
+    /// between steps by link time (SYSTEM_TIME and TIMESYNC report it, so
+    /// agents reading it agree on "now" to better than a step; state
+    /// messages keep the stamp of their sample, `sim_us`).
+    pub clock_us: u64,
     pub library: &'a FormationSet,
     /// Formations being flown, by name, with their epoch: a vehicle that
     /// enters the formation mode joins in phase.
@@ -304,6 +325,83 @@ pub struct Vehicle {
     pub stats: VehicleStats,
     /// Last seen link time (the heartbeat keeper uses it).
     last_hb_us: Option<Micros>,
+}
+
+/// A stored mission as the path a slot follows.
+pub struct PathPlan {
+    pub points: Vec<Vec2>,
+    /// Mission item index of each point.
+    pub items: Vec<u16>,
+    /// The first DO_CHANGE_SPEED before the first waypoint, else the default.
+    pub speed: f64,
+    /// Altitude of the take-off or first waypoint, m above home.
+    pub alt: Option<f64>,
+    /// Items before the first waypoint (take-off, speed): reached at the start.
+    pub reached_now: Vec<u16>,
+}
+
+/// The path of a mission from item `from`; None when it has no waypoint.
+/// Shared by the vehicles (AUTO) and the gateway's agent component.
+pub fn plan_path(
+    mission: &[MISSION_ITEM_INT_DATA],
+    from: u16,
+    skip_home: bool,
+    default_speed: f64,
+    to_local: impl Fn(&MISSION_ITEM_INT_DATA) -> Vec2,
+    to_alt: impl Fn(&MISSION_ITEM_INT_DATA) -> f64,
+) -> Option<PathPlan> {
+    let mut points = vec![];
+    let mut items = vec![];
+    let mut reached_now = vec![];
+    let mut speed = default_speed;
+    let mut alt = None;
+    for (k, it) in mission.iter().enumerate() {
+        if (k as u16) < from || (skip_home && k == 0) {
+            continue;
+        }
+        match it.command {
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                if it.param2 > 0.0 && points.is_empty() {
+                    speed = it.param2 as f64;
+                }
+                if points.is_empty() {
+                    reached_now.push(k as u16);
+                }
+            }
+            MavCmd::MAV_CMD_NAV_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+            | MavCmd::MAV_CMD_NAV_LOITER_TIME
+            // Loiters and splines are flown as waypoints: the slot passes
+            // through their position (no circling, no curve fitting).
+            | MavCmd::MAV_CMD_NAV_LOITER_TURNS
+            | MavCmd::MAV_CMD_NAV_LOITER_TO_ALT
+            | MavCmd::MAV_CMD_NAV_SPLINE_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_LAND => {
+                points.push(to_local(it));
+                items.push(k as u16);
+                if alt.is_none() && it.command != MavCmd::MAV_CMD_NAV_LAND {
+                    alt = Some(to_alt(it));
+                }
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                alt = Some(to_alt(it));
+                if points.is_empty() {
+                    reached_now.push(k as u16);
+                }
+            }
+            _ => {}
+        }
+    }
+    if points.is_empty() {
+        return None;
+    }
+    Some(PathPlan {
+        points,
+        items,
+        speed,
+        alt,
+        reached_now,
+    })
 }
 
 fn landed(v: &Vehicle) -> bool {
@@ -465,7 +563,8 @@ impl Vehicle {
                     s.next_us = now + s.interval_us;
                 }
             }
-            if let Some(m) = self.message(id, ctx.sim_us) {
+            let t = if id == 2 { ctx.clock_us } else { ctx.sim_us };
+            if let Some(m) = self.message(id, t) {
                 if id == 0 {
                     self.last_hb_us = Some(now);
                 }
@@ -769,54 +868,24 @@ impl Vehicle {
     fn start_mission(&mut self, ctx: &Ctx<'_>, from: u16) -> bool {
         // ArduPilot treats item 0 as home (MAVProxy's `wp load` sends it so).
         let skip_home = self.cfg.flavour == Flavour::ArduPilot;
-        let mut points = vec![];
-        let mut items = vec![];
-        // Items before the first waypoint (take-off, speed) count as
-        // reached when the mission starts.
-        let mut reached_now = vec![];
-        let mut speed = self.speed();
-        let mut alt = None;
-        for (k, it) in self.missions.items.iter().enumerate() {
-            if (k as u16) < from || (skip_home && k == 0) {
-                continue;
-            }
-            match it.command {
-                MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
-                    if it.param2 > 0.0 && points.is_empty() {
-                        speed = it.param2 as f64;
-                    }
-                    if points.is_empty() {
-                        reached_now.push(k as u16);
-                    }
-                }
-                MavCmd::MAV_CMD_NAV_WAYPOINT
-                | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
-                | MavCmd::MAV_CMD_NAV_LOITER_TIME
-                // Loiters and splines are flown as waypoints: the slot passes
-                // through their position (no circling, no curve fitting).
-                | MavCmd::MAV_CMD_NAV_LOITER_TURNS
-                | MavCmd::MAV_CMD_NAV_LOITER_TO_ALT
-                | MavCmd::MAV_CMD_NAV_SPLINE_WAYPOINT
-                | MavCmd::MAV_CMD_NAV_LAND => {
-                    points.push(self.item_local(it));
-                    items.push(k as u16);
-                    if alt.is_none() && it.command != MavCmd::MAV_CMD_NAV_LAND {
-                        alt = Some(self.item_alt(it));
-                    }
-                }
-                MavCmd::MAV_CMD_NAV_TAKEOFF => {
-                    alt = Some(self.item_alt(it));
-                    if points.is_empty() {
-                        reached_now.push(k as u16);
-                    }
-                }
-                _ => {}
-            }
-        }
-        if points.is_empty() {
+        let Some(PathPlan {
+            points,
+            items,
+            speed,
+            alt,
+            reached_now,
+        }) = plan_path(
+            &self.missions.items,
+            from,
+            skip_home,
+            self.speed(),
+            |it| self.item_local(it),
+            |it| self.item_alt(it),
+        )
+        else {
             self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Mission: no waypoints");
             return false;
-        }
+        };
         // A formation-centre mission: the waypoints are the centre's path
         // and the slot keeps its place in the FORM_ID shape around it.
         let shape = if self.params.value("FORM_CENTRE") >= 1.0 {
@@ -887,6 +956,10 @@ impl Vehicle {
             self.drain_missions(ctx);
             return;
         }
+        if let Some(replies) = self.params.handle(from, msg) {
+            self.out.extend(replies);
+            return;
+        }
         match msg {
             MavMessage::COMMAND_LONG(c) => {
                 let cmd = Command {
@@ -909,59 +982,20 @@ impl Vehicle {
                 self.handle_command(ctx, from, cmd);
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint(ctx, m),
+            // TIMESYNC as PX4 and ArduPilot answer it: our clock (simulation
+            // time, ns) in tc1, the request's ts1 echoed.
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => self.send(
+                Some(from),
+                MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: (ctx.clock_us * 1000) as i64,
+                    ts1: t.ts1,
+                    target_system: from.sysid,
+                    target_component: from.compid,
+                }),
+            ),
             MavMessage::SET_MODE(m) => {
                 if let Some(mode) = self.cfg.flavour.decode_mode(m.custom_mode, None) {
                     self.set_mode(ctx, mode);
-                }
-            }
-            MavMessage::PARAM_REQUEST_LIST(_) => {
-                for i in 0..self.params.len() {
-                    let v = self.param_value(i);
-                    self.send(Some(from), v);
-                }
-            }
-            MavMessage::PARAM_REQUEST_READ(r) => {
-                let idx = if r.param_index >= 0 {
-                    Some(r.param_index as usize).filter(|&i| i < self.params.len())
-                } else {
-                    self.params.index_of(r.param_id.to_str().unwrap_or(""))
-                };
-                match idx {
-                    Some(i) => {
-                        let v = self.param_value(i);
-                        self.send(Some(from), v);
-                    }
-                    None => self.param_error(
-                        from,
-                        &r.param_id,
-                        r.param_index,
-                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
-                    ),
-                }
-            }
-            MavMessage::PARAM_SET(s) => {
-                let name = s.param_id.to_str().unwrap_or("").to_string();
-                match self.params.set(&name, s.param_value) {
-                    Ok(i) => {
-                        // A change is announced to every GCS, as autopilots do.
-                        let v = self.param_value(i);
-                        self.send(None, v);
-                    }
-                    Err((Some(i), why)) => {
-                        let v = self.param_value(i);
-                        self.send(Some(from), v);
-                        let code = match why {
-                            SetError::ReadOnly => MavParamError::MAV_PARAM_ERROR_READ_ONLY,
-                            _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
-                        };
-                        self.param_error(from, &s.param_id, i as i16, code);
-                    }
-                    Err((None, _)) => self.param_error(
-                        from,
-                        &s.param_id,
-                        -1,
-                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
-                    ),
                 }
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
@@ -1032,36 +1066,6 @@ impl Vehicle {
                 }
             }
         }
-    }
-
-    fn param_value(&self, i: usize) -> MavMessage {
-        let p = self.params.get(i).expect("index in range");
-        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
-            param_value: self.params.wire_value(i),
-            param_count: self.params.len() as u16,
-            param_index: i as u16,
-            param_id: p.name.into(),
-            param_type: p.kind,
-        })
-    }
-
-    fn param_error(
-        &mut self,
-        to: Peer,
-        id: &::mavlink::types::CharArray<16>,
-        index: i16,
-        e: MavParamError,
-    ) {
-        self.send(
-            Some(to),
-            MavMessage::PARAM_ERROR(PARAM_ERROR_DATA {
-                param_index: index,
-                target_system: to.sysid,
-                target_component: to.compid,
-                param_id: *id,
-                error: e,
-            }),
-        );
     }
 
     // ----------------------------------------------------------- commands
@@ -1312,8 +1316,11 @@ impl Vehicle {
             0 => self.heartbeat(),
             1 => self.sys_status(),
             2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
-                // No wall clock inside the machine: the Unix time is unknown (0).
-                time_unix_usec: 0,
+                time_unix_usec: if self.cfg.boot_unix_us > 0 {
+                    self.cfg.boot_unix_us + sim_us
+                } else {
+                    0
+                },
                 time_boot_ms: ms,
             }),
             30 => {

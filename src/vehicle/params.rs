@@ -5,7 +5,12 @@
 //! encodes them: ArduPilot casts to float, PX4 copies the bytes; which one
 //! is advertised in AUTOPILOT_VERSION capabilities.
 
-use ::mavlink::dialects::common::MavParamType;
+use ::mavlink::dialects::common::*;
+
+use super::mission::Peer;
+
+/// A reply and where it goes (None = every ground station).
+pub type Reply = (Option<Peer>, MavMessage);
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Encoding {
@@ -171,6 +176,90 @@ impl Params {
         }
         Ok(i)
     }
+}
+
+impl Params {
+    /// The parameter microservice: answers PARAM_REQUEST_LIST, _READ and
+    /// PARAM_SET addressed to us. None when `msg` is not a parameter
+    /// message. Vehicles and the gateway's agent component share it.
+    pub fn handle(&mut self, from: Peer, msg: &MavMessage) -> Option<Vec<Reply>> {
+        let mut out = vec![];
+        match msg {
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for i in 0..self.len() {
+                    out.push((Some(from), self.param_value(i)));
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let idx = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&i| i < self.len())
+                } else {
+                    self.index_of(r.param_id.to_str().unwrap_or(""))
+                };
+                match idx {
+                    Some(i) => out.push((Some(from), self.param_value(i))),
+                    None => out.push(param_error(
+                        from,
+                        &r.param_id,
+                        r.param_index,
+                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                    )),
+                }
+            }
+            MavMessage::PARAM_SET(s) => {
+                let name = s.param_id.to_str().unwrap_or("").to_string();
+                match self.set(&name, s.param_value) {
+                    // A change is announced to every GCS, as autopilots do.
+                    Ok(i) => out.push((None, self.param_value(i))),
+                    Err((Some(i), why)) => {
+                        out.push((Some(from), self.param_value(i)));
+                        let code = match why {
+                            SetError::ReadOnly => MavParamError::MAV_PARAM_ERROR_READ_ONLY,
+                            _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                        };
+                        out.push(param_error(from, &s.param_id, i as i16, code));
+                    }
+                    Err((None, _)) => out.push(param_error(
+                        from,
+                        &s.param_id,
+                        -1,
+                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                    )),
+                }
+            }
+            _ => return None,
+        }
+        Some(out)
+    }
+
+    fn param_value(&self, i: usize) -> MavMessage {
+        let p = self.get(i).expect("index in range");
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: self.wire_value(i),
+            param_count: self.len() as u16,
+            param_index: i as u16,
+            param_id: p.name.into(),
+            param_type: p.kind,
+        })
+    }
+}
+
+fn param_error(
+    to: Peer,
+    id: &::mavlink::types::CharArray<16>,
+    index: i16,
+    e: MavParamError,
+) -> Reply {
+    (
+        Some(to),
+        MavMessage::PARAM_ERROR(PARAM_ERROR_DATA {
+            param_index: index,
+            target_system: to.sysid,
+            target_component: to.compid,
+            param_id: *id,
+            error: e,
+        }),
+    )
 }
 
 #[cfg(test)]

@@ -3,6 +3,7 @@
 //! and stderr on failure.
 
 mod cli;
+mod gateway;
 mod props;
 mod swarm;
 mod udp;

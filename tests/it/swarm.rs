@@ -210,7 +210,7 @@ impl Gcs {
     }
 }
 
-const P0: [f32; 7] = [0.0; 7];
+pub const P0: [f32; 7] = [0.0; 7];
 
 #[test]
 fn every_vehicle_heartbeats_with_its_own_sysid_and_sequence() {
@@ -479,7 +479,7 @@ fn library_formation_started_by_parameter_and_mode_converges() {
     }
 }
 
-fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
+pub fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
     let g = swarmgate::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]);
     let (lat, lon) = g.to_global(swarmgate::sim::Vec2::new(north, east));
     MISSION_ITEM_INT_DATA {

@@ -2,9 +2,11 @@
 agent` process per vehicle. The formation converges (distance of each
 vehicle, from its LOCAL_POSITION_NED, to the slot its agent reports as
 POSITION_TARGET_LOCAL_NED from component 191); killing one agent puts its
-vehicle into the setpoint-loss failsafe while the others keep flying."""
+vehicle into the setpoint-loss failsafe while the others keep flying;
+restarted with its state file it rejoins in phase."""
 
 import math
+import re
 import signal
 import subprocess
 import time
@@ -50,9 +52,13 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
     sitl = subprocess.Popen([BIN, "sitl", "--external", "--speedup", "2",
                              "--endpoint", f"udpin:127.0.0.1:{vport}", "--endpoint", f"udpout:127.0.0.1:{gport}"],
                             stdout=subprocess.DEVNULL, stderr=open(tmp_path / "sitl.log", "w"))
-    agents = {s: subprocess.Popen([BIN, "agent", "--endpoint", f"udpout:127.0.0.1:{vport}", "--sysid", str(s)],
-                                  stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"agent{s}.log", "w"))
-              for s in range(1, N + 1)}
+    state = tmp_path / "state"
+
+    def agent(s, log="w"):
+        return subprocess.Popen([BIN, "agent", "--endpoint", f"udpout:127.0.0.1:{vport}", "--sysid", str(s),
+                                 "--state", str(state)],
+                                stdout=subprocess.DEVNULL, stderr=open(tmp_path / f"agent{s}.log", log))
+    agents = {s: agent(s) for s in range(1, N + 1)}
     try:
         seen = set()
         end = time.time() + 10
@@ -105,6 +111,33 @@ def test_agents_in_their_own_processes_fly_the_formation(tmp_path):
         assert math.hypot(v3.vx, v3.vy) < 1.0, (v3.vx, v3.vy)
         others = [d[s] for s in (1, 2, 4, 5)]
         assert sum(others) / 4 < 1.0, d
+        # The broadcast start reached every agent at nearly one instant:
+        # their formation epochs (Unix time, from SYSTEM_TIME) agree.
+        epochs = []
+        for a in range(1, N + 1):
+            log = (tmp_path / f"agent{a}.log").read_text()
+            m = re.search(r"epoch_us=(\d+)", log)
+            assert m, log
+            epochs.append(int(m.group(1)))
+        spread_ms = (max(epochs) - min(epochs)) / 1000
+        print(f"formation epochs of {N} agents within {spread_ms:.1f} ms")
+        assert spread_ms < 50, epochs
+        # Restarted with its state file, agent 3 rejoins in phase: vehicle
+        # 3 back in GUIDED and on its slot.
+        agents[3] = agent(3, log="a")
+        rejoined = None
+        t0 = time.time()
+        while time.time() < t0 + 20 and rejoined is None:
+            time.sleep(1)
+            drain(gcs)
+            d, _ = distances(gcs, window=1.0)
+            if 3 in d and d[3] < 1.0:
+                rejoined = time.time() - t0
+        log3 = (tmp_path / "agent3.log").read_text()
+        assert rejoined is not None, log3
+        assert "rejoined the saved formation in phase" in log3, log3
+        print(f"agent 3 restarted: back on its slot after {rejoined:.1f} s")
+        assert re.findall(r"epoch_us=(\d+)", log3)[-1] == str(epochs[2])
     finally:
         for a in agents.values():
             if a.poll() is None:
