@@ -62,6 +62,20 @@ pub enum Command {
     Sitl(SitlArgs),
     /// Gateway mode: the agent as the onboard computer of vehicles that live elsewhere.
     Agent(AgentArgs),
+    /// Waits for HEARTBEATs on an endpoint: exit 0 once heard (health checks, scripts).
+    Ping(PingArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct PingArgs {
+    /// Endpoint to listen on or connect to (tcp:HOST:PORT, udpin:..., udpout:...).
+    pub url: String,
+    /// Systems to hear (default 1: any one).
+    #[arg(long, default_value_t = 1)]
+    pub systems: usize,
+    /// Give up after this many seconds (exit 1).
+    #[arg(long, default_value_t = 5.0)]
+    pub timeout: f64,
 }
 
 #[derive(Args, Debug)]
@@ -102,29 +116,29 @@ pub struct SitlArgs {
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// Number of vehicles (system ids sysid-base ..).
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_VEHICLES")]
     pub vehicles: Option<usize>,
     #[arg(long)]
     pub sysid_base: Option<u8>,
     /// MAVLink endpoint, repeatable, replaces the configured list:
     /// udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT, tcpout:HOST:PORT (or with ://).
-    #[arg(long = "endpoint", value_name = "URL")]
+    #[arg(long = "endpoint", value_name = "URL", env = "SWARMGATE_ENDPOINTS", value_delimiter = ',')]
     pub endpoints: Vec<String>,
     /// Simulation time runs this many times faster than wall time.
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_SPEEDUP")]
     pub speedup: Option<f64>,
     /// Step as fast as possible (exactly stepped, no wall-clock pacing).
     #[arg(long)]
     pub lockstep: bool,
     /// No in-process agents: vehicles fly external acceleration setpoints
     /// (SET_POSITION_TARGET_LOCAL_NED in PX4 OFFBOARD / ArduPilot GUIDED).
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_EXTERNAL")]
     pub external: bool,
     /// Autopilot flavour: ardupilot (default) or px4.
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_FLAVOUR")]
     pub flavour: Option<String>,
     /// Trained model (.safetensors); default: the shipped model for --sensor.
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_MODEL")]
     pub model: Option<PathBuf>,
     #[arg(long, value_enum)]
     pub sensor: Option<SensorKind>,
@@ -154,10 +168,10 @@ pub struct SitlArgs {
 pub struct AgentArgs {
     /// Where the vehicle is: udpout:HOST:PORT towards a swarmgate sitl udpin,
     /// udpin:0.0.0.0:14540 for PX4 SITL, tcp:HOST:5760 for ArduPilot SITL, ...
-    #[arg(long, value_name = "URL")]
+    #[arg(long, value_name = "URL", env = "SWARMGATE_ENDPOINT")]
     pub endpoint: String,
     /// System id of a vehicle to fly, repeatable (one agent instance each).
-    #[arg(long = "sysid", required = true)]
+    #[arg(long = "sysid", required = true, env = "SWARMGATE_SYSID", value_delimiter = ',')]
     pub sysids: Vec<u8>,
     /// Library formation to fly.
     #[arg(long, default_value = "figure-eight-5")]
@@ -170,9 +184,9 @@ pub struct AgentArgs {
     pub start: bool,
     /// Keep each agent's parameters, mission and start in DIR/agent-SYSID.json
     /// (written atomically), so a restarted agent rejoins its formation in phase.
-    #[arg(long, value_name = "DIR")]
+    #[arg(long, value_name = "DIR", env = "SWARMGATE_STATE")]
     pub state: Option<PathBuf>,
-    #[arg(long)]
+    #[arg(long, env = "SWARMGATE_MODEL")]
     pub model: Option<PathBuf>,
     #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
     pub sensor: SensorKind,
@@ -286,6 +300,7 @@ pub fn run(cli: Cli) -> Result<(), CliError> {
         Command::Train(a) => train_cmd(a),
         Command::Sitl(a) => sitl_cmd(a),
         Command::Agent(a) => agent_cmd(a),
+        Command::Ping(a) => ping_cmd(a),
     }
 }
 
@@ -541,6 +556,35 @@ fn agent_cmd(a: AgentArgs) -> Result<(), CliError> {
         crate::service::shutdown_signal(),
     ))
     .map_err(CliError::Runtime)
+}
+
+fn ping_cmd(a: PingArgs) -> Result<(), CliError> {
+    let url: crate::mav::url::EndpointUrl = a
+        .url
+        .parse()
+        .map_err(|e: crate::mav::url::UrlError| CliError::Usage(e.to_string()))?;
+    let rt = tokio::runtime::Builder::new_current_thread()
+        .enable_all()
+        .build()
+        .map_err(|e| CliError::Runtime(e.into()))?;
+    let heard = rt
+        .block_on(crate::service::agent::ping(
+            url.clone(),
+            a.systems,
+            std::time::Duration::from_secs_f64(a.timeout.max(0.0)),
+        ))
+        .map_err(CliError::Runtime)?;
+    if heard.len() < a.systems {
+        return Err(CliError::Runtime(anyhow::anyhow!(
+            "{url}: heard {} of {} systems within {} s: {:?}",
+            heard.len(),
+            a.systems,
+            a.timeout,
+            heard
+        )));
+    }
+    println!("{url}: heard systems {heard:?}");
+    Ok(())
 }
 
 fn load_config(path: &Option<PathBuf>) -> Result<Config, CliError> {

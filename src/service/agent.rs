@@ -58,6 +58,37 @@ fn save(dir: &Path, s: &Saved) -> std::io::Result<()> {
     std::fs::rename(&tmp, &path)
 }
 
+/// Listens on `url` until HEARTBEATs of `systems` different system ids
+/// arrived or `timeout` passed; returns the system ids heard.
+pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow::Result<Vec<u8>> {
+    let (stop_tx, _) = broadcast::channel::<()>(1);
+    let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(1024);
+    let (_out_tx, out_rx) = mpsc::channel::<Outbound>(16);
+    let (rtx, rrx) = oneshot::channel();
+    let task = tokio::spawn(endpoint::run(0, url.clone(), in_tx, out_rx, stop_tx.subscribe(), rtx));
+    rrx.await?
+        .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+    let mut heard = std::collections::BTreeSet::new();
+    let _ = tokio::time::timeout(timeout, async {
+        while let Some(m) = in_rx.recv().await {
+            if let Inbound::Frames { frames, .. } = m {
+                for f in frames {
+                    if f.msgid == 0 {
+                        heard.insert(f.sysid);
+                    }
+                }
+            }
+            if heard.len() >= systems {
+                break;
+            }
+        }
+    })
+    .await;
+    let _ = stop_tx.send(());
+    let _ = tokio::time::timeout(Duration::from_secs(1), task).await;
+    Ok(heard.into_iter().collect())
+}
+
 pub async fn run(
     url: EndpointUrl,
     mut links: Vec<AgentLink>,
