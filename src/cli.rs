@@ -122,7 +122,12 @@ pub struct SitlArgs {
     pub sysid_base: Option<u8>,
     /// MAVLink endpoint, repeatable, replaces the configured list:
     /// udpin:HOST:PORT, udpout:HOST:PORT, tcpin:HOST:PORT, tcpout:HOST:PORT (or with ://).
-    #[arg(long = "endpoint", value_name = "URL", env = "SWARMGATE_ENDPOINTS", value_delimiter = ',')]
+    #[arg(
+        long = "endpoint",
+        value_name = "URL",
+        env = "SWARMGATE_ENDPOINTS",
+        value_delimiter = ','
+    )]
     pub endpoints: Vec<String>,
     /// Simulation time runs this many times faster than wall time.
     #[arg(long, env = "SWARMGATE_SPEEDUP")]
@@ -171,7 +176,12 @@ pub struct AgentArgs {
     #[arg(long, value_name = "URL", env = "SWARMGATE_ENDPOINT")]
     pub endpoint: String,
     /// System id of a vehicle to fly, repeatable (one agent instance each).
-    #[arg(long = "sysid", required = true, env = "SWARMGATE_SYSID", value_delimiter = ',')]
+    #[arg(
+        long = "sysid",
+        required = true,
+        env = "SWARMGATE_SYSID",
+        value_delimiter = ','
+    )]
     pub sysids: Vec<u8>,
     /// Library formation to fly.
     #[arg(long, default_value = "figure-eight-5")]

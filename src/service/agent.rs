@@ -58,6 +58,21 @@ fn save(dir: &Path, s: &Saved) -> std::io::Result<()> {
     std::fs::rename(&tmp, &path)
 }
 
+/// One message of agent `sysid` (component 191) as a frame to send, with
+/// that link's own sequence counter.
+fn frame(sysid: u8, seq: &mut u8, m: &::mavlink::dialects::common::MavMessage) -> Outbound {
+    let h = MavHeader {
+        system_id: sysid as u32,
+        component_id: COMPID,
+        sequence: *seq,
+    };
+    *seq = seq.wrapping_add(1);
+    Outbound {
+        peer: None,
+        bytes: codec::encode(h, m).into(),
+    }
+}
+
 /// Listens on `url` until HEARTBEATs of `systems` different system ids
 /// arrived or `timeout` passed; returns the system ids heard.
 pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow::Result<Vec<u8>> {
@@ -65,7 +80,14 @@ pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow
     let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(1024);
     let (_out_tx, out_rx) = mpsc::channel::<Outbound>(16);
     let (rtx, rrx) = oneshot::channel();
-    let task = tokio::spawn(endpoint::run(0, url.clone(), in_tx, out_rx, stop_tx.subscribe(), rtx));
+    let task = tokio::spawn(endpoint::run(
+        0,
+        url.clone(),
+        in_tx,
+        out_rx,
+        stop_tx.subscribe(),
+        rtx,
+    ));
     rrx.await?
         .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
     let mut heard = std::collections::BTreeSet::new();
@@ -124,20 +146,11 @@ pub async fn run(
         }
         for (i, l) in links.iter_mut().enumerate() {
             while let Some(m) = l.poll_transmit() {
-                let h = MavHeader {
-                    system_id: l.sysid as u32,
-                    component_id: COMPID,
-                    sequence: seq[i],
-                };
-                seq[i] = seq[i].wrapping_add(1);
                 let is_setpoint = matches!(
                     m,
                     ::mavlink::dialects::common::MavMessage::SET_POSITION_TARGET_LOCAL_NED(_)
                 );
-                let _ = out_tx.try_send(Outbound {
-                    peer: None,
-                    bytes: codec::encode(h, &m).into(),
-                });
+                let _ = out_tx.try_send(frame(l.sysid, &mut seq[i], &m));
                 if let (true, Some(t)) = (is_setpoint, rx_at) {
                     if latency.len() < 1_000_000 {
                         latency.push(t.elapsed().as_micros() as u64);
@@ -203,16 +216,7 @@ pub async fn run(
     for (i, l) in links.iter_mut().enumerate() {
         l.release();
         while let Some(m) = l.poll_transmit() {
-            let h = MavHeader {
-                system_id: l.sysid as u32,
-                component_id: COMPID,
-                sequence: seq[i],
-            };
-            seq[i] = seq[i].wrapping_add(1);
-            let _ = out_tx.try_send(Outbound {
-                peer: None,
-                bytes: codec::encode(h, &m).into(),
-            });
+            let _ = out_tx.try_send(frame(l.sysid, &mut seq[i], &m));
         }
     }
     tokio::time::sleep(Duration::from_millis(100)).await;
