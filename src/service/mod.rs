@@ -297,6 +297,22 @@ pub async fn run(
     }
     let wall = Instant::now().duration_since(start).as_secs_f64();
     log_stats(&o.endpoints, &hub.eps, &swarm);
+    let mut lat: Vec<u32> = swarm
+        .vehicles
+        .iter()
+        .flat_map(|v| v.setpoint_latency_us.iter().copied())
+        .collect();
+    if !lat.is_empty() {
+        lat.sort_unstable();
+        let p = |q: f64| lat[((lat.len() - 1) as f64 * q) as usize];
+        tracing::info!(
+            setpoints = lat.len(),
+            p50_us = p(0.5),
+            p99_us = p(0.99),
+            max_us = lat[lat.len() - 1],
+            "external setpoint loop: LOCAL_POSITION_NED out to the setpoint answering it in (network and agent included)"
+        );
+    }
     Ok(RunReport {
         sim_time: swarm.sim_us as f64 * 1e-6,
         wall_time: wall,

@@ -17,7 +17,7 @@ pub mod geo;
 pub mod mission;
 pub mod params;
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
 
 use ::mavlink::dialects::common::*;
@@ -325,6 +325,12 @@ pub struct Vehicle {
     pub stats: VehicleStats,
     /// Last seen link time (the heartbeat keeper uses it).
     last_hb_us: Option<Micros>,
+    /// LOCAL_POSITION_NED stamps recently streamed, with the link time they
+    /// went out: a setpoint echoing a stamp (as `swarmgate agent`'s do)
+    /// measures the loop from telemetry out to setpoint in.
+    lpn_sent: VecDeque<(u32, Micros)>,
+    /// Those loop times, µs (the first 100,000).
+    pub setpoint_latency_us: Vec<u32>,
 }
 
 /// A stored mission as the path a slot follows.
@@ -481,6 +487,8 @@ impl Vehicle {
             stats: VehicleStats::default(),
             // Counted from start: the phased heartbeat stream goes first.
             last_hb_us: Some(0),
+            lpn_sent: VecDeque::new(),
+            setpoint_latency_us: Vec::new(),
             cfg,
         }
     }
@@ -567,6 +575,12 @@ impl Vehicle {
             if let Some(m) = self.message(id, t) {
                 if id == 0 {
                     self.last_hb_us = Some(now);
+                }
+                if let MavMessage::LOCAL_POSITION_NED(p) = &m {
+                    if self.lpn_sent.len() >= 16 {
+                        self.lpn_sent.pop_front();
+                    }
+                    self.lpn_sent.push_back((p.time_boot_ms, now));
                 }
                 self.send(None, m);
             }
@@ -743,6 +757,12 @@ impl Vehicle {
             return;
         }
         self.stats.setpoints += 1;
+        if let Some(&(_, sent)) = self.lpn_sent.iter().rev().find(|e| e.0 == m.time_boot_ms) {
+            if self.setpoint_latency_us.len() < 100_000 {
+                self.setpoint_latency_us
+                    .push(ctx.link_us.saturating_sub(sent).min(u32::MAX as u64) as u32);
+            }
+        }
         self.setpoint = Some(Setpoint {
             accel: Vec2::new(m.afx as f64, m.afy as f64),
             at_us: ctx.sim_us,
