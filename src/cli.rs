@@ -160,6 +160,10 @@ pub struct SitlArgs {
     #[arg(long)]
     pub tlog: Option<PathBuf>,
     /// Arm, take off and fly the formation without a ground station, logging distances to slots.
+    /// Keep the parameters and missions GCSs set in DIR/vehicle-SYSID.json
+    /// (written atomically), restored at the next start.
+    #[arg(long, value_name = "DIR", env = "SWARMGATE_STATE")]
+    pub state: Option<PathBuf>,
     #[arg(long)]
     pub demo: bool,
     /// Stop after this many seconds of simulation time.
@@ -459,6 +463,14 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
         tlog: a.tlog.clone(),
         demo: a.demo,
         duration: a.duration,
+        state_dir: match &a.state {
+            Some(d) => {
+                std::fs::create_dir_all(d)
+                    .map_err(|e| CliError::Usage(format!("--state {}: {e}", d.display())))?;
+                Some(d.clone())
+            }
+            None => None,
+        },
     })
 }
 

@@ -30,7 +30,6 @@ use serde::{Deserialize, Serialize};
 use crate::agent::model::Model;
 use crate::agent::AgentPolicy;
 use crate::formation::{Formation, FormationSet};
-use crate::mav::codec;
 use crate::sensors::ObsSpec;
 use crate::sim::{Vec2, VehicleState};
 use crate::vehicle::geo::Geo;
@@ -232,26 +231,8 @@ impl AgentLink {
     }
 
     pub fn saved(&self) -> Saved {
-        let params = (0..self.params.len())
-            .filter_map(|i| self.params.get(i))
-            .map(|p| (p.name.to_string(), p.value))
-            .collect();
-        let header = ::mavlink::MavHeader {
-            system_id: self.sysid as u32,
-            component_id: COMPID,
-            sequence: 0,
-        };
-        let mission = self
-            .missions
-            .items
-            .iter()
-            .map(|it| {
-                codec::encode(header, &MavMessage::MISSION_ITEM_INT(it.clone()))
-                    .iter()
-                    .map(|b| format!("{b:02x}"))
-                    .collect()
-            })
-            .collect();
+        let params = self.params.saved();
+        let mission = mission::items_to_hex(self.sysid, COMPID, &self.missions.items);
         Saved {
             sysid: self.sysid,
             params,
@@ -270,24 +251,8 @@ impl AgentLink {
                 s.sysid, self.sysid
             ));
         }
-        for (name, v) in &s.params {
-            if self.params.index_of(name).is_none() {
-                return Err(format!("unknown parameter {name}"));
-            }
-            self.params.set_internal(name, *v);
-        }
-        let mut items = vec![];
-        for (k, hex) in s.mission.iter().enumerate() {
-            let bytes: Result<Vec<u8>, _> = (0..hex.len() / 2)
-                .map(|i| u8::from_str_radix(hex.get(2 * i..2 * i + 2).unwrap_or("zz"), 16))
-                .collect();
-            let bytes = bytes.map_err(|_| format!("mission item {k}: not hex"))?;
-            let frames = codec::parse_datagram(&bytes, &mut codec::ParseStats::default());
-            match frames.first().map(|f| f.decode()) {
-                Some(Ok(MavMessage::MISSION_ITEM_INT(it))) => items.push(it),
-                _ => return Err(format!("mission item {k}: not a MISSION_ITEM_INT frame")),
-            }
-        }
+        let items = mission::items_from_hex(&s.mission)?;
+        self.params.restore(&s.params)?;
         self.missions.items = items;
         self.rejoin = s.started.filter(|st| st.unix);
         if s.started.is_some_and(|st| !st.unix) {

@@ -3,7 +3,6 @@
 //! computer (sysid N, component 191) with its own sequence counter.
 
 use std::future::Future;
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Duration;
 
@@ -41,21 +40,9 @@ pub fn restore(dir: &Path, links: &mut [AgentLink]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Writes atomically: a temporary file, flushed to disk, renamed over the
-/// old one, so a crash leaves either the old state or the new.
 fn save(dir: &Path, s: &Saved) -> std::io::Result<()> {
-    let path = state_file(dir, s.sysid);
-    let tmp = path.with_extension("json.tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(
-            serde_json::to_string_pretty(s)
-                .unwrap_or_default()
-                .as_bytes(),
-        )?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, &path)
+    let json = serde_json::to_string_pretty(s).unwrap_or_default();
+    super::write_atomic(&state_file(dir, s.sysid), json.as_bytes())
 }
 
 /// One message of agent `sysid` (component 191) as a frame to send, with

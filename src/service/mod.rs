@@ -13,7 +13,7 @@ pub mod tlog;
 use std::collections::BTreeMap;
 use std::future::Future;
 use std::net::SocketAddr;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::time::Duration;
 
@@ -44,6 +44,8 @@ pub struct SitlOptions {
     pub demo: bool,
     /// Stop after this much simulation time (tests, benchmarks).
     pub duration: Option<f64>,
+    /// Keep what GCSs set (parameters, missions) here across restarts.
+    pub state_dir: Option<PathBuf>,
 }
 
 impl SitlOptions {
@@ -63,6 +65,7 @@ impl SitlOptions {
             tlog: None,
             demo: false,
             duration: None,
+            state_dir: None,
         })
     }
 }
@@ -140,6 +143,9 @@ pub async fn run(
     ready: Option<Ready>,
 ) -> anyhow::Result<RunReport> {
     let mut swarm = build_swarm(&o);
+    if let Some(dir) = &o.state_dir {
+        restore_vehicles(dir, &mut swarm)?;
+    }
     let (stop_tx, _) = broadcast::channel::<()>(1);
     let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(8192);
     let mut ep_tx: Vec<mpsc::Sender<Outbound>> = Vec::new();
@@ -197,6 +203,9 @@ pub async fn run(
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1()).ok();
 
     loop {
+        if let Some(dir) = &o.state_dir {
+            save_vehicles(dir, &mut swarm);
+        }
         let now = us(Instant::now());
         // 1. Simulation steps due: exact steps of one control period.
         let due_steps = if lockstep {
@@ -326,6 +335,62 @@ pub async fn run(
             .collect(),
         slot_errors: swarm.slot_errors(),
     })
+}
+
+/// Writes `bytes` to `path` so that a crash at any point leaves either the
+/// old file or the new one: a temporary file beside it, flushed to disk,
+/// renamed over it, and the directory synced.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let tmp = path.with_extension("tmp");
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Some(dir) = path.parent() {
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+fn vehicle_state_file(dir: &Path, sysid: u8) -> PathBuf {
+    dir.join(format!("vehicle-{sysid}.json"))
+}
+
+/// Loads each vehicle's saved parameters and mission, if any. A file that
+/// does not parse or does not fit is an error naming it: starting with a
+/// silently different mission would be worse.
+pub fn restore_vehicles(dir: &Path, swarm: &mut Swarm) -> anyhow::Result<()> {
+    for v in swarm.vehicles.iter_mut() {
+        let path = vehicle_state_file(dir, v.sysid);
+        let text = match std::fs::read_to_string(&path) {
+            Ok(t) => t,
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
+            Err(e) => anyhow::bail!("{}: {e}", path.display()),
+        };
+        let saved: crate::vehicle::VehicleSaved =
+            serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        v.restore(&saved)
+            .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
+        tracing::info!(sysid = v.sysid, file = %path.display(), items = saved.mission.len(), "restored parameters and mission");
+    }
+    Ok(())
+}
+
+fn save_vehicles(dir: &Path, swarm: &mut Swarm) {
+    for v in swarm.vehicles.iter_mut() {
+        if let Some(s) = v.take_saved() {
+            let path = vehicle_state_file(dir, s.sysid);
+            let json = serde_json::to_string_pretty(&s).unwrap_or_default();
+            if let Err(e) = write_atomic(&path, json.as_bytes()) {
+                tracing::error!(sysid = s.sysid, file = %path.display(), "cannot save the vehicle state: {e}");
+            }
+        }
+    }
 }
 
 /// Resolves on Ctrl-C (SIGINT) or SIGTERM.

@@ -84,6 +84,49 @@ fn frame_ok(cmd: MavCmd, frame: MavFrame) -> bool {
     }
 }
 
+/// A stored mission as text for a state file: each item as its MAVLink 2
+/// frame in hex (the codec is the schema, so every field survives).
+pub fn items_to_hex(sysid: u8, compid: u8, items: &[MISSION_ITEM_INT_DATA]) -> Vec<String> {
+    let header = ::mavlink::MavHeader {
+        system_id: sysid as u32,
+        component_id: compid,
+        sequence: 0,
+    };
+    items
+        .iter()
+        .map(|it| {
+            crate::mav::codec::encode(header, &MavMessage::MISSION_ITEM_INT(it.clone()))
+                .iter()
+                .map(|b| format!("{b:02x}"))
+                .collect()
+        })
+        .collect()
+}
+
+/// The inverse of [`items_to_hex`]; the error names the item.
+pub fn items_from_hex(hex: &[String]) -> Result<Vec<MISSION_ITEM_INT_DATA>, String> {
+    let mut items = vec![];
+    for (k, h) in hex.iter().enumerate() {
+        let bytes: Result<Vec<u8>, _> = (0..h.len() / 2)
+            .map(|i| u8::from_str_radix(h.get(2 * i..2 * i + 2).unwrap_or("zz"), 16))
+            .collect();
+        let bytes = bytes.map_err(|_| format!("mission item {k}: not hex"))?;
+        let frames = crate::mav::codec::parse_datagram(
+            &bytes,
+            &mut crate::mav::codec::ParseStats::default(),
+        );
+        match frames.first().map(|f| f.decode()) {
+            Some(Ok(MavMessage::MISSION_ITEM_INT(it))) if it.seq as usize == k => items.push(it),
+            _ => {
+                return Err(format!(
+                    "mission item {k}: not a MISSION_ITEM_INT frame of seq {k}"
+                ))
+            }
+        }
+    }
+    Ok(items)
+}
+
 pub fn is_global(frame: MavFrame) -> bool {
     use MavFrame::*;
     matches!(

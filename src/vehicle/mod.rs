@@ -331,6 +331,19 @@ pub struct Vehicle {
     lpn_sent: VecDeque<(u32, Micros)>,
     /// Those loop times, µs (the first 100,000).
     pub setpoint_latency_us: Vec<u32>,
+    /// Parameters or mission changed since the last `take_saved`.
+    dirty: bool,
+}
+
+/// What of a vehicle survives a restart of `swarmgate sitl --state DIR`:
+/// what a GCS set over MAVLink (parameters, the mission and its current item).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VehicleSaved {
+    pub sysid: u8,
+    pub params: Vec<(String, f64)>,
+    /// Each item as its MAVLink 2 frame in hex.
+    pub mission: Vec<String>,
+    pub current: u16,
 }
 
 /// A stored mission as the path a slot follows.
@@ -489,8 +502,46 @@ impl Vehicle {
             last_hb_us: Some(0),
             lpn_sent: VecDeque::new(),
             setpoint_latency_us: Vec::new(),
+            dirty: false,
             cfg,
         }
+    }
+
+    /// The state to keep, when parameters or the mission changed since the
+    /// last call.
+    pub fn take_saved(&mut self) -> Option<VehicleSaved> {
+        if !std::mem::take(&mut self.dirty) {
+            return None;
+        }
+        Some(VehicleSaved {
+            sysid: self.sysid,
+            params: self.params.saved(),
+            mission: mission::items_to_hex(self.sysid, COMPID, &self.missions.items),
+            current: self.missions.current,
+        })
+    }
+
+    /// Restores a state file's parameters and mission (all or nothing).
+    pub fn restore(&mut self, s: &VehicleSaved) -> Result<(), String> {
+        if s.sysid != self.sysid {
+            return Err(format!(
+                "state is for system {}, not {}",
+                s.sysid, self.sysid
+            ));
+        }
+        let items = mission::items_from_hex(&s.mission)?;
+        if !items.is_empty() && s.current as usize >= items.len() {
+            return Err(format!(
+                "current item {} of {} items",
+                s.current,
+                items.len()
+            ));
+        }
+        self.params.restore(&s.params)?;
+        self.missions.items = items;
+        self.missions.current = s.current;
+        self.missions.plan_id = self.missions.plan_id.wrapping_add(1);
+        Ok(())
     }
 
     pub fn in_air(&self) -> bool {
@@ -977,6 +1028,7 @@ impl Vehicle {
             return;
         }
         if let Some(replies) = self.params.handle(from, msg) {
+            self.dirty |= matches!(msg, MavMessage::PARAM_SET(_));
             self.out.extend(replies);
             return;
         }
@@ -1061,6 +1113,7 @@ impl Vehicle {
             self.out.push((Some(p), m));
         }
         while let Some(e) = self.missions.poll_event() {
+            self.dirty = true;
             match e {
                 mission::Event::Stored(n) => {
                     self.statustext(

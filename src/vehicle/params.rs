@@ -232,6 +232,36 @@ impl Params {
         Some(out)
     }
 
+    /// The settable values, for a state file.
+    pub fn saved(&self) -> Vec<(String, f64)> {
+        self.table
+            .iter()
+            .filter(|p| !p.read_only)
+            .map(|p| (p.name.to_string(), p.value))
+            .collect()
+    }
+
+    /// Values from a state file, each checked as a PARAM_SET would be; the
+    /// error names the parameter. Nothing is changed unless all are good.
+    pub fn restore(&mut self, values: &[(String, f64)]) -> Result<(), String> {
+        let mut next = self.table.clone();
+        for (name, v) in values {
+            let p = next
+                .iter_mut()
+                .find(|p| p.name == name)
+                .ok_or(format!("unknown parameter {name}"))?;
+            if p.read_only {
+                return Err(format!("{name} is read-only"));
+            }
+            if !v.is_finite() || *v < p.min || *v > p.max {
+                return Err(format!("{name} = {v} is outside {}..{}", p.min, p.max));
+            }
+            p.value = *v;
+        }
+        self.table = next;
+        Ok(())
+    }
+
     fn param_value(&self, i: usize) -> MavMessage {
         let p = self.get(i).expect("index in range");
         MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
@@ -296,6 +326,33 @@ mod tests {
         );
         assert_eq!(p.value("SYSID_THISMAV"), 3.0);
         assert!(p.set("FORM_SLOT", 1e9).is_err());
+    }
+
+    #[test]
+    fn restore_is_checked_and_all_or_nothing() {
+        let mut p = params(Encoding::CCast);
+        let mut saved = p.saved();
+        assert!(saved.iter().all(|(n, _)| n != "SYSID_THISMAV"));
+        for (n, v) in saved.iter_mut() {
+            if n == "FORM_ORIG_N" {
+                *v = 7.0;
+            }
+        }
+        let mut q = params(Encoding::CCast);
+        q.restore(&saved).unwrap();
+        assert_eq!(q.value("FORM_ORIG_N"), 7.0);
+        // One bad value: nothing changes.
+        let bad = vec![
+            ("FORM_ORIG_E".to_string(), 3.0),
+            ("FORM_SLOT".to_string(), 1e9),
+        ];
+        assert!(p.restore(&bad).unwrap_err().contains("FORM_SLOT"));
+        assert_eq!(p.value("FORM_ORIG_E"), 0.0);
+        assert!(p
+            .restore(&[("NOPE".into(), 1.0)])
+            .unwrap_err()
+            .contains("NOPE"));
+        assert!(p.restore(&[("FORM_ORIG_N".into(), f64::NAN)]).is_err());
     }
 
     #[test]

@@ -166,3 +166,59 @@ def test_tlog_is_readable_by_mavlogdump(sitl):
     assert out.returncode == 0, out.stderr
     assert "HEARTBEAT" in out.stdout
     assert "COMMAND_LONG" in out.stdout and "COMMAND_ACK" in out.stdout, out.stdout[-2000:]
+
+
+def test_parameters_and_missions_survive_a_restart_with_a_state_dir(tmp_path):
+    from conftest import BIN, Sitl
+    state = tmp_path / "state"
+    first = tmp_path / "first"
+    first.mkdir()
+    s = Sitl(first, vehicles=3, extra=("--state", str(state)))
+    try:
+        s.recv("HEARTBEAT")
+        s.gcs.mav.param_set_send(2, 1, b"FORM_ORIG_N", 12.5, M.MAV_PARAM_TYPE_REAL32)
+        s.recv("PARAM_VALUE", cond=lambda m: m.get_srcSystem() == 2 and m.param_id == "FORM_ORIG_N")
+        items = [M.MAVLink_mission_item_int_message(
+            2, 1, i, M.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, M.MAV_CMD_NAV_WAYPOINT, 0, 1,
+            0, 0, 0, 0, 473977420 + 1000 * i, 85455940, 10.0 + i) for i in range(4)]
+        s.gcs.mav.mission_count_send(2, 1, len(items), M.MAV_MISSION_TYPE_MISSION)
+        while True:
+            m = s.recv(["MISSION_REQUEST_INT", "MISSION_ACK"], cond=lambda m: m.get_srcSystem() == 2)
+            if m.get_type() == "MISSION_ACK":
+                assert m.type == M.MAV_MISSION_ACCEPTED
+                break
+            s.gcs.mav.send(items[m.seq])
+        time.sleep(0.3)
+    finally:
+        assert s.stop() == 0
+    saved = state / "vehicle-2.json"
+    assert saved.exists() and not list(state.glob("*.tmp")), list(state.iterdir())
+    second = tmp_path / "second"
+    second.mkdir()
+    s = Sitl(second, vehicles=3, extra=("--state", str(state)))
+    try:
+        s.recv("HEARTBEAT")
+        s.gcs.mav.param_request_read_send(2, 1, b"FORM_ORIG_N", -1)
+        assert s.recv("PARAM_VALUE", cond=lambda m: m.get_srcSystem() == 2
+                      and m.param_id == "FORM_ORIG_N").param_value == pytest.approx(12.5)
+        s.gcs.mav.param_request_read_send(1, 1, b"FORM_ORIG_N", -1)
+        assert s.recv("PARAM_VALUE", cond=lambda m: m.get_srcSystem() == 1
+                      and m.param_id == "FORM_ORIG_N").param_value == 0.0
+        s.gcs.mav.mission_request_list_send(2, 1)
+        c = s.recv("MISSION_COUNT", cond=lambda m: m.get_srcSystem() == 2)
+        assert c.count == 4
+        got = []
+        for i in range(4):
+            s.gcs.mav.mission_request_int_send(2, 1, i)
+            got.append(s.recv("MISSION_ITEM_INT", cond=lambda m, i=i: m.get_srcSystem() == 2 and m.seq == i))
+        s.gcs.mav.mission_ack_send(2, 1, M.MAV_MISSION_ACCEPTED)
+        assert [(g.x, g.y, g.z) for g in got] == [(it.x, it.y, it.z) for it in items]
+    finally:
+        assert s.stop() == 0
+    # A damaged state file stops the next start with an error naming it.
+    saved.write_text(saved.read_text().replace('"FORM_ORIG_N"', '"NO_SUCH_PARAM"'))
+    out = subprocess.run([BIN, "sitl", "--vehicles", "3",
+                          "--state", str(state), "--duration", "1", "--endpoint", "udpout:127.0.0.1:9"],
+                         capture_output=True, text=True, timeout=30)
+    assert out.returncode != 0
+    assert "vehicle-2.json" in out.stderr and "NO_SUCH_PARAM" in out.stderr, out.stderr
