@@ -2,6 +2,7 @@
 //! routing. (Named `mav` so that `mavlink` keeps meaning the codec crate.)
 
 pub mod codec;
+pub mod faults;
 pub mod router;
 pub mod url;
 

@@ -33,6 +33,8 @@ pub struct EndpointUrl {
     pub kind: Kind,
     pub host: String,
     pub port: u16,
+    /// Injected faults (`?loss=0.3&...`, UDP only; tests and drills).
+    pub faults: Option<crate::mav::faults::FaultSpec>,
 }
 
 impl EndpointUrl {
@@ -48,7 +50,11 @@ impl EndpointUrl {
 
 impl fmt::Display for EndpointUrl {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        write!(f, "{}:{}", self.kind.as_str(), self.addr())
+        write!(f, "{}:{}", self.kind.as_str(), self.addr())?;
+        if let Some(q) = &self.faults {
+            write!(f, "?{}", q.query())?;
+        }
+        Ok(())
     }
 }
 
@@ -67,9 +73,13 @@ impl FromStr for EndpointUrl {
             url: s.to_string(),
             why: why.to_string(),
         };
-        let (scheme, rest) = if let Some((a, b)) = s.split_once("://") {
+        let (s_url, query) = match s.split_once('?') {
+            Some((u, q)) => (u, Some(q)),
+            None => (s, None),
+        };
+        let (scheme, rest) = if let Some((a, b)) = s_url.split_once("://") {
             (a, b)
-        } else if let Some((a, b)) = s.split_once(':') {
+        } else if let Some((a, b)) = s_url.split_once(':') {
             (a, b)
         } else {
             return Err(err("no scheme"));
@@ -106,7 +116,23 @@ impl FromStr for EndpointUrl {
         if port == 0 && matches!(kind, Kind::UdpOut | Kind::TcpOut) {
             return Err(err("an outgoing endpoint needs a non-zero port"));
         }
-        Ok(EndpointUrl { kind, host, port })
+        let faults = match query {
+            None => None,
+            Some(q) => {
+                if matches!(kind, Kind::TcpIn | Kind::TcpOut) {
+                    return Err(err(
+                        "fault injection (`?loss=...`) is for UDP endpoints only",
+                    ));
+                }
+                Some(crate::mav::faults::FaultSpec::parse(q).map_err(|e| err(&e))?)
+            }
+        };
+        Ok(EndpointUrl {
+            kind,
+            host,
+            port,
+            faults,
+        })
     }
 }
 

@@ -14,6 +14,7 @@ use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::{broadcast, mpsc};
 
 use crate::mav::codec::{parse_datagram, ParseStats, RawFrame, StreamParser};
+use crate::mav::faults::{FaultSpec, Faults};
 use crate::mav::url::{EndpointUrl, Kind};
 
 /// Index of an endpoint in the service's list.
@@ -116,7 +117,16 @@ pub async fn run(
                 let _ = to_hub.send(Inbound::Up { ep, peer: None }).await;
             }
             let _ = ready.send(sock.local_addr().map_err(|e| e.to_string()));
-            udp_loop(ep, sock, remote, to_hub, &mut from_hub, &mut shutdown).await;
+            udp_loop(
+                ep,
+                sock,
+                remote,
+                url.faults,
+                to_hub,
+                &mut from_hub,
+                &mut shutdown,
+            )
+            .await;
         }
         Kind::TcpIn => {
             let l = match TcpListener::bind(url.addr()).await {
@@ -136,10 +146,62 @@ pub async fn run(
     }
 }
 
+/// One datagram from the socket (or out of the fault queue) into the hub.
+/// False when the hub is gone.
+async fn udp_in(
+    ep: EpId,
+    data: &[u8],
+    from: SocketAddr,
+    remote: Option<SocketAddr>,
+    peers: &mut Vec<SocketAddr>,
+    to_hub: &mpsc::Sender<Inbound>,
+) -> bool {
+    let mut stats = ParseStats::default();
+    let frames = parse_datagram(data, &mut stats);
+    let peer = if remote.is_some() {
+        None
+    } else {
+        if !peers.contains(&from) {
+            // Bounded: a flood from many source ports must not grow the
+            // peer list (and the router) without end; the longest-known
+            // peer goes first.
+            if peers.len() >= MAX_UDP_PEERS {
+                let old = peers.remove(0);
+                tracing::warn!(peer = %old, "udpin: too many peers, forgetting the oldest");
+                let _ = to_hub
+                    .send(Inbound::Down {
+                        ep,
+                        peer: Some(old),
+                    })
+                    .await;
+            }
+            peers.push(from);
+            let _ = to_hub
+                .send(Inbound::Up {
+                    ep,
+                    peer: Some(from),
+                })
+                .await;
+        }
+        Some(from)
+    };
+    to_hub
+        .send(Inbound::Frames {
+            ep,
+            peer,
+            frames,
+            bytes: data.len(),
+            stats,
+        })
+        .await
+        .is_ok()
+}
+
 async fn udp_loop(
     ep: EpId,
     sock: UdpSocket,
     remote: Option<SocketAddr>,
+    faults: Option<FaultSpec>,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
@@ -148,31 +210,43 @@ async fn udp_loop(
     // udpin: every peer that has spoken to us, served until shutdown.
     let mut peers: Vec<SocketAddr> = Vec::new();
     let mut buf = vec![0u8; 65_536];
-    loop {
+    // Injected faults: each direction through its own seeded queue.
+    let mut f_in: Option<Faults<(Vec<u8>, SocketAddr)>> = faults.map(|f| Faults::new(f, 0));
+    let mut f_out: Option<Faults<(Arc<[u8]>, SocketAddr)>> = faults.map(|f| Faults::new(f, 1));
+    let t0 = tokio::time::Instant::now();
+    let now = || t0.elapsed().as_micros() as u64;
+    'run: loop {
+        // Release what the fault queues hold and is due.
+        let t = now();
+        while let Some((data, from)) = f_in.as_mut().and_then(|f| f.pop_due(t)) {
+            if !udp_in(ep, &data, from, remote, &mut peers, &to_hub).await {
+                break 'run;
+            }
+        }
+        while let Some((bytes, to)) = f_out.as_mut().and_then(|f| f.pop_due(t)) {
+            let _ = sock.send_to(&bytes, to).await;
+        }
+        let due = [
+            f_in.as_ref().and_then(|f| f.next_due()),
+            f_out.as_ref().and_then(|f| f.next_due()),
+        ]
+        .into_iter()
+        .flatten()
+        .min();
+        let wake = async {
+            match due {
+                Some(d) => tokio::time::sleep_until(t0 + Duration::from_micros(d)).await,
+                None => std::future::pending::<()>().await,
+            }
+        };
         tokio::select! {
             _ = shutdown.recv() => break,
+            _ = wake => {}
             r = sock.recv_from(&mut buf) => match r {
                 Ok((n, from)) => {
-                    let mut stats = ParseStats::default();
-                    let frames = parse_datagram(&buf[..n], &mut stats);
-                    let peer = if remote.is_some() {
-                        None
-                    } else {
-                        if !peers.contains(&from) {
-                            // Bounded: a flood from many source ports must
-                            // not grow the peer list (and the router) without
-                            // end; the longest-known peer goes first.
-                            if peers.len() >= MAX_UDP_PEERS {
-                                let old = peers.remove(0);
-                                tracing::warn!(peer = %old, "udpin: too many peers, forgetting the oldest");
-                                let _ = to_hub.send(Inbound::Down { ep, peer: Some(old) }).await;
-                            }
-                            peers.push(from);
-                            let _ = to_hub.send(Inbound::Up { ep, peer: Some(from) }).await;
-                        }
-                        Some(from)
-                    };
-                    if to_hub.send(Inbound::Frames { ep, peer, frames, bytes: n, stats }).await.is_err() {
+                    if let Some(f) = f_in.as_mut() {
+                        f.push(now(), (buf[..n].to_vec(), from));
+                    } else if !udp_in(ep, &buf[..n], from, remote, &mut peers, &to_hub).await {
                         break;
                     }
                 }
@@ -192,12 +266,30 @@ async fn udp_loop(
                     (None, None) => peers.clone(),
                 };
                 for t in targets {
+                    if let Some(f) = f_out.as_mut() {
+                        f.push(now(), (m.bytes.clone(), t));
+                        continue;
+                    }
                     // A full socket buffer or unreachable peer loses this
                     // packet only; UDP promises no more.
                     let _ = sock.send_to(&m.bytes, t).await;
                 }
             }
         }
+    }
+    if let (Some(i), Some(o)) = (&f_in, &f_out) {
+        tracing::info!(
+            endpoint = ep,
+            in_packets = i.stats.packets,
+            in_dropped = i.stats.dropped,
+            in_duplicated = i.stats.duplicated,
+            in_reordered = i.stats.reordered,
+            out_packets = o.stats.packets,
+            out_dropped = o.stats.dropped,
+            out_duplicated = o.stats.duplicated,
+            out_reordered = o.stats.reordered,
+            "injected faults"
+        );
     }
 }
 

@@ -16,8 +16,11 @@ pub type Micros = u64;
 
 /// How long the vehicle waits for the next item before asking again.
 pub const ITEM_TIMEOUT_US: Micros = 500_000;
-/// Requests per item before the upload is abandoned.
-pub const MAX_RETRIES: u32 = 5;
+/// Requests per item before the upload is abandoned: 5 s of silence
+/// (ArduPilot waits 8 s). Enough that an upload over a link losing 30% of
+/// the datagrams each way fails about once in a thousand 8-item missions
+/// (each request-and-item round trip gets through with p = 0.49).
+pub const MAX_RETRIES: u32 = 10;
 /// Longest mission accepted; longer uploads get MAV_MISSION_NO_SPACE.
 pub const MAX_ITEMS: u16 = 1000;
 
@@ -60,6 +63,9 @@ pub struct Missions {
     pub plan_id: u32,
     out: Vec<(Peer, MavMessage)>,
     events: Vec<Event>,
+    /// The last upload stored, by whom and how long: its final item sent
+    /// again means the ACK was lost.
+    last_accepted: Option<(Peer, u16)>,
     /// Counters for the vehicle's status report.
     pub uploads_ok: u64,
     pub uploads_refused: u64,
@@ -481,7 +487,21 @@ impl Missions {
 
     fn on_item(&mut self, now: Micros, from: Peer, it: MISSION_ITEM_INT_DATA, legacy: bool) {
         let Some(u) = self.upload.as_mut() else {
-            // No upload in progress: the spec says ignore (a late duplicate).
+            // The last item again, from the peer whose upload just ended:
+            // our MISSION_ACK was lost and the GCS is retrying. Ack again.
+            if let Some((peer, count)) = self.last_accepted {
+                if peer == from && it.seq + 1 == count {
+                    self.out.push((
+                        from,
+                        ack(
+                            from,
+                            MavMissionResult::MAV_MISSION_ACCEPTED,
+                            it.mission_type,
+                        ),
+                    ));
+                }
+            }
+            // Anything else is a late duplicate: the spec says ignore it.
             return;
         };
         if u.peer != from {
@@ -513,6 +533,7 @@ impl Missions {
         }
         // Complete and valid: swap it in.
         let u = self.upload.take().expect("upload in progress");
+        self.last_accepted = Some((from, u.count));
         self.items = u.items;
         self.current = 0;
         self.plan_id = self.plan_id.wrapping_add(1);
@@ -642,6 +663,28 @@ mod tests {
             }
             o => panic!("{o:?}"),
         }
+    }
+
+    #[test]
+    fn the_last_item_again_after_a_lost_ack_is_acked_again() {
+        let mut m = Missions::default();
+        let items: Vec<_> = (0..2).map(|i| wp(i, 1 + i as i32)).collect();
+        upload(&mut m, &items);
+        let plan = m.plan_id;
+        m.handle(9, GCS, &MavMessage::MISSION_ITEM_INT(items[1].clone()));
+        assert_eq!(
+            last_ack(&drain(&mut m)),
+            Some(MavMissionResult::MAV_MISSION_ACCEPTED)
+        );
+        assert_eq!(m.plan_id, plan, "not stored twice");
+        // Another item, or another peer: ignored as late duplicates.
+        m.handle(9, GCS, &MavMessage::MISSION_ITEM_INT(items[0].clone()));
+        let other = Peer {
+            sysid: 254,
+            compid: 190,
+        };
+        m.handle(9, other, &MavMessage::MISSION_ITEM_INT(items[1].clone()));
+        assert!(drain(&mut m).is_empty());
     }
 
     #[test]

@@ -4,6 +4,8 @@
 
 mod cli;
 mod gateway;
+mod lossy;
+mod lossy_client;
 mod props;
 mod swarm;
 mod udp;
