@@ -67,9 +67,8 @@ def main():
     end = time.time() + a.timeout
     next_print = 0
     while time.time() < end and len(done) < sw.n:
-        m = sw.wait(["MISSION_ITEM_REACHED"], timeout=0.5)
-        if m is not None and m.seq == last:
-            done.add(m.get_srcSystem())
+        sw.wait(["MISSION_ITEM_REACHED"], timeout=0.5)
+        done = {v for v, seqs in sw.reached.items() if last in seqs}
         if time.time() >= next_print:
             next_print = time.time() + 3
             d = sw.distances(window=0.5)

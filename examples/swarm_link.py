@@ -20,6 +20,7 @@ class Swarm:
         self.link = mavutil.mavlink_connection(url, source_system=255, source_component=190, dialect="common")
         self.n = vehicles
         self.comp = component
+        self.reached = {}  # sysid -> MISSION_ITEM_REACHED seqs seen
         heard, agents = set(), set()
         end = time.time() + timeout
         while len(heard) < vehicles or (component != 1 and len(agents & heard) < vehicles):
@@ -40,11 +41,22 @@ class Swarm:
     def send(self, msg):
         self.link.mav.send(msg)
 
+    def recv(self, timeout):
+        """The next message of any type. Every receive goes through here so
+        that MISSION_ITEM_REACHED reports, which come once per waypoint and
+        often from every vehicle in the same instant, are never lost while
+        the script waits for something else: they collect in `reached`."""
+        m = self.link.recv_match(blocking=True, timeout=timeout)
+        if m is not None and m.get_type() == "MISSION_ITEM_REACHED":
+            self.reached.setdefault(m.get_srcSystem(), set()).add(m.seq)
+        return m
+
     def wait(self, types, cond=lambda m: True, timeout=5):
+        types = [types] if isinstance(types, str) else types
         end = time.time() + timeout
         while time.time() < end:
-            m = self.link.recv_match(type=types, blocking=True, timeout=0.5)
-            if m is not None and cond(m):
+            m = self.recv(min(0.5, max(0.01, end - time.time())))
+            if m is not None and m.get_type() in types and cond(m):
                 return m
         return None
 

@@ -56,8 +56,7 @@ def main():
             continue
         s = m.get_srcSystem()
         print(f"vehicle {s} reached item {m.seq}", flush=True)
-        if m.seq == last.get(s):
-            done.add(s)
+        done = {v for v, seqs in sw.reached.items() if last.get(v) in seqs}
     if len(done) == sw.n:
         print("every vehicle flew its mission")
         return 0

@@ -103,6 +103,11 @@ pub struct ParseStats {
     pub bad_flags: u64,
     /// Bytes skipped outside any frame.
     pub junk_bytes: u64,
+    /// Refused by the endpoint's signing policy (MAVLink 2 signing).
+    pub unsigned_rejected: u64,
+    pub bad_signature: u64,
+    /// Replayed (timestamp not newer than its stream's) or stale.
+    pub replayed: u64,
 }
 
 impl ParseStats {
@@ -113,10 +118,19 @@ impl ParseStats {
         self.unknown_ids += o.unknown_ids;
         self.bad_flags += o.bad_flags;
         self.junk_bytes += o.junk_bytes;
+        self.unsigned_rejected += o.unsigned_rejected;
+        self.bad_signature += o.bad_signature;
+        self.replayed += o.replayed;
     }
     /// Frames or frame candidates that were dropped.
     pub fn dropped(&self) -> u64 {
-        self.crc_errors + self.truncated + self.unknown_ids + self.bad_flags
+        self.crc_errors
+            + self.truncated
+            + self.unknown_ids
+            + self.bad_flags
+            + self.unsigned_rejected
+            + self.bad_signature
+            + self.replayed
     }
 }
 
@@ -128,7 +142,7 @@ enum Try {
     Bad,
 }
 
-fn extra_crc(msgid: u32) -> Option<u8> {
+pub fn extra_crc(msgid: u32) -> Option<u8> {
     // The generated dialect answers 0 for unknown ids; 0 is also a real CRC
     // extra for no message in `common` that has id != 0, so use the id table.
     MavMessage::default_message_from_id(msgid).map(|_| MavMessage::extra_crc(msgid))

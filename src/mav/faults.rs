@@ -9,6 +9,9 @@ use std::collections::BTreeMap;
 use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
+/// Longest a reordered packet waits for the one it swaps with, µs.
+const HOLD_US: u64 = 20_000;
+
 /// Probabilities in parts per million (so the spec is `Eq` and `Hash`, as
 /// endpoint addresses are).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default)]
@@ -97,8 +100,9 @@ pub struct Faults<T> {
     /// Release time -> packets (a counter keeps equal times in order).
     queue: BTreeMap<(u64, u64), T>,
     n: u64,
-    /// A packet held back to go out after the next one.
-    held: Option<T>,
+    /// A packet held back to go out after the next one (or at this time,
+    /// µs, if no next one comes).
+    held: Option<(u64, T)>,
     pub stats: FaultStats,
 }
 
@@ -140,7 +144,7 @@ impl<T: Clone> Faults<T> {
         if self.held.is_none() && self.chance(self.spec.reorder_ppm) {
             // Swapped with the next packet.
             self.stats.reordered += 1;
-            self.held = Some(p);
+            self.held = Some((now + self.spec.delay_us + HOLD_US, p));
             return;
         }
         if dup {
@@ -148,13 +152,16 @@ impl<T: Clone> Faults<T> {
             self.enqueue(now, p.clone());
         }
         self.enqueue(now, p);
-        if let Some(h) = self.held.take() {
+        if let Some((_, h)) = self.held.take() {
             self.enqueue(now, h);
         }
     }
 
     /// The next packet whose time has come.
     pub fn pop_due(&mut self, now: u64) -> Option<T> {
+        if self.held.as_ref().is_some_and(|h| h.0 <= now) {
+            return self.held.take().map(|h| h.1);
+        }
         let (&k, _) = self.queue.iter().next()?;
         if k.0 > now {
             return None;
@@ -164,7 +171,9 @@ impl<T: Clone> Faults<T> {
 
     /// When the next packet is due (None: nothing queued).
     pub fn next_due(&self) -> Option<u64> {
-        self.queue.keys().next().map(|k| k.0)
+        let q = self.queue.keys().next().map(|k| k.0);
+        let h = self.held.as_ref().map(|h| h.0);
+        q.into_iter().chain(h).min()
     }
 }
 

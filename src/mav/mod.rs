@@ -4,6 +4,7 @@
 pub mod codec;
 pub mod faults;
 pub mod router;
+pub mod signing;
 pub mod url;
 
 pub use ::mavlink::dialects::common as msg;

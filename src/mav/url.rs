@@ -35,6 +35,46 @@ pub struct EndpointUrl {
     pub port: u16,
     /// Injected faults (`?loss=0.3&...`, UDP only; tests and drills).
     pub faults: Option<crate::mav::faults::FaultSpec>,
+    /// MAVLink 2 signing (`?signing=sign|require&key_file=PATH` or
+    /// `&passphrase=TEXT`).
+    pub signing: Option<SigningSpec>,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub struct SigningSpec {
+    pub policy: crate::mav::signing::Policy,
+    pub key: crate::mav::signing::Key,
+}
+
+/// Splits the signing options off a query string; the rest are faults.
+fn signing_options(q: &str) -> Result<(Option<SigningSpec>, String), String> {
+    use crate::mav::signing::{Key, Policy};
+    let (mut policy, mut key) = (None, None);
+    let mut rest = vec![];
+    for kv in q.split('&').filter(|s| !s.is_empty()) {
+        match kv.split_once('=') {
+            Some(("signing", v)) => {
+                policy = Some(match v {
+                    "sign" => Policy::Sign,
+                    "require" => Policy::Require,
+                    _ => return Err(format!("signing: `{v}` is not sign or require")),
+                })
+            }
+            Some(("passphrase", v)) => key = Some(Key::from_passphrase(v)),
+            Some(("key_file", v)) => {
+                let text = std::fs::read_to_string(v).map_err(|e| format!("key_file {v}: {e}"))?;
+                key = Some(Key::from_hex(&text).map_err(|e| format!("key_file {v}: {e}"))?);
+            }
+            _ => rest.push(kv),
+        }
+    }
+    let spec = match (policy, key) {
+        (None, None) => None,
+        (Some(policy), Some(key)) => Some(SigningSpec { policy, key }),
+        (Some(_), None) => return Err("signing needs key_file=PATH or passphrase=TEXT".into()),
+        (None, Some(_)) => return Err("a signing key needs signing=sign or signing=require".into()),
+    };
+    Ok((spec, rest.join("&")))
 }
 
 impl EndpointUrl {
@@ -51,8 +91,22 @@ impl EndpointUrl {
 impl fmt::Display for EndpointUrl {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         write!(f, "{}:{}", self.kind.as_str(), self.addr())?;
-        if let Some(q) = &self.faults {
-            write!(f, "?{}", q.query())?;
+        let mut q = vec![];
+        if let Some(s) = &self.signing {
+            // The key stays out of logs.
+            q.push(format!(
+                "signing={}",
+                match s.policy {
+                    crate::mav::signing::Policy::Sign => "sign",
+                    crate::mav::signing::Policy::Require => "require",
+                }
+            ));
+        }
+        if let Some(fs) = &self.faults {
+            q.push(fs.query());
+        }
+        if !q.is_empty() {
+            write!(f, "?{}", q.join("&"))?;
         }
         Ok(())
     }
@@ -116,22 +170,27 @@ impl FromStr for EndpointUrl {
         if port == 0 && matches!(kind, Kind::UdpOut | Kind::TcpOut) {
             return Err(err("an outgoing endpoint needs a non-zero port"));
         }
-        let faults = match query {
-            None => None,
-            Some(q) => {
-                if matches!(kind, Kind::TcpIn | Kind::TcpOut) {
-                    return Err(err(
-                        "fault injection (`?loss=...`) is for UDP endpoints only",
-                    ));
-                }
-                Some(crate::mav::faults::FaultSpec::parse(q).map_err(|e| err(&e))?)
+        let (signing, rest) = signing_options(query.unwrap_or("")).map_err(|e| err(&e))?;
+        let tcp = matches!(kind, Kind::TcpIn | Kind::TcpOut);
+        if signing.is_some() && tcp {
+            return Err(err("signing is implemented for UDP endpoints only so far"));
+        }
+        let faults = if rest.is_empty() {
+            None
+        } else {
+            if tcp {
+                return Err(err(
+                    "fault injection (`?loss=...`) is for UDP endpoints only",
+                ));
             }
+            Some(crate::mav::faults::FaultSpec::parse(&rest).map_err(|e| err(&e))?)
         };
         Ok(EndpointUrl {
             kind,
             host,
             port,
             faults,
+            signing,
         })
     }
 }

@@ -15,7 +15,8 @@ use tokio::sync::{broadcast, mpsc};
 
 use crate::mav::codec::{parse_datagram, ParseStats, RawFrame, StreamParser};
 use crate::mav::faults::{FaultSpec, Faults};
-use crate::mav::url::{EndpointUrl, Kind};
+use crate::mav::signing::{Reject, Signing, EPOCH_2015_S};
+use crate::mav::url::{EndpointUrl, Kind, SigningSpec};
 
 /// Index of an endpoint in the service's list.
 pub type EpId = u16;
@@ -122,6 +123,7 @@ pub async fn run(
                 sock,
                 remote,
                 url.faults,
+                url.signing,
                 to_hub,
                 &mut from_hub,
                 &mut shutdown,
@@ -146,18 +148,62 @@ pub async fn run(
     }
 }
 
+/// The signing clock: 10 µs units since 2015-01-01 (the MAVLink signing
+/// timestamp). The wall clock is read here, in the service, never in the
+/// sans-IO signing machine.
+fn signing_clock() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| (d.as_micros() as u64 / 10).saturating_sub(EPOCH_2015_S * 100_000))
+        .unwrap_or(0)
+}
+
 /// One datagram from the socket (or out of the fault queue) into the hub.
 /// False when the hub is gone.
+#[allow(clippy::too_many_arguments)]
 async fn udp_in(
     ep: EpId,
     data: &[u8],
     from: SocketAddr,
     remote: Option<SocketAddr>,
     peers: &mut Vec<SocketAddr>,
+    signing: &mut Option<Signing>,
     to_hub: &mpsc::Sender<Inbound>,
 ) -> bool {
     let mut stats = ParseStats::default();
-    let frames = parse_datagram(data, &mut stats);
+    let mut frames = parse_datagram(data, &mut stats);
+    if let Some(sg) = signing.as_mut() {
+        // Refused frames go no further: not to the vehicles, not forwarded,
+        // and the peer is not learnt from them.
+        let now = signing_clock();
+        frames.retain(|f| match sg.check(f, now) {
+            Ok(()) => true,
+            Err(Reject::Unsigned) => {
+                stats.unsigned_rejected += 1;
+                false
+            }
+            Err(Reject::BadSignature) => {
+                stats.bad_signature += 1;
+                false
+            }
+            Err(Reject::Replayed | Reject::Stale) => {
+                stats.replayed += 1;
+                false
+            }
+        });
+        if frames.is_empty() {
+            let _ = to_hub
+                .send(Inbound::Frames {
+                    ep,
+                    peer: None,
+                    frames,
+                    bytes: data.len(),
+                    stats,
+                })
+                .await;
+            return true;
+        }
+    }
     let peer = if remote.is_some() {
         None
     } else {
@@ -202,11 +248,13 @@ async fn udp_loop(
     sock: UdpSocket,
     remote: Option<SocketAddr>,
     faults: Option<FaultSpec>,
+    signing: Option<SigningSpec>,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
 ) {
     let sock = Arc::new(sock);
+    let mut signing = signing.map(|s| Signing::new(s.key, s.policy, ep as u8));
     // udpin: every peer that has spoken to us, served until shutdown.
     let mut peers: Vec<SocketAddr> = Vec::new();
     let mut buf = vec![0u8; 65_536];
@@ -219,7 +267,7 @@ async fn udp_loop(
         // Release what the fault queues hold and is due.
         let t = now();
         while let Some((data, from)) = f_in.as_mut().and_then(|f| f.pop_due(t)) {
-            if !udp_in(ep, &data, from, remote, &mut peers, &to_hub).await {
+            if !udp_in(ep, &data, from, remote, &mut peers, &mut signing, &to_hub).await {
                 break 'run;
             }
         }
@@ -246,7 +294,7 @@ async fn udp_loop(
                 Ok((n, from)) => {
                     if let Some(f) = f_in.as_mut() {
                         f.push(now(), (buf[..n].to_vec(), from));
-                    } else if !udp_in(ep, &buf[..n], from, remote, &mut peers, &to_hub).await {
+                    } else if !udp_in(ep, &buf[..n], from, remote, &mut peers, &mut signing, &to_hub).await {
                         break;
                     }
                 }
@@ -259,7 +307,10 @@ async fn udp_loop(
                 }
             },
             m = from_hub.recv() => {
-                let Some(m) = m else { break };
+                let Some(mut m) = m else { break };
+                if let Some(sg) = signing.as_mut() {
+                    m.bytes = sg.sign(&m.bytes, signing_clock()).into();
+                }
                 let targets: Vec<SocketAddr> = match (remote, m.peer) {
                     (Some(r), _) => vec![r],
                     (None, Some(p)) => vec![p],

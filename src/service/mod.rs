@@ -522,6 +522,9 @@ fn log_stats(urls: &[EndpointUrl], eps: &[EndpointStats], swarm: &Swarm) {
             truncated = e.parse.truncated,
             unknown_ids = e.parse.unknown_ids,
             junk_bytes = e.parse.junk_bytes,
+            unsigned_rejected = e.parse.unsigned_rejected,
+            bad_signature = e.parse.bad_signature,
+            replayed = e.parse.replayed,
             queue_drops = e.queue_drops,
             "link counters"
         );
