@@ -14,9 +14,9 @@ use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::{broadcast, mpsc};
 
 use crate::mav::codec::{parse_datagram, ParseStats, RawFrame, StreamParser};
-use crate::mav::faults::{FaultSpec, Faults};
+use crate::mav::faults::Faults;
 use crate::mav::signing::{Reject, Signing, EPOCH_2015_S};
-use crate::mav::url::{EndpointUrl, Kind, SigningSpec};
+use crate::mav::url::{EndpointUrl, Kind};
 
 /// Index of an endpoint in the service's list.
 pub type EpId = u16;
@@ -118,17 +118,7 @@ pub async fn run(
                 let _ = to_hub.send(Inbound::Up { ep, peer: None }).await;
             }
             let _ = ready.send(sock.local_addr().map_err(|e| e.to_string()));
-            udp_loop(
-                ep,
-                sock,
-                remote,
-                url.faults,
-                url.signing,
-                to_hub,
-                &mut from_hub,
-                &mut shutdown,
-            )
-            .await;
+            udp_loop(ep, sock, remote, &url, to_hub, &mut from_hub, &mut shutdown).await;
         }
         Kind::TcpIn => {
             let l = match TcpListener::bind(url.addr()).await {
@@ -247,13 +237,14 @@ async fn udp_loop(
     ep: EpId,
     sock: UdpSocket,
     remote: Option<SocketAddr>,
-    faults: Option<FaultSpec>,
-    signing: Option<SigningSpec>,
+    // Its fault injection and signing options.
+    url: &EndpointUrl,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
 ) {
     let sock = Arc::new(sock);
+    let (faults, signing) = (url.faults, url.signing);
     let mut signing = signing.map(|s| Signing::new(s.key, s.policy, ep as u8));
     // udpin: every peer that has spoken to us, served until shutdown.
     let mut peers: Vec<SocketAddr> = Vec::new();
