@@ -104,3 +104,200 @@ proptest! {
         }
     }
 }
+
+/// One thing a ground station does.
+#[derive(Debug, Clone)]
+enum Op {
+    /// Upload `n` waypoints; item `bad` (if any) invalid; the GCS stops
+    /// answering after `abandon` items (if any); every `drop`-th frame lost.
+    Upload {
+        n: usize,
+        bad: Option<usize>,
+        abandon: Option<usize>,
+        drop: usize,
+    },
+    SetParam {
+        name: usize,
+        value: f32,
+    },
+    Clear,
+    Download,
+    Wait(u64),
+}
+
+fn op() -> impl Strategy<Value = Op> {
+    prop_oneof![
+        (
+            1usize..6,
+            proptest::option::of(0usize..6),
+            proptest::option::of(0usize..6),
+            prop_oneof![Just(0usize), Just(3), Just(4), Just(7)]
+        )
+            .prop_map(|(n, bad, abandon, drop)| Op::Upload {
+                n,
+                bad,
+                abandon,
+                drop
+            }),
+        (
+            0usize..20,
+            prop_oneof![
+                any::<f32>(),
+                -10.0f32..10.0,
+                Just(f32::NAN),
+                Just(f32::INFINITY)
+            ]
+        )
+            .prop_map(|(name, value)| Op::SetParam { name, value }),
+        Just(Op::Clear),
+        Just(Op::Download),
+        (0u64..3_000_000).prop_map(Op::Wait),
+    ]
+}
+
+const PARAM_NAMES: &[&str] = &[
+    "FORM_ID",
+    "FORM_SLOT",
+    "FORM_ORIG_N",
+    "FORM_ORIG_E",
+    "FORM_ASSEMBLE",
+    "FORM_CENTRE",
+    "WPNAV_SPEED",
+    "MPC_XY_CRUISE",
+    "PILOT_TKOFF_ALT",
+    "MIS_TAKEOFF_ALT",
+    "RTL_ALT",
+    "COM_OF_LOSS_T",
+    "GUID_TIMEOUT",
+    "SYSID_THISMAV",
+    "NO_SUCH_PARAM",
+    "FORM_IDX",
+    "WPNAV_SPEED_UP",
+    "WPNAV_SPEED_DN",
+    "COM_RC_IN_MODE",
+    "",
+];
+
+/// A GCS upload with the GCS side of the retries (count again when no
+/// request comes, the last item again when no ack comes), giving up after
+/// 20 s of link time: whether it ends is the vehicle's side of the
+/// invariant, checked by the caller.
+fn try_upload(
+    g: &mut crate::swarm::Gcs,
+    items: &[mavlink::dialects::common::MISSION_ITEM_INT_DATA],
+) {
+    use mavlink::dialects::common::*;
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+        count: items.len() as u16,
+        target_system: 1,
+        target_component: 1,
+        ..Default::default()
+    });
+    g.take();
+    g.send(count.clone());
+    let mut last: Option<MavMessage> = None;
+    let mut quiet = 0;
+    for _ in 0..200 {
+        let mut heard = false;
+        for (_, m) in g.take() {
+            match m {
+                MavMessage::MISSION_REQUEST_INT(r) if (r.seq as usize) < items.len() => {
+                    let mut it = items[r.seq as usize].clone();
+                    it.target_system = 1;
+                    let m = MavMessage::MISSION_ITEM_INT(it);
+                    g.send(m.clone());
+                    last = Some(m);
+                    heard = true;
+                }
+                MavMessage::MISSION_ACK(_) => return,
+                _ => {}
+            }
+        }
+        quiet = if heard { 0 } else { quiet + 1 };
+        if quiet >= 15 {
+            quiet = 0;
+            g.send(last.clone().unwrap_or_else(|| count.clone()));
+        }
+        g.wait(100_000);
+    }
+}
+
+/// Bound on any mission transfer after the GCS falls silent: the item
+/// timeout times the retries, plus one timeout.
+const TRANSFER_BOUND_US: u64 = (swarmgate::vehicle::mission::MAX_RETRIES as u64 + 1)
+    * swarmgate::vehicle::mission::ITEM_TIMEOUT_US;
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(48))]
+
+    /// Random GCS operation sequences (uploads good, bad, abandoned and
+    /// lossy; parameter sets with any value; clears; downloads; waits):
+    /// every transfer ends within the bound, the stored mission is always
+    /// the old one or the complete new one, and the parameter table keeps
+    /// its size with every value in range.
+    #[test]
+    fn gcs_operation_sequences_keep_the_protocol_invariants(ops in proptest::collection::vec(op(), 1..12)) {
+        use mavlink::dialects::common::*;
+        let mut g = crate::swarm::Gcs::new(1, "ardupilot");
+        let nparams = g.swarm.vehicles[0].params.len();
+        let mut stored: Vec<(i32, i32)> = vec![];
+        let key = |v: &swarmgate::vehicle::Vehicle| v.missions.items.iter().map(|i| (i.x, i.y)).collect::<Vec<_>>();
+        for (k, o) in ops.iter().enumerate() {
+            match o {
+                Op::Upload { n, bad, abandon, drop } => {
+                    let mut items: Vec<_> = (0..*n).map(|i| crate::swarm::wp(i as u16, 10.0 * i as f64 + k as f64, 1.0)).collect();
+                    if let Some(b) = bad.filter(|b| b < n) {
+                        items[b].command = MavCmd::MAV_CMD_DO_SET_SERVO;
+                    }
+                    let new: Vec<(i32, i32)> = items.iter().map(|i| (i.x, i.y)).collect();
+                    g.drop_every = *drop;
+                    match abandon.filter(|a| a < n) {
+                        None => { try_upload(&mut g, &items); }
+                        Some(a) => {
+                            // Answer the first `a` requests, then fall silent.
+                            g.take();
+                            g.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA { count: *n as u16, target_system: 1, target_component: 1, ..Default::default() }));
+                            for it in items.iter().take(a) {
+                                let mut it = it.clone();
+                                it.target_system = 1;
+                                g.send(MavMessage::MISSION_ITEM_INT(it));
+                            }
+                        }
+                    }
+                    g.drop_every = 0;
+                    // Whatever happened, the transfer is over within the bound.
+                    g.wait(TRANSFER_BOUND_US + 100_000);
+                    let v = &g.swarm.vehicles[0];
+                    prop_assert!(!v.missions.uploading(), "transfer still open after {} us", TRANSFER_BOUND_US);
+                    let now = key(v);
+                    prop_assert!(now == stored || now == new, "stored {:?}, was {:?}, offered {:?}", now, stored, new);
+                    if bad.is_some_and(|b| b < *n) || abandon.is_some_and(|a| a < *n) {
+                        prop_assert_eq!(&now, &stored, "a bad or abandoned upload replaced the mission");
+                    }
+                    stored = now;
+                }
+                Op::SetParam { name, value } => {
+                    g.set_param(1, PARAM_NAMES[*name], *value);
+                }
+                Op::Clear => {
+                    g.send(MavMessage::MISSION_CLEAR_ALL(MISSION_CLEAR_ALL_DATA { target_system: 1, target_component: 1, ..Default::default() }));
+                    stored.clear();
+                }
+                Op::Download => {
+                    g.take();
+                    g.send(MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA { target_system: 1, target_component: 1, ..Default::default() }));
+                    let count = g.take().into_iter().find_map(|(_, m)| match m { MavMessage::MISSION_COUNT(c) => Some(c.count), _ => None });
+                    prop_assert_eq!(count, Some(stored.len() as u16));
+                }
+                Op::Wait(us) => g.wait(*us),
+            }
+            let v = &g.swarm.vehicles[0];
+            prop_assert_eq!(v.params.len(), nparams);
+            for i in 0..v.params.len() {
+                let p = v.params.get(i).unwrap();
+                prop_assert!(p.value.is_finite() && p.value >= p.min && p.value <= p.max, "{} = {}", p.name, p.value);
+            }
+            prop_assert_eq!(key(v), stored.clone());
+        }
+    }
+}

@@ -498,7 +498,7 @@ pub fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
 
 /// Uploads by the mission protocol, answering requests as a GCS would
 /// (and re-sending after its own timeout when frames are lost).
-fn upload(g: &mut Gcs, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
+pub fn upload(g: &mut Gcs, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
     g.take();
     g.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
         count: items.len() as u16,
