@@ -88,6 +88,9 @@ pub struct Swarm {
     step_link_us: u64,
     out: VecDeque<Outgoing>,
     pub stats: SwarmStats,
+    /// Simulation time of the last ground-station HEARTBEAT (the GCS
+    /// failsafe's input; None until one was heard, as ArduPilot arms it).
+    pub gcs_heartbeat_us: Option<u64>,
 }
 
 impl Swarm {
@@ -130,6 +133,7 @@ impl Swarm {
             step_link_us: step_us,
             out: VecDeque::new(),
             stats: SwarmStats::default(),
+            gcs_heartbeat_us: None,
         }
     }
 
@@ -187,6 +191,13 @@ impl Swarm {
     /// A frame from link `from`.
     pub fn handle_frame(&mut self, link_us: u64, from: LinkId, f: &RawFrame) {
         self.stats.frames_in += 1;
+        if f.msgid == 0 {
+            if let Ok(::mavlink::dialects::common::MavMessage::HEARTBEAT(h)) = f.decode() {
+                if h.mavtype == ::mavlink::dialects::common::MavType::MAV_TYPE_GCS {
+                    self.gcs_heartbeat_us = Some(self.sim_us);
+                }
+            }
+        }
         let route = self.router.route_in(from, f);
         if !route.links.is_empty() {
             self.out.push_back(Outgoing {
@@ -222,6 +233,7 @@ impl Swarm {
             link_us,
             sim_us: self.sim_us,
             clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
             library: &self.library,
             running: &self.running,
         };
@@ -249,6 +261,7 @@ impl Swarm {
             link_us,
             sim_us: self.sim_us,
             clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
             library: &self.library,
             running: &self.running,
         };
@@ -286,6 +299,7 @@ impl Swarm {
             link_us,
             sim_us: t,
             clock_us: t,
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
             library: &self.library,
             running: &self.running,
         };
@@ -381,6 +395,7 @@ impl Swarm {
             link_us,
             sim_us: self.sim_us,
             clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
             library: &self.library,
             running: &self.running,
         };

@@ -267,6 +267,8 @@ pub struct Ctx<'a> {
     /// agents reading it agree on "now" to better than a step; state
     /// messages keep the stamp of their sample, `sim_us`).
     pub clock_us: u64,
+    /// Simulation time of the last ground-station HEARTBEAT, if any.
+    pub gcs_heartbeat_us: Option<u64>,
     pub library: &'a FormationSet,
     /// Formations being flown, by name, with their epoch: a vehicle that
     /// enters the formation mode joins in phase.
@@ -333,6 +335,10 @@ pub struct Vehicle {
     pub setpoint_latency_us: Vec<u32>,
     /// Parameters or mission changed since the last `take_saved`.
     dirty: bool,
+    /// The GCS failsafe has fired and the link is still down.
+    pub gcs_failsafe: bool,
+    /// The geofence is breached (which limit).
+    pub fence_breach: Option<&'static str>,
 }
 
 /// What of a vehicle survives a restart of `swarmgate sitl --state DIR`:
@@ -503,6 +509,8 @@ impl Vehicle {
             lpn_sent: VecDeque::new(),
             setpoint_latency_us: Vec::new(),
             dirty: false,
+            gcs_failsafe: false,
+            fence_breach: None,
             cfg,
         }
     }
@@ -671,6 +679,76 @@ impl Vehicle {
         self.climb = (err / dt).clamp(-dn, up);
         self.alt = (self.alt + self.climb * dt).max(0.0);
         self.flight_logic(ctx);
+        self.failsafes(ctx);
+    }
+
+    /// The failsafe action a parameter value names (0 = report only).
+    fn failsafe_mode(&self, action: f64) -> Option<Mode> {
+        match action as i64 {
+            1 => Some(Mode::Rtl),
+            2 => Some(Mode::Land),
+            3 => Some(Mode::Loiter),
+            _ => None,
+        }
+    }
+
+    /// GCS heartbeat loss and the geofence, on the vehicle's own clock.
+    fn failsafes(&mut self, ctx: &Ctx<'_>) {
+        let flying = self.armed && self.in_air();
+        // GCS link: only once a GCS has been heard (a vehicle nobody
+        // watches is not in failsafe), only while flying.
+        let timeout_us = (self.params.value("FS_GCS_TIMEOUT") * 1e6) as u64;
+        let lost = ctx
+            .gcs_heartbeat_us
+            .is_some_and(|t| ctx.sim_us > t + timeout_us);
+        if !lost {
+            self.gcs_failsafe = false;
+        } else if flying && !self.gcs_failsafe && self.params.value("FS_GCS_ENABLE") >= 1.0 {
+            self.gcs_failsafe = true;
+            let m = self.failsafe_mode(self.params.value("FS_GCS_ENABLE"));
+            let name = m.map(|m| self.cfg.flavour.mode_name(m)).unwrap_or("report");
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!(
+                    "GCS failsafe: no heartbeat for {:.0} s, {name}",
+                    timeout_us as f64 * 1e-6
+                ),
+            );
+            if let Some(m) = m {
+                self.set_mode(ctx, m);
+            }
+        }
+        // Geofence: a circle around home and a ceiling.
+        if self.params.value("FENCE_ENABLE") < 1.0 || !flying {
+            self.fence_breach = None;
+            return;
+        }
+        let breach = if self.state.pos.norm() > self.params.value("FENCE_RADIUS") {
+            Some("circle")
+        } else if self.alt > self.params.value("FENCE_ALT_MAX") {
+            Some("altitude")
+        } else {
+            None
+        };
+        match (breach, self.fence_breach) {
+            (Some(b), None) => {
+                self.fence_breach = Some(b);
+                let m = self.failsafe_mode(self.params.value("FENCE_ACTION"));
+                let name = m.map(|m| self.cfg.flavour.mode_name(m)).unwrap_or("report");
+                self.statustext(
+                    MavSeverity::MAV_SEVERITY_CRITICAL,
+                    &format!("Fence breach: {b}, {name}"),
+                );
+                if let Some(m) = m {
+                    self.set_mode(ctx, m);
+                }
+            }
+            (None, Some(_)) => {
+                self.fence_breach = None;
+                self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Fence: back inside");
+            }
+            _ => {}
+        }
     }
 
     fn flight_logic(&mut self, ctx: &Ctx<'_>) {
@@ -1513,12 +1591,22 @@ impl Vehicle {
             | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
             | S::MAV_SYS_STATUS_AHRS
             | S::MAV_SYS_STATUS_PREARM_CHECK
-            // Healthy geofence: MAVProxy reports a breach otherwise.
             | S::MAV_SYS_STATUS_GEOFENCE;
+        // The geofence is present always, enabled with FENCE_ENABLE, and
+        // healthy unless breached (MAVProxy reports a breach when it is
+        // not healthy, so it stays healthy while disabled).
+        let mut enabled = sensors;
+        if self.params.value("FENCE_ENABLE") < 1.0 {
+            enabled.remove(S::MAV_SYS_STATUS_GEOFENCE);
+        }
+        let mut health = sensors;
+        if self.fence_breach.is_some() {
+            health.remove(S::MAV_SYS_STATUS_GEOFENCE);
+        }
         MavMessage::SYS_STATUS(SYS_STATUS_DATA {
             onboard_control_sensors_present: sensors,
-            onboard_control_sensors_enabled: sensors,
-            onboard_control_sensors_health: sensors,
+            onboard_control_sensors_enabled: enabled,
+            onboard_control_sensors_health: health,
             load: 100,
             voltage_battery: 12_600,
             current_battery: -1,

@@ -92,6 +92,12 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
         p("COM_OF_LOSS_T", f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
         p("GUID_TIMEOUT", f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
         p("COM_RC_IN_MODE", i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
+        p("FS_GCS_ENABLE", i32t, 0.0, 0.0, 3.0, "GCS heartbeat-loss failsafe: 0 off, 1 RTL, 2 LAND, 3 hold (LOITER); armed only once a GCS heartbeat was heard"),
+        p("FS_GCS_TIMEOUT", f, 5.0, 1.0, 120.0, "seconds without a GCS heartbeat before the GCS failsafe"),
+        p("FENCE_ENABLE", i32t, 0.0, 0.0, 1.0, "geofence: 1 = a circle of FENCE_RADIUS around home and a ceiling of FENCE_ALT_MAX"),
+        p("FENCE_RADIUS", f, 300.0, 10.0, 10000.0, "geofence circle radius around home, m"),
+        p("FENCE_ALT_MAX", f, 100.0, 5.0, 1000.0, "geofence ceiling above home, m"),
+        p("FENCE_ACTION", i32t, 1.0, 0.0, 3.0, "on a fence breach: 0 report only, 1 RTL, 2 LAND, 3 hold (LOITER); reported by STATUSTEXT and SYS_STATUS geofence health"),
     ];
     v.sort_by_key(|p| p.name);
     v

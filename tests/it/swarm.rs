@@ -904,3 +904,139 @@ fn rtl_flies_home_and_lands_and_land_disarms_on_touchdown() {
         [0.0, 21196.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
 }
+
+fn gcs_heartbeat() -> MavMessage {
+    MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
+        ..Default::default()
+    })
+}
+
+fn statustexts(rx: &[(u8, MavMessage)]) -> Vec<String> {
+    rx.iter()
+        .filter_map(|(_, m)| match m {
+            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn gcs_heartbeat_loss_triggers_the_configured_failsafe_once() {
+    use swarmgate::vehicle::Mode;
+    let mut g = Gcs::new(2, "ardupilot");
+    g.launch();
+    for s in 1..=2 {
+        g.set_param(s, "FS_GCS_ENABLE", 1.0); // RTL
+        g.set_param(s, "FS_GCS_TIMEOUT", 2.0);
+    }
+    // Heartbeats once a second: no failsafe.
+    for _ in 0..5 {
+        g.send(gcs_heartbeat());
+        g.fly(10);
+    }
+    assert!(g
+        .swarm
+        .vehicles
+        .iter()
+        .all(|v| !v.gcs_failsafe && v.mode == Mode::Guided));
+    g.take();
+    // Silence: after 2 s of vehicle time, RTL, said once.
+    g.fly(5);
+    assert!(g.swarm.vehicles.iter().all(|v| v.mode == Mode::Guided));
+    g.fly(10);
+    let texts = statustexts(&g.take());
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|t| t.starts_with("GCS failsafe"))
+            .count(),
+        2,
+        "{texts:?}"
+    );
+    for v in &g.swarm.vehicles {
+        // RTL; the vehicles hover over home, so RTL goes straight on to LAND.
+        assert!(
+            v.gcs_failsafe && matches!(v.mode, Mode::Rtl | Mode::Land),
+            "{}: {:?} {} {texts:?}",
+            v.sysid,
+            v.mode,
+            v.gcs_failsafe
+        );
+    }
+    g.fly(20);
+    assert!(statustexts(&g.take())
+        .iter()
+        .all(|t| !t.starts_with("GCS failsafe")));
+    // The link comes back: the failsafe clears (the mode stays, as ArduPilot's).
+    g.send(gcs_heartbeat());
+    g.fly(1);
+    assert!(g
+        .swarm
+        .vehicles
+        .iter()
+        .all(|v| !v.gcs_failsafe && v.mode == Mode::Land));
+    assert!(texts.iter().any(|t| t == "Mode RTL"), "{texts:?}");
+}
+
+#[test]
+fn a_fence_breach_holds_and_is_reported_in_statustext_and_sys_status() {
+    use swarmgate::vehicle::Mode;
+    let mut g = Gcs::new(1, "ardupilot");
+    g.launch();
+    g.set_param(1, "FENCE_ENABLE", 1.0);
+    g.set_param(1, "FENCE_RADIUS", 20.0);
+    g.set_param(1, "FENCE_ACTION", 3.0); // hold
+    let healthy = |g: &mut Gcs| {
+        g.take();
+        g.wait(1_100_000);
+        g.take().into_iter().rev().find_map(|(_, m)| match m {
+            MavMessage::SYS_STATUS(s) => Some((
+                s.onboard_control_sensors_enabled
+                    .contains(MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE),
+                s.onboard_control_sensors_health
+                    .contains(MavSysStatusSensor::MAV_SYS_STATUS_GEOFENCE),
+            )),
+            _ => None,
+        })
+    };
+    assert_eq!(healthy(&mut g), Some((true, true)));
+    // The formation 40 m north: the vehicle flies out through the fence.
+    g.set_param(1, "FORM_ORIG_N", 40.0);
+    g.ok(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    g.take();
+    let mut texts = vec![];
+    for _ in 0..300 {
+        g.fly(1);
+        texts.extend(statustexts(&g.take()));
+        if g.swarm.vehicles[0].fence_breach.is_some() {
+            break;
+        }
+    }
+    let v = &g.swarm.vehicles[0];
+    assert_eq!(v.fence_breach, Some("circle"), "{texts:?}");
+    assert_eq!(v.mode, Mode::Loiter);
+    assert!(
+        texts.iter().any(|t| t.starts_with("Fence breach: circle")),
+        "{texts:?}"
+    );
+    assert_eq!(healthy(&mut g), Some((true, false)));
+    // It brakes at a_max (the approach was a 9 m/s catch-up, so it
+    // overshoots) and comes back to hold where it crossed the fence.
+    let hold = g.swarm.vehicles[0].target.at(g.swarm.sim_us);
+    assert!((hold.norm() - 20.0).abs() < 1.5, "hold point {hold}");
+    g.fly(300);
+    let v = &g.swarm.vehicles[0];
+    assert_eq!(v.mode, Mode::Loiter);
+    assert!(
+        v.state.vel.norm() < 0.3 && (v.state.pos - hold).norm() < 1.0,
+        "held at {} vel {}",
+        v.state.pos,
+        v.state.vel
+    );
+}
