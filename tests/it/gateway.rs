@@ -25,6 +25,10 @@ struct Net {
     gseq: u8,
     /// What the GCS link received: (sysid, compid, message).
     rx: Vec<(u8, u8, MavMessage)>,
+    /// Frames between the swarm and the agents lost with this probability
+    /// (each direction, seeded).
+    loss: f64,
+    rng: rand_chacha::ChaCha8Rng,
 }
 
 fn agent(sysid: u8, o: &swarmgate::service::SitlOptions) -> AgentLink {
@@ -54,6 +58,8 @@ impl Net {
             now: 0,
             gseq: 0,
             rx: vec![],
+            loss: 0.0,
+            rng: rand::SeedableRng::seed_from_u64(7),
         }
     }
 
@@ -73,7 +79,7 @@ impl Net {
                     if o.links.contains(&GCS) {
                         self.rx.push((f.sysid, f.compid, m.clone()));
                     }
-                    if o.links.contains(&AGENTS) {
+                    if o.links.contains(&AGENTS) && !lose(&mut self.rng, self.loss) {
                         for a in self.agents.iter_mut().flatten() {
                             a.handle_message(self.now, f.sysid, f.compid, &m);
                         }
@@ -91,7 +97,9 @@ impl Net {
                     };
                     self.aseq[i] = self.aseq[i].wrapping_add(1);
                     let f = codec::encode_frame(h, &m);
-                    self.swarm.handle_frame(self.now, AGENTS, &f);
+                    if !lose(&mut self.rng, self.loss) {
+                        self.swarm.handle_frame(self.now, AGENTS, &f);
+                    }
                 }
             }
             if !moved {
@@ -208,6 +216,11 @@ impl Net {
             })
             .collect()
     }
+}
+
+fn lose(rng: &mut rand_chacha::ChaCha8Rng, p: f64) -> bool {
+    use rand::Rng;
+    p > 0.0 && rng.random::<f64>() < p
 }
 
 fn all_accepted(acks: &[(u8, u8, MavResult)], n: usize) {
@@ -368,4 +381,51 @@ fn a_restarted_agent_rejoins_in_phase_and_a_pilot_switch_is_respected() {
     assert_eq!(n.swarm.vehicles[1].mode, Mode::Loiter);
     assert!(!n.a(2).engaged);
     assert!(n.a(1).engaged && n.a(3).engaged);
+}
+
+#[test]
+fn the_formation_converges_with_20_percent_telemetry_and_setpoint_loss() {
+    let mut means = vec![];
+    for loss in [0.0, 0.2] {
+        let mut n = Net::new(5, "ardupilot");
+        for (cmd, p) in [
+            (
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            (
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            (
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+            ),
+        ] {
+            n.command(0, 1, cmd, p);
+        }
+        n.fly(60);
+        let acks = n.command(0, COMPID, MavCmd::MAV_CMD_MISSION_START, P0);
+        all_accepted(&acks, 5);
+        // From now on the agents' link loses frames both ways: the
+        // telemetry they fly from and the setpoints they send.
+        n.loss = loss;
+        n.fly(300);
+        let mut sum = 0.0;
+        let mut k = 0;
+        for _ in 0..100 {
+            n.fly(1);
+            let e = n.errors();
+            sum += e.iter().sum::<f64>();
+            k += e.len();
+        }
+        let mean = sum / k as f64;
+        means.push(mean);
+        assert!(n.swarm.vehicles.iter().all(|v| v.mode == Mode::Guided));
+    }
+    eprintln!(
+        "mean distance to slot: lossless {:.3} m, 20% loss {:.3} m",
+        means[0], means[1]
+    );
+    assert!(means[1] < 1.0, "{means:?}");
 }
