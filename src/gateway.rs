@@ -289,7 +289,9 @@ impl AgentLink {
     /// A vehicle boot time (ms) on the formation clock (µs).
     fn clock_us(&self, boot_ms: f64) -> u64 {
         let boot_us = (boot_ms * 1000.0) as i64;
-        (boot_us + self.unix_offset_us.unwrap_or(0)).max(0) as u64
+        boot_us
+            .saturating_add(self.unix_offset_us.unwrap_or(0))
+            .max(0) as u64
     }
 
     // ---------------------------------------------------------------- modes
@@ -602,7 +604,11 @@ impl AgentLink {
                 }
                 self.try_rejoin();
             }
-            MavMessage::SYSTEM_TIME(t) if t.time_unix_usec > 0 => {
+            // Unix time between 2000 and 2200 (anything else is a vehicle
+            // without a clock, or garbage).
+            MavMessage::SYSTEM_TIME(t)
+                if (946_684_800_000_000..7_258_118_400_000_000).contains(&t.time_unix_usec) =>
+            {
                 let boot = t.time_boot_ms as f64;
                 if let Some((b0, rx0)) = self.sys_time {
                     if now_us >= rx0 + 500_000 && boot > b0 {
@@ -959,6 +965,21 @@ mod tests {
         assert!(out
             .iter()
             .all(|m| !matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))));
+    }
+
+    /// Found by `cargo fuzz run gateway`: a SYSTEM_TIME with a Unix time
+    /// past i64 overflowed the offset.
+    #[test]
+    fn regression_fuzz_system_time_out_of_range() {
+        let mut l = link(false);
+        for unix in [u64::MAX, 1u64 << 63, 5] {
+            let m = MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: unix,
+                time_boot_ms: u32::MAX,
+            });
+            l.handle_message(0, 1, 1, &m);
+        }
+        assert!(l.unix_offset_us.is_none());
     }
 
     #[test]

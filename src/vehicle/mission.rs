@@ -490,7 +490,7 @@ impl Missions {
             // The last item again, from the peer whose upload just ended:
             // our MISSION_ACK was lost and the GCS is retrying. Ack again.
             if let Some((peer, count)) = self.last_accepted {
-                if peer == from && it.seq + 1 == count {
+                if peer == from && it.seq as u32 + 1 == count as u32 {
                     self.out.push((
                         from,
                         ack(
@@ -684,6 +684,18 @@ mod tests {
             compid: 190,
         };
         m.handle(9, other, &MavMessage::MISSION_ITEM_INT(items[1].clone()));
+        assert!(drain(&mut m).is_empty());
+    }
+
+    /// Found by `cargo fuzz run missions`: seq 65535 after an upload
+    /// overflowed the lost-ACK check.
+    #[test]
+    fn regression_fuzz_item_seq_65535_after_an_upload() {
+        let mut m = Missions::default();
+        upload(&mut m, &[wp(0, 1)]);
+        let mut it = wp(0, 1);
+        it.seq = u16::MAX;
+        m.handle(9, GCS, &MavMessage::MISSION_ITEM_INT(it));
         assert!(drain(&mut m).is_empty());
     }
 
