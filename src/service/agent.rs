@@ -60,12 +60,19 @@ fn frame(sysid: u8, seq: &mut u8, m: &::mavlink::dialects::common::MavMessage) -
     }
 }
 
-/// Listens on `url` until HEARTBEATs of `systems` different system ids
-/// arrived or `timeout` passed; returns the system ids heard.
-pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow::Result<Vec<u8>> {
+/// The endpoint task of a client (agent or ping): its stop signal, what
+/// it receives, where to send, and the task, once the endpoint is open.
+async fn open(
+    url: &EndpointUrl,
+) -> anyhow::Result<(
+    broadcast::Sender<()>,
+    mpsc::Receiver<Inbound>,
+    mpsc::Sender<Outbound>,
+    tokio::task::JoinHandle<()>,
+)> {
     let (stop_tx, _) = broadcast::channel::<()>(1);
-    let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(1024);
-    let (_out_tx, out_rx) = mpsc::channel::<Outbound>(16);
+    let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
+    let (out_tx, out_rx) = mpsc::channel::<Outbound>(4096);
     let (rtx, rrx) = oneshot::channel();
     let task = tokio::spawn(endpoint::run(
         0,
@@ -77,6 +84,13 @@ pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow
     ));
     rrx.await?
         .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+    Ok((stop_tx, in_rx, out_tx, task))
+}
+
+/// Listens on `url` until HEARTBEATs of `systems` different system ids
+/// arrived or `timeout` passed; returns the system ids heard.
+pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow::Result<Vec<u8>> {
+    let (stop_tx, mut in_rx, _out_tx, task) = open(&url).await?;
     let mut heard = std::collections::BTreeSet::new();
     let _ = tokio::time::timeout(timeout, async {
         while let Some(m) = in_rx.recv().await {
@@ -104,20 +118,7 @@ pub async fn run(
     state_dir: Option<PathBuf>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let (stop_tx, _) = broadcast::channel::<()>(1);
-    let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(4096);
-    let (out_tx, out_rx) = mpsc::channel::<Outbound>(4096);
-    let (rtx, rrx) = oneshot::channel();
-    let task = tokio::spawn(endpoint::run(
-        0,
-        url.clone(),
-        in_tx,
-        out_rx,
-        stop_tx.subscribe(),
-        rtx,
-    ));
-    rrx.await?
-        .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+    let (stop_tx, mut in_rx, out_tx, task) = open(&url).await?;
     let start = Instant::now();
     let us = || start.elapsed().as_micros() as u64;
     let mut seq = vec![0u8; links.len()];
