@@ -305,19 +305,8 @@ impl AgentLink {
     }
 
     fn command(&mut self, cmd: MavCmd, p: [f32; 7]) {
-        self.out.push(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: self.sysid,
-            target_component: 1,
-            confirmation: 0,
-        }));
+        self.out
+            .push(crate::mav::command_long((self.sysid, 1), cmd, p, 0));
     }
 
     fn statustext(&mut self, sev: MavSeverity, text: &str) {

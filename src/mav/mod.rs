@@ -8,3 +8,26 @@ pub mod signing;
 pub mod url;
 
 pub use ::mavlink::dialects::common as msg;
+
+/// A COMMAND_LONG with its seven parameters as one array (the shape every
+/// sender here has: agents, ground-station test clients).
+pub fn command_long(
+    target: (u8, u8),
+    command: msg::MavCmd,
+    p: [f32; 7],
+    confirmation: u8,
+) -> msg::MavMessage {
+    msg::MavMessage::COMMAND_LONG(msg::COMMAND_LONG_DATA {
+        param1: p[0],
+        param2: p[1],
+        param3: p[2],
+        param4: p[3],
+        param5: p[4],
+        param6: p[5],
+        param7: p[6],
+        command,
+        target_system: target.0,
+        target_component: target.1,
+        confirmation,
+    })
+}

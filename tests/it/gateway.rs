@@ -152,19 +152,7 @@ impl Net {
 
     fn command(&mut self, sys: u8, comp: u8, cmd: MavCmd, p: [f32; 7]) -> Vec<(u8, u8, MavResult)> {
         self.rx.clear();
-        self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: sys,
-            target_component: comp,
-            confirmation: 0,
-        }));
+        self.send(swarmgate::mav::command_long((sys, comp), cmd, p, 0));
         self.rx
             .drain(..)
             .filter_map(|(s, c, m)| match m {

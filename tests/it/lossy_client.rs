@@ -168,19 +168,12 @@ impl Gcs {
 
     pub async fn command(&mut self, sysid: u8, cmd: MavCmd, p: [f32; 7]) -> MavResult {
         for confirmation in 0..50u8 {
-            self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-                param1: p[0],
-                param2: p[1],
-                param3: p[2],
-                param4: p[3],
-                param5: p[4],
-                param6: p[5],
-                param7: p[6],
-                command: cmd,
-                target_system: sysid,
-                target_component: 1,
+            self.send(swarmgate::mav::command_long(
+                (sysid, 1),
+                cmd,
+                p,
                 confirmation,
-            }))
+            ))
             .await;
             if let Some(r) = self
                 .recv(sysid, Duration::from_millis(500), |m| match m {

@@ -124,19 +124,7 @@ impl Gcs {
 
     pub fn command(&mut self, target: u8, cmd: MavCmd, p: [f32; 7]) -> Vec<(u8, COMMAND_ACK_DATA)> {
         self.take();
-        self.send(MavMessage::COMMAND_LONG(COMMAND_LONG_DATA {
-            param1: p[0],
-            param2: p[1],
-            param3: p[2],
-            param4: p[3],
-            param5: p[4],
-            param6: p[5],
-            param7: p[6],
-            command: cmd,
-            target_system: target,
-            target_component: 1,
-            confirmation: 0,
-        }));
+        self.send(swarmgate::mav::command_long((target, 1), cmd, p, 0));
         self.take()
             .into_iter()
             .filter_map(|(s, m)| match m {
