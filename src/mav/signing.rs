@@ -113,7 +113,14 @@ impl Signing {
         }
     }
 
+    /// The last timestamp used or seen (10 µs units since 2015).
+    pub fn timestamp(&self) -> u64 {
+        self.timestamp
+    }
+
     /// Moves the clock to `now` (10 µs units since 2015) if that is later.
+    /// Also how a restart starts from the floor it stored (timestamps must
+    /// keep increasing across restarts, whatever the wall clock says).
     pub fn tick(&mut self, now: u64) {
         self.timestamp = self.timestamp.max(now);
     }
@@ -181,7 +188,10 @@ impl Signing {
                 self.stats.rejected_replayed += 1;
                 return Err(Reject::Replayed);
             }
-            None if ts + 60 * 100_000 < self.timestamp => {
+            // Against the wall clock, not our own timestamp: that may run
+            // ahead (a restored floor, a peer's fast clock) and would make
+            // fresh streams look stale.
+            None if ts + 60 * 100_000 < now => {
                 self.stats.rejected_stale += 1;
                 return Err(Reject::Stale);
             }

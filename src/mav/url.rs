@@ -172,9 +172,6 @@ impl FromStr for EndpointUrl {
         }
         let (signing, rest) = signing_options(query.unwrap_or("")).map_err(|e| err(&e))?;
         let tcp = matches!(kind, Kind::TcpIn | Kind::TcpOut);
-        if signing.is_some() && tcp {
-            return Err(err("signing is implemented for UDP endpoints only so far"));
-        }
         let faults = if rest.is_empty() {
             None
         } else {

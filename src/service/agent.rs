@@ -64,6 +64,7 @@ fn frame(sysid: u8, seq: &mut u8, m: &::mavlink::dialects::common::MavMessage) -
 /// it receives, where to send, and the task, once the endpoint is open.
 async fn open(
     url: &EndpointUrl,
+    state_dir: Option<&std::path::Path>,
 ) -> anyhow::Result<(
     broadcast::Sender<()>,
     mpsc::Receiver<Inbound>,
@@ -74,6 +75,10 @@ async fn open(
     let (in_tx, in_rx) = mpsc::channel::<Inbound>(4096);
     let (out_tx, out_rx) = mpsc::channel::<Outbound>(4096);
     let (rtx, rrx) = oneshot::channel();
+    let lease = match state_dir {
+        Some(dir) => endpoint::SigningLease::open(dir)?,
+        None => endpoint::SigningLease::memory(),
+    };
     let task = tokio::spawn(endpoint::run(
         0,
         url.clone(),
@@ -81,6 +86,7 @@ async fn open(
         out_rx,
         stop_tx.subscribe(),
         rtx,
+        lease,
     ));
     rrx.await?
         .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
@@ -90,7 +96,7 @@ async fn open(
 /// Listens on `url` until HEARTBEATs of `systems` different system ids
 /// arrived or `timeout` passed; returns the system ids heard.
 pub async fn ping(url: EndpointUrl, systems: usize, timeout: Duration) -> anyhow::Result<Vec<u8>> {
-    let (stop_tx, mut in_rx, _out_tx, task) = open(&url).await?;
+    let (stop_tx, mut in_rx, _out_tx, task) = open(&url, None).await?;
     let mut heard = std::collections::BTreeSet::new();
     let _ = tokio::time::timeout(timeout, async {
         while let Some(m) = in_rx.recv().await {
@@ -118,7 +124,7 @@ pub async fn run(
     state_dir: Option<PathBuf>,
     shutdown: impl Future<Output = ()>,
 ) -> anyhow::Result<()> {
-    let (stop_tx, mut in_rx, out_tx, task) = open(&url).await?;
+    let (stop_tx, mut in_rx, out_tx, task) = open(&url, state_dir.as_deref()).await?;
     let start = Instant::now();
     let us = || start.elapsed().as_micros() as u64;
     let mut seq = vec![0u8; links.len()];

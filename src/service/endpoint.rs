@@ -6,7 +6,8 @@
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
-use std::sync::Arc;
+use std::path::PathBuf;
+use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use tokio::io::{AsyncReadExt, AsyncWriteExt};
@@ -89,7 +90,12 @@ pub async fn run(
     mut from_hub: mpsc::Receiver<Outbound>,
     mut shutdown: broadcast::Receiver<()>,
     ready: tokio::sync::oneshot::Sender<Result<SocketAddr, String>>,
+    lease: Arc<Mutex<SigningLease>>,
 ) {
+    let signing: SharedSigning = url
+        .signing
+        .as_ref()
+        .map(|s| Arc::new(Mutex::new(EpSigning::new(s, ep as u8, lease))));
     match url.kind {
         Kind::UdpIn | Kind::UdpOut => {
             let sock = match bind_udp(&url).await {
@@ -118,7 +124,17 @@ pub async fn run(
                 let _ = to_hub.send(Inbound::Up { ep, peer: None }).await;
             }
             let _ = ready.send(sock.local_addr().map_err(|e| e.to_string()));
-            udp_loop(ep, sock, remote, &url, to_hub, &mut from_hub, &mut shutdown).await;
+            udp_loop(
+                ep,
+                sock,
+                remote,
+                &url,
+                signing,
+                to_hub,
+                &mut from_hub,
+                &mut shutdown,
+            )
+            .await;
         }
         Kind::TcpIn => {
             let l = match TcpListener::bind(url.addr()).await {
@@ -129,11 +145,11 @@ pub async fn run(
                 }
             };
             let _ = ready.send(l.local_addr().map_err(|e| e.to_string()));
-            tcpin_loop(ep, l, to_hub, &mut from_hub, &mut shutdown).await;
+            tcpin_loop(ep, l, signing, to_hub, &mut from_hub, &mut shutdown).await;
         }
         Kind::TcpOut => {
             let _ = ready.send(Ok("0.0.0.0:0".parse().expect("literal")));
-            tcpout_loop(ep, url, to_hub, &mut from_hub, &mut shutdown).await;
+            tcpout_loop(ep, url, signing, to_hub, &mut from_hub, &mut shutdown).await;
         }
     }
 }
@@ -148,24 +164,116 @@ fn signing_clock() -> u64 {
         .unwrap_or(0)
 }
 
-/// One datagram from the socket (or out of the fault queue) into the hub.
-/// False when the hub is gone.
-#[allow(clippy::too_many_arguments)]
-async fn udp_in(
-    ep: EpId,
-    data: &[u8],
-    from: SocketAddr,
-    remote: Option<SocketAddr>,
-    peers: &mut Vec<SocketAddr>,
-    signing: &mut Option<Signing>,
-    to_hub: &mpsc::Sender<Inbound>,
-) -> bool {
-    let mut stats = ParseStats::default();
-    let mut frames = parse_datagram(data, &mut stats);
-    if let Some(sg) = signing.as_mut() {
-        // Refused frames go no further: not to the vehicles, not forwarded,
-        // and the peer is not learnt from them.
+/// Signing timestamps used so far, kept across restarts: the MAVLink
+/// signing spec wants a peer's timestamps to keep increasing, and the wall
+/// clock alone does not promise that (it may step back, and a busy link
+/// signs faster than 10 µs per frame, running ahead of it). With a state
+/// directory, a timestamp is only used once a floor above it is on disk
+/// (written ahead by [`LEASE`], so about one write per 10 s of signing);
+/// a restart, even after a crash, starts from that floor.
+pub struct SigningLease {
+    path: Option<PathBuf>,
+    until: u64,
+}
+
+/// How far ahead the stored floor is written (10 s in 10 µs units).
+const LEASE: u64 = 1_000_000;
+
+#[derive(serde::Serialize, serde::Deserialize)]
+struct LeaseFile {
+    /// No timestamp at or above this was used before the restart.
+    signing_timestamp_floor: u64,
+}
+
+impl SigningLease {
+    /// In memory only (no state directory): timestamps follow the wall clock.
+    pub fn memory() -> Arc<Mutex<SigningLease>> {
+        Arc::new(Mutex::new(SigningLease {
+            path: None,
+            until: 0,
+        }))
+    }
+
+    /// `DIR/signing.json`, read now; a damaged file stops the start (a
+    /// guessed floor could reuse timestamps).
+    pub fn open(dir: &std::path::Path) -> anyhow::Result<Arc<Mutex<SigningLease>>> {
+        let path = dir.join("signing.json");
+        let until = match std::fs::read_to_string(&path) {
+            Ok(t) => {
+                serde_json::from_str::<LeaseFile>(&t)
+                    .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?
+                    .signing_timestamp_floor
+            }
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => 0,
+            Err(e) => anyhow::bail!("{}: {e}", path.display()),
+        };
+        Ok(Arc::new(Mutex::new(SigningLease {
+            path: Some(path),
+            until,
+        })))
+    }
+
+    /// The floor a restarted endpoint's timestamps start from.
+    pub fn floor(&self) -> u64 {
+        self.until
+    }
+
+    /// Called before a frame signed with `ts` leaves: moves the stored
+    /// floor past it first.
+    fn cover(&mut self, ts: u64) {
+        let Some(path) = &self.path else { return };
+        if ts < self.until {
+            return;
+        }
+        let until = ts + LEASE;
+        let json = serde_json::to_string(&LeaseFile {
+            signing_timestamp_floor: until,
+        })
+        .unwrap_or_default();
+        match super::write_atomic(path, json.as_bytes()) {
+            Ok(()) => self.until = until,
+            // Still sign (the link matters more), but say so: after a
+            // restart these timestamps could repeat.
+            Err(e) => {
+                tracing::error!(file = %path.display(), "cannot store the signing timestamp: {e}")
+            }
+        }
+    }
+}
+
+/// One endpoint's signing: the sans-IO machine, the wall clock and the
+/// shared lease. Behind a mutex because a `tcpin` endpoint's connections
+/// each read in their own task and share the endpoint's streams.
+pub struct EpSigning {
+    sg: Signing,
+    lease: Arc<Mutex<SigningLease>>,
+}
+
+impl EpSigning {
+    fn new(
+        spec: &crate::mav::url::SigningSpec,
+        link_id: u8,
+        lease: Arc<Mutex<SigningLease>>,
+    ) -> EpSigning {
+        let mut sg = Signing::new(spec.key, spec.policy, link_id);
+        sg.tick(lease.lock().map(|l| l.floor()).unwrap_or(0));
+        EpSigning { sg, lease }
+    }
+
+    fn sign(&mut self, bytes: &Arc<[u8]>) -> Arc<[u8]> {
+        let out: Arc<[u8]> = self.sg.sign(bytes, signing_clock()).into();
+        if let Ok(mut l) = self.lease.lock() {
+            l.cover(self.sg.timestamp());
+        }
+        out
+    }
+
+    /// Drops what the policy refuses, counting why. Refused frames go no
+    /// further: not to the vehicles, not forwarded, and the peer is not
+    /// learnt from them.
+    fn filter(&mut self, frames: &mut Vec<RawFrame>, stats: &mut ParseStats) {
         let now = signing_clock();
+        let sg = &mut self.sg;
         frames.retain(|f| match sg.check(f, now) {
             Ok(()) => true,
             Err(Reject::Unsigned) => {
@@ -181,6 +289,49 @@ async fn udp_in(
                 false
             }
         });
+    }
+}
+
+type SharedSigning = Option<Arc<Mutex<EpSigning>>>;
+
+fn sign_out(signing: &SharedSigning, bytes: Arc<[u8]>) -> Arc<[u8]> {
+    match signing {
+        Some(s) => match s.lock() {
+            Ok(mut s) => s.sign(&bytes),
+            Err(_) => bytes,
+        },
+        None => bytes,
+    }
+}
+
+fn filter_in(signing: &SharedSigning, frames: &mut Vec<RawFrame>, stats: &mut ParseStats) {
+    if let Some(s) = signing {
+        match s.lock() {
+            Ok(mut s) => s.filter(frames, stats),
+            // A poisoned lock cannot vouch for anything: refuse all.
+            Err(_) => {
+                stats.bad_signature += frames.len() as u64;
+                frames.clear();
+            }
+        }
+    }
+}
+
+/// One datagram from the socket (or out of the fault queue) into the hub.
+/// False when the hub is gone.
+async fn udp_in(
+    ep: EpId,
+    data: &[u8],
+    from: SocketAddr,
+    remote: Option<SocketAddr>,
+    peers: &mut Vec<SocketAddr>,
+    signing: &SharedSigning,
+    to_hub: &mpsc::Sender<Inbound>,
+) -> bool {
+    let mut stats = ParseStats::default();
+    let mut frames = parse_datagram(data, &mut stats);
+    if signing.is_some() {
+        filter_in(signing, &mut frames, &mut stats);
         if frames.is_empty() {
             let _ = to_hub
                 .send(Inbound::Frames {
@@ -233,19 +384,22 @@ async fn udp_in(
         .is_ok()
 }
 
+// The socket, its options and its three channels; a struct would only
+// rename them.
+#[allow(clippy::too_many_arguments)]
 async fn udp_loop(
     ep: EpId,
     sock: UdpSocket,
     remote: Option<SocketAddr>,
     // Its fault injection and signing options.
     url: &EndpointUrl,
+    signing: SharedSigning,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
 ) {
     let sock = Arc::new(sock);
-    let (faults, signing) = (url.faults, url.signing);
-    let mut signing = signing.map(|s| Signing::new(s.key, s.policy, ep as u8));
+    let faults = url.faults;
     // udpin: every peer that has spoken to us, served until shutdown.
     let mut peers: Vec<SocketAddr> = Vec::new();
     let mut buf = vec![0u8; 65_536];
@@ -254,16 +408,21 @@ async fn udp_loop(
     let mut f_out: Option<Faults<(Arc<[u8]>, SocketAddr)>> = faults.map(|f| Faults::new(f, 1));
     let t0 = tokio::time::Instant::now();
     let now = || t0.elapsed().as_micros() as u64;
+    // Datagrams the socket refused (a full buffer, an unreachable peer):
+    // UDP promises no more, but every loss is counted and logged at exit.
+    let mut send_errors = 0u64;
     'run: loop {
         // Release what the fault queues hold and is due.
         let t = now();
         while let Some((data, from)) = f_in.as_mut().and_then(|f| f.pop_due(t)) {
-            if !udp_in(ep, &data, from, remote, &mut peers, &mut signing, &to_hub).await {
+            if !udp_in(ep, &data, from, remote, &mut peers, &signing, &to_hub).await {
                 break 'run;
             }
         }
         while let Some((bytes, to)) = f_out.as_mut().and_then(|f| f.pop_due(t)) {
-            let _ = sock.send_to(&bytes, to).await;
+            if sock.send_to(&bytes, to).await.is_err() {
+                send_errors += 1;
+            }
         }
         let due = [
             f_in.as_ref().and_then(|f| f.next_due()),
@@ -285,7 +444,7 @@ async fn udp_loop(
                 Ok((n, from)) => {
                     if let Some(f) = f_in.as_mut() {
                         f.push(now(), (buf[..n].to_vec(), from));
-                    } else if !udp_in(ep, &buf[..n], from, remote, &mut peers, &mut signing, &to_hub).await {
+                    } else if !udp_in(ep, &buf[..n], from, remote, &mut peers, &signing, &to_hub).await {
                         break;
                     }
                 }
@@ -299,9 +458,7 @@ async fn udp_loop(
             },
             m = from_hub.recv() => {
                 let Some(mut m) = m else { break };
-                if let Some(sg) = signing.as_mut() {
-                    m.bytes = sg.sign(&m.bytes, signing_clock()).into();
-                }
+                m.bytes = sign_out(&signing, m.bytes);
                 let targets: Vec<SocketAddr> = match (remote, m.peer) {
                     (Some(r), _) => vec![r],
                     (None, Some(p)) => vec![p],
@@ -313,12 +470,20 @@ async fn udp_loop(
                         continue;
                     }
                     // A full socket buffer or unreachable peer loses this
-                    // packet only; UDP promises no more.
-                    let _ = sock.send_to(&m.bytes, t).await;
+                    // packet only.
+                    if sock.send_to(&m.bytes, t).await.is_err() {
+                        send_errors += 1;
+                    }
                 }
             }
         }
     }
+    tracing::info!(
+        endpoint = %url,
+        send_errors,
+        peers = peers.len(),
+        "endpoint closed"
+    );
     if let (Some(i), Some(o)) = (&f_in, &f_out) {
         tracing::info!(
             endpoint = ep,
@@ -340,6 +505,7 @@ async fn tcp_reader(
     ep: EpId,
     peer: Option<SocketAddr>,
     mut rd: tokio::net::tcp::OwnedReadHalf,
+    signing: SharedSigning,
     to_hub: mpsc::Sender<Inbound>,
 ) {
     let mut p = StreamParser::default();
@@ -349,7 +515,7 @@ async fn tcp_reader(
             Ok(0) | Err(_) => break,
             Ok(n) => {
                 let before = p.stats;
-                let frames = p.push(&buf[..n]);
+                let mut frames = p.push(&buf[..n]);
                 let mut stats = p.stats;
                 stats.frames -= before.frames;
                 stats.crc_errors -= before.crc_errors;
@@ -357,6 +523,7 @@ async fn tcp_reader(
                 stats.unknown_ids -= before.unknown_ids;
                 stats.bad_flags -= before.bad_flags;
                 stats.junk_bytes -= before.junk_bytes;
+                filter_in(&signing, &mut frames, &mut stats);
                 if to_hub
                     .send(Inbound::Frames {
                         ep,
@@ -386,12 +553,15 @@ async fn tcp_writer(mut wr: tokio::net::tcp::OwnedWriteHalf, mut rx: mpsc::Recei
 async fn tcpin_loop(
     ep: EpId,
     l: TcpListener,
+    signing: SharedSigning,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
 ) {
     let mut conns: BTreeMap<SocketAddr, mpsc::Sender<Arc<[u8]>>> = BTreeMap::new();
     let (gone_tx, mut gone_rx) = mpsc::channel::<SocketAddr>(64);
+    // Packets a slow connection's full queue lost (logged at exit).
+    let mut conn_queue_drops = 0u64;
     loop {
         tokio::select! {
             _ = shutdown.recv() => break,
@@ -404,9 +574,10 @@ async fn tcpin_loop(
                 let _ = to_hub.send(Inbound::Up { ep, peer: Some(addr) }).await;
                 let hub = to_hub.clone();
                 let gone = gone_tx.clone();
+                let sg = signing.clone();
                 tokio::spawn(async move {
                     let w = tokio::spawn(tcp_writer(wr, rx));
-                    tcp_reader(ep, Some(addr), rd, hub.clone()).await;
+                    tcp_reader(ep, Some(addr), rd, sg, hub.clone()).await;
                     w.abort();
                     let _ = hub.send(Inbound::Down { ep, peer: Some(addr) }).await;
                     let _ = gone.send(addr).await;
@@ -414,27 +585,48 @@ async fn tcpin_loop(
             }
             Some(addr) = gone_rx.recv() => { conns.remove(&addr); }
             m = from_hub.recv() => {
-                let Some(m) = m else { break };
-                match m.peer {
-                    Some(p) => { if let Some(c) = conns.get(&p) { let _ = c.try_send(m.bytes); } }
-                    None => for c in conns.values() { let _ = c.try_send(m.bytes.clone()); },
+                let Some(mut m) = m else { break };
+                // Signed once: every connection of the endpoint is the
+                // same signing link.
+                m.bytes = sign_out(&signing, m.bytes);
+                let targets: Vec<&mpsc::Sender<Arc<[u8]>>> = match m.peer {
+                    Some(p) => conns.get(&p).into_iter().collect(),
+                    None => conns.values().collect(),
+                };
+                for c in targets {
+                    if c.try_send(m.bytes.clone()).is_err() {
+                        conn_queue_drops += 1;
+                    }
                 }
             }
         }
     }
+    tracing::info!(
+        endpoint = ep,
+        conn_queue_drops,
+        connections = conns.len(),
+        "endpoint closed"
+    );
 }
 
 async fn tcpout_loop(
     ep: EpId,
     url: EndpointUrl,
+    signing: SharedSigning,
     to_hub: mpsc::Sender<Inbound>,
     from_hub: &mut mpsc::Receiver<Outbound>,
     shutdown: &mut broadcast::Receiver<()>,
 ) {
     let mut backoff = Duration::from_millis(250);
+    // Packets lost to a full connection queue or while disconnected.
+    let mut conn_queue_drops = 0u64;
+    let mut while_down = 0u64;
+    let closed = |q: u64, d: u64| {
+        tracing::info!(endpoint = %url, conn_queue_drops = q, dropped_while_disconnected = d, "endpoint closed");
+    };
     loop {
         let conn = tokio::select! {
-            _ = shutdown.recv() => return,
+            _ = shutdown.recv() => return closed(conn_queue_drops, while_down),
             c = TcpStream::connect(url.addr()) => c,
         };
         let s = match conn {
@@ -446,9 +638,12 @@ async fn tcpout_loop(
                 tokio::pin!(sleep);
                 loop {
                     tokio::select! {
-                        _ = shutdown.recv() => return,
+                        _ = shutdown.recv() => return closed(conn_queue_drops, while_down),
                         _ = &mut sleep => break,
-                        m = from_hub.recv() => if m.is_none() { return },
+                        m = from_hub.recv() => match m {
+                            None => return closed(conn_queue_drops, while_down),
+                            Some(_) => while_down += 1,
+                        },
                     }
                 }
                 backoff = (backoff * 2).min(Duration::from_secs(5));
@@ -461,20 +656,83 @@ async fn tcpout_loop(
         let (rd, wr) = s.into_split();
         let (tx, rx) = mpsc::channel(CONN_QUEUE);
         let _ = to_hub.send(Inbound::Up { ep, peer: None }).await;
-        let mut reader = tokio::spawn(tcp_reader(ep, None, rd, to_hub.clone()));
+        let mut reader = tokio::spawn(tcp_reader(ep, None, rd, signing.clone(), to_hub.clone()));
         let writer = tokio::spawn(tcp_writer(wr, rx));
         loop {
             tokio::select! {
-                _ = shutdown.recv() => { reader.abort(); writer.abort(); return; }
+                _ = shutdown.recv() => { reader.abort(); writer.abort(); return closed(conn_queue_drops, while_down); }
                 _ = &mut reader => break,
                 m = from_hub.recv() => {
-                    let Some(m) = m else { reader.abort(); writer.abort(); return };
-                    let _ = tx.try_send(m.bytes);
+                    let Some(m) = m else { reader.abort(); writer.abort(); return closed(conn_queue_drops, while_down) };
+                    if tx.try_send(sign_out(&signing, m.bytes)).is_err() {
+                        conn_queue_drops += 1;
+                    }
                 }
             }
         }
         writer.abort();
         tracing::warn!(endpoint = %url, "connection lost; reconnecting");
         let _ = to_hub.send(Inbound::Down { ep, peer: None }).await;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::mav::signing::{Key, Policy};
+    use crate::mav::url::SigningSpec;
+
+    fn hb() -> Arc<[u8]> {
+        crate::mav::codec::encode(
+            ::mavlink::MavHeader {
+                system_id: 1,
+                component_id: 1,
+                sequence: 0,
+            },
+            &::mavlink::dialects::common::MavMessage::HEARTBEAT(Default::default()),
+        )
+        .into()
+    }
+
+    fn ts(f: &[u8]) -> u64 {
+        let n = f.len();
+        let mut b = [0u8; 8];
+        b[..6].copy_from_slice(&f[n - 12..n - 6]);
+        u64::from_le_bytes(b)
+    }
+
+    #[test]
+    fn signing_timestamps_increase_across_restarts_even_after_a_crash() {
+        let dir = std::env::temp_dir().join(format!("swarmgate-lease-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        let spec = SigningSpec {
+            policy: Policy::Sign,
+            key: Key([3; 32]),
+        };
+        // A burst far faster than 10 µs per frame runs ahead of the wall
+        // clock; then the process dies without any shutdown step.
+        let mut last = 0;
+        {
+            let lease = SigningLease::open(&dir).unwrap();
+            let mut s = EpSigning::new(&spec, 0, lease.clone());
+            for _ in 0..200_000 {
+                last = ts(&s.sign(&hb()));
+            }
+            assert!(
+                lease.lock().unwrap().floor() > last,
+                "the floor on disk covers every timestamp used"
+            );
+        }
+        let lease = SigningLease::open(&dir).unwrap();
+        assert!(lease.lock().unwrap().floor() > last);
+        let mut s = EpSigning::new(&spec, 0, lease);
+        let first = ts(&s.sign(&hb()));
+        assert!(first > last, "restart went back: {first} <= {last}");
+        // A damaged file stops the start rather than guessing.
+        std::fs::write(dir.join("signing.json"), "{").unwrap();
+        let e = SigningLease::open(&dir).err().expect("refused").to_string();
+        assert!(e.contains("signing.json"), "{e}");
+        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -79,6 +79,9 @@ pub struct EndpointStats {
     pub parse: ParseStats,
     /// Packets the endpoint's queue had no room for (a stalled peer).
     pub queue_drops: u64,
+    /// Highest number of packets waiting in the endpoint's queue so far
+    /// (bounded by its capacity; a soak shows it does not creep up).
+    pub queue_high: usize,
 }
 
 /// What a run did, returned at shutdown.
@@ -151,6 +154,10 @@ pub async fn run(
     let mut ep_tx: Vec<mpsc::Sender<Outbound>> = Vec::new();
     let mut tasks = Vec::new();
     let mut bound = Vec::new();
+    let lease = match &o.state_dir {
+        Some(dir) => endpoint::SigningLease::open(dir)?,
+        None => endpoint::SigningLease::memory(),
+    };
     for (i, url) in o.endpoints.iter().enumerate() {
         let (tx, rx) = mpsc::channel::<Outbound>(8192);
         let (rtx, rrx) = oneshot::channel();
@@ -161,6 +168,7 @@ pub async fn run(
             rx,
             stop_tx.subscribe(),
             rtx,
+            lease.clone(),
         )));
         let addr = rrx
             .await
@@ -454,10 +462,13 @@ impl Hub {
                     peer,
                     bytes: bytes.clone(),
                 };
-                match ep_tx[ep as usize].try_send(m) {
-                    Ok(()) => self.eps[ep as usize].frames_out += 1,
-                    Err(_) => self.eps[ep as usize].queue_drops += 1,
+                let tx = &ep_tx[ep as usize];
+                let e = &mut self.eps[ep as usize];
+                match tx.try_send(m) {
+                    Ok(()) => e.frames_out += 1,
+                    Err(_) => e.queue_drops += 1,
                 }
+                e.queue_high = e.queue_high.max(tx.max_capacity() - tx.capacity());
             }
         }
     }
@@ -526,6 +537,7 @@ fn log_stats(urls: &[EndpointUrl], eps: &[EndpointStats], swarm: &Swarm) {
             bad_signature = e.parse.bad_signature,
             replayed = e.parse.replayed,
             queue_drops = e.queue_drops,
+            queue_high = e.queue_high,
             "link counters"
         );
     }

@@ -1,13 +1,19 @@
-"""MAVLink 2 signing against pymavlink 2.4.50's own implementation: with
-`signing=require` on the endpoint, a GCS holding the key (SHA-256 of the
-passphrase, as MAVProxy's `signing setup` derives it) is served and obeyed;
-unsigned, wrong-key and replayed commands, parameter sets and mission
-uploads have no effect, and each refusal is counted."""
+"""MAVLink 2 signing against pymavlink 2.4.50's and MAVProxy 1.8.75's own
+implementations: with `signing=require` on the endpoint (UDP or TCP), a GCS
+holding the key (SHA-256 of the passphrase, as MAVProxy's `signing setup`
+derives it) is served and obeyed; unsigned, wrong-key and replayed
+commands, parameter sets and mission uploads have no effect, and each
+refusal is counted. Timestamps keep increasing across a crash and restart
+when a state directory is set."""
 
 import hashlib
+import json
+import os
 import re
 import signal
+import socket
 import subprocess
+import sys
 import time
 
 from pymavlink import mavutil
@@ -109,3 +115,175 @@ def test_signing_required_keeps_unsigned_wrong_key_and_replayed_frames_out(tmp_p
     assert counters, out[-2000:]
     unsigned, badsig, replayed = map(int, counters.groups())
     assert unsigned >= 4 and badsig >= 3 and replayed >= 1, counters.group(0)
+
+
+def free_tcp_port():
+    s = socket.socket()
+    s.bind(("127.0.0.1", 0))
+    p = s.getsockname()[1]
+    s.close()
+    return p
+
+
+def signed_ts(m):
+    """The signing timestamp of a received signed message (link id, 6-byte
+    timestamp and 6-byte signature end the frame)."""
+    b = m.get_msgbuf()
+    return int.from_bytes(b[-12:-6], "little")
+
+
+def test_signing_on_tcp_endpoints(tmp_path, monkeypatch):
+    monkeypatch.setenv("MAVLINK20", "1")
+    port = free_tcp_port()
+    key = hashlib.sha256(PASS.encode()).digest()
+    log = open(tmp_path / "sitl.log", "w+")
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2",
+                             "--endpoint", f"tcpin:127.0.0.1:{port}?signing=require&passphrase={PASS}"],
+                            stdout=log, stderr=subprocess.STDOUT)
+    try:
+        good = None
+        for _ in range(50):
+            try:
+                good = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=255,
+                                                  source_component=190, dialect="common", autoreconnect=False)
+                break
+            except OSError:
+                time.sleep(0.1)
+        assert good is not None, "tcpin never listened"
+        good.setup_signing(key, sign_outgoing=True)
+        hb = recv(good, "HEARTBEAT", lambda m: m.get_srcSystem() == 1, timeout=5)
+        assert hb is not None and hb.get_signed(), "no signed heartbeat over TCP"
+        good.mav.param_set_send(1, 1, b"FORM_ORIG_N", 4.0, M.MAV_PARAM_TYPE_REAL32)
+        assert recv(good, "PARAM_VALUE", lambda m: m.param_id == "FORM_ORIG_N" and m.param_value == 4.0)
+        # A second, unsigned TCP client and a wrong-key one are not obeyed.
+        bad = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=254, source_component=190,
+                                         dialect="common", autoreconnect=False)
+        bad.mav.param_set_send(1, 1, b"FORM_ORIG_N", 99.0, M.MAV_PARAM_TYPE_REAL32)
+        bad.mav.command_long_send(1, 1, M.MAV_CMD_COMPONENT_ARM_DISARM, 0, 1, 21196, 0, 0, 0, 0, 0)
+        wrong = mavutil.mavlink_connection(f"tcp:127.0.0.1:{port}", source_system=253, source_component=190,
+                                           dialect="common", autoreconnect=False)
+        wrong.setup_signing(hashlib.sha256(b"not it").digest(), sign_outgoing=True)
+        wrong.mav.param_set_send(1, 1, b"FORM_ORIG_N", 77.0, M.MAV_PARAM_TYPE_REAL32)
+        time.sleep(1.0)
+        assert param(good, "FORM_ORIG_N") == 4.0
+        hb = recv(good, "HEARTBEAT", lambda m: m.get_srcSystem() == 1)
+        assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        sitl.wait(10)
+    log.seek(0)
+    out = log.read()
+    counters = re.search(r"link counters .*unsigned_rejected=(\d+) bad_signature=(\d+)", out)
+    assert counters, out[-2000:]
+    assert int(counters.group(1)) >= 2 and int(counters.group(2)) >= 1, counters.group(0)
+
+
+def test_signing_timestamps_keep_increasing_across_a_crash(tmp_path, monkeypatch):
+    """The stored floor is written before a timestamp at or above it is
+    used, so even a SIGKILL cannot make the restarted SITL reuse one; it
+    starts at the floor, ahead of the wall clock."""
+    monkeypatch.setenv("MAVLINK20", "1")
+    key = hashlib.sha256(PASS.encode()).digest()
+    state = tmp_path / "state"
+    state.mkdir()
+
+    def run():
+        port = free_udp_port()
+        p = subprocess.Popen([BIN, "sitl", "--vehicles", "1", "--state", str(state), "--endpoint",
+                              f"udpin:127.0.0.1:{port}?signing=sign&passphrase={PASS}"],
+                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        return p, link(port, key)
+
+    sitl, c = run()
+    try:
+        stamps = []
+        end = time.time() + 3
+        while time.time() < end:
+            hello(c)
+            m = recv(c, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and m.get_signed(), timeout=0.3)
+            if m:
+                stamps.append(signed_ts(m))
+        assert len(stamps) >= 2 and stamps == sorted(stamps), stamps
+    finally:
+        sitl.kill()  # no shutdown step at all
+        sitl.wait(10)
+    floor = json.loads((state / "signing.json").read_text())["signing_timestamp_floor"]
+    assert floor > max(stamps)
+    sitl, c = run()
+    try:
+        first = None
+        for _ in range(20):
+            hello(c)
+            first = recv(c, "HEARTBEAT", lambda m: m.get_srcSystem() == 1 and m.get_signed(), timeout=0.3)
+            if first:
+                break
+        assert first is not None
+        assert signed_ts(first) >= floor > max(stamps)
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        sitl.wait(10)
+
+
+def test_mavproxy_signing_headless(tmp_path):
+    """MAVProxy's own `signing key` command: unsigned and wrong-key, its
+    arming and parameter requests are refused; with the key, it loads the
+    parameters and sets one. An unsigned local endpoint (per-endpoint
+    policy) lets the test read the outcome."""
+    port, obs_port = free_udp_port(), free_udp_port()
+    log = open(tmp_path / "sitl.log", "w+")
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2",
+                             "--endpoint", f"udpout:127.0.0.1:{port}?signing=require&passphrase={PASS}",
+                             "--endpoint", f"udpin:127.0.0.1:{obs_port}"],
+                            stdout=log, stderr=subprocess.STDOUT)
+    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "MAVProxy.mavproxy"]
+    mp = subprocess.Popen(cmd + [f"--master=udpin:127.0.0.1:{port}", "--target-system=1"],
+                          cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True)
+    script = [
+        (6, "arm throttle"),
+        (2, "signing key not-the-passphrase"),
+        (1, "arm throttle"),
+        (2, "param fetch"),
+        (3, f"signing key {PASS}"),
+        (1, "param fetch"),
+        (5, "param set FORM_ORIG_N 3"),
+        (2, "param show FORM_ORIG_N"),
+        (1, "exit"),
+    ]
+    try:
+        for wait, line in script:
+            time.sleep(wait)
+            mp.stdin.write(line + "\n")
+            mp.stdin.flush()
+        out, _ = mp.communicate(timeout=20)
+        obs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{obs_port}", source_system=250,
+                                         source_component=190, dialect="common")
+        v = None
+        for _ in range(10):
+            hello(obs)
+            obs.mav.param_request_read_send(1, 1, b"FORM_ORIG_N", -1)
+            v = recv(obs, "PARAM_VALUE", lambda m: m.get_srcSystem() == 1 and m.param_id == "FORM_ORIG_N",
+                     timeout=0.5)
+            if v:
+                break
+        hb = recv(obs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1)
+    finally:
+        if mp.poll() is None:
+            mp.kill()
+        sitl.send_signal(signal.SIGINT)
+        sitl.wait(10)
+    print(out)
+    # The parameters arrived only after the second (right) key was set.
+    assert out.count("Setup signing key") == 2, out
+    assert "Received 23 parameters" in out, out
+    assert out.find("Received 23 parameters") > out.rfind("Setup signing key"), out
+    assert "FORM_ORIG_N      3.0" in out, out
+    assert "COMPONENT_ARM_DISARM: ACCEPTED" not in out
+    assert v is not None and v.param_value == 3.0
+    assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
+    log.seek(0)
+    sl = log.read()
+    counters = re.search(r"link counters endpoint=udpout\S+ .*unsigned_rejected=(\d+) bad_signature=(\d+)", sl)
+    assert counters, sl[-2000:]
+    assert int(counters.group(1)) >= 1 and int(counters.group(2)) >= 1, counters.group(0)
