@@ -478,6 +478,21 @@ async fn udp_loop(
             }
         }
     }
+    // What the hub queued before the stop still goes out (a clean stop
+    // loses nothing), unless the fault queue holds it.
+    while let Ok(mut m) = from_hub.try_recv() {
+        m.bytes = sign_out(&signing, m.bytes);
+        let targets: Vec<SocketAddr> = match (remote, m.peer) {
+            (Some(r), _) => vec![r],
+            (None, Some(p)) => vec![p],
+            (None, None) => peers.clone(),
+        };
+        for t in targets {
+            if sock.send_to(&m.bytes, t).await.is_err() {
+                send_errors += 1;
+            }
+        }
+    }
     tracing::info!(
         endpoint = %url,
         send_errors,
