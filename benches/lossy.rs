@@ -8,11 +8,11 @@ use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
 
-// The bench uploads and downloads only; the test also sets parameters and
-// sends commands with the same client.
+// The bench uploads and downloads only; the test and the soak also set
+// parameters and send commands with the same client.
 #[allow(dead_code)]
-#[path = "../tests/it/lossy_client.rs"]
-mod lossy_client;
+#[path = "../tests/it/gcs_client.rs"]
+mod gcs_client;
 
 fn item(seq: u16) -> MISSION_ITEM_INT_DATA {
     MISSION_ITEM_INT_DATA {
@@ -46,19 +46,19 @@ fn main() {
     println!("|---|---|---|---|");
     for loss in [0.0, 0.1, 0.3] {
         rt.block_on(async {
-            let (mut g, stop, h) = lossy_client::lossy_sitl(loss, 42).await;
+            let (mut g, stop, h) = gcs_client::lossy_sitl(loss, 42).await;
             let (mut up, mut down, mut ok) = (vec![], vec![], 0);
             for _ in 0..runs {
                 let t = Instant::now();
                 let r = g.upload(1, &items).await;
                 up.push(t.elapsed());
-                if r == MavMissionResult::MAV_MISSION_ACCEPTED {
+                if r == Some(MavMissionResult::MAV_MISSION_ACCEPTED) {
                     ok += 1;
                 }
                 let t = Instant::now();
                 let back = g.download(1).await;
                 down.push(t.elapsed());
-                assert_eq!(back.len(), items.len());
+                assert_eq!(back.map(|b| b.len()), Some(items.len()));
             }
             let _ = stop.send(());
             let _ = h.await;

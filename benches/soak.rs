@@ -25,8 +25,6 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
-use mavlink::MavHeader;
-use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
 use tokio::net::UdpSocket;
 
 /// /proc/net/snmp's Udp counters (all of this machine's UDP sockets; the
@@ -60,35 +58,18 @@ fn udp_snmp() -> UdpSnmp {
     }
 }
 
-fn proc_status_kb(pid: u32, key: &str) -> f64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/status")).unwrap_or_default();
-    s.lines()
-        .find(|l| l.starts_with(key))
-        .and_then(|l| l.split_whitespace().nth(1))
-        .and_then(|k| k.parse::<f64>().ok())
-        .unwrap_or(f64::NAN)
-}
+#[path = "common/procfs.rs"]
+mod procfs;
 
-fn cpu_secs(pid: u32) -> f64 {
-    let s = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
-    let f: Vec<&str> = s
-        .rsplit(')')
-        .next()
-        .unwrap_or("")
-        .split_whitespace()
-        .collect();
-    let t = |i: usize| f.get(i).and_then(|x| x.parse::<f64>().ok()).unwrap_or(0.0);
-    (t(11) + t(12)) / 100.0
-}
+// The same ground station as the lossy-link test and bench.
+#[allow(dead_code)]
+#[path = "../tests/it/gcs_client.rs"]
+mod gcs_client;
+use gcs_client::Gcs;
 
 /// What one ground station did.
 #[derive(Debug, Default)]
-struct GcsReport {
-    name: &'static str,
-    frames_rx: u64,
-    bytes_rx: u64,
-    frames_tx: u64,
-    bad_rx: u64,
+struct Ops {
     param_sets: (u64, u64),
     uploads: (u64, u64),
     downloads: (u64, u64),
@@ -97,245 +78,11 @@ struct GcsReport {
     upload_s: Vec<f64>,
 }
 
-struct Gcs {
-    sock: UdpSocket,
-    /// None until the SITL's udpout endpoint has sent to us.
-    to: Option<SocketAddr>,
-    sysid: u8,
-    seq: u8,
-    buf: Vec<u8>,
-    next_hb: Instant,
-    r: GcsReport,
-}
-
-impl Gcs {
-    async fn send(&mut self, m: &MavMessage) {
-        let Some(to) = self.to else { return };
-        let h = MavHeader {
-            system_id: self.sysid as u32,
-            component_id: 190,
-            sequence: self.seq,
-        };
-        self.seq = self.seq.wrapping_add(1);
-        if self.sock.send_to(&codec::encode(h, m), to).await.is_ok() {
-            self.r.frames_tx += 1;
-        }
-    }
-
-    async fn heartbeat_if_due(&mut self) {
-        if Instant::now() >= self.next_hb {
-            self.next_hb += Duration::from_secs(1);
-            let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
-                mavtype: MavType::MAV_TYPE_GCS,
-                autopilot: MavAutopilot::MAV_AUTOPILOT_INVALID,
-                ..Default::default()
-            });
-            self.send(&hb).await;
-        }
-    }
-
-    /// Receives (counting every frame) until `f` accepts one from `sysid`
-    /// or `t` passes; keeps the heartbeat going meanwhile.
-    async fn recv<T>(
-        &mut self,
-        sysid: u8,
-        t: Duration,
-        f: impl Fn(&MavMessage) -> Option<T>,
-    ) -> Option<T> {
-        let end = tokio::time::Instant::now() + t;
-        loop {
-            self.heartbeat_if_due().await;
-            let slice = (tokio::time::Instant::now() + Duration::from_millis(100)).min(end);
-            let r = tokio::time::timeout_at(slice, self.sock.recv_from(&mut self.buf)).await;
-            let n = match r {
-                Ok(Ok((n, from))) => {
-                    if self.to.is_none() {
-                        self.to = Some(from);
-                    }
-                    n
-                }
-                _ if tokio::time::Instant::now() >= end => return None,
-                _ => continue,
-            };
-            self.r.bytes_rx += n as u64;
-            let mut st = ParseStats::default();
-            let frames = parse_datagram(&self.buf[..n], &mut st);
-            self.r.bad_rx += st.dropped();
-            self.r.frames_rx += frames.len() as u64;
-            let mut hit = None;
-            for fr in frames {
-                if hit.is_some() || fr.sysid != sysid {
-                    continue;
-                }
-                if let Ok(m) = fr.decode() {
-                    hit = f(&m);
-                }
-            }
-            if hit.is_some() {
-                return hit;
-            }
-        }
-    }
-
-    async fn idle(&mut self, t: Duration) {
-        let _ = self.recv(0, t, |_| None::<()>).await;
-    }
-
-    async fn set_param(&mut self, sysid: u8, v: f32) -> bool {
-        for _ in 0..10 {
-            let m = MavMessage::PARAM_SET(PARAM_SET_DATA {
-                param_value: v,
-                target_system: sysid,
-                target_component: 1,
-                param_id: "MPC_XY_CRUISE".into(),
-                param_type: MavParamType::MAV_PARAM_TYPE_REAL32,
-            });
-            self.send(&m).await;
-            let got = self
-                .recv(sysid, Duration::from_millis(500), |m| match m {
-                    MavMessage::PARAM_VALUE(p)
-                        if p.param_id.to_str().ok() == Some("MPC_XY_CRUISE") =>
-                    {
-                        Some(p.param_value)
-                    }
-                    _ => None,
-                })
-                .await;
-            if let Some(x) = got {
-                return x == v;
-            }
-        }
-        false
-    }
-
-    async fn upload(&mut self, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> bool {
-        let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
-            count: items.len() as u16,
-            target_system: sysid,
-            target_component: 1,
-            ..Default::default()
-        });
-        self.send(&count).await;
-        let mut last: Option<MavMessage> = None;
-        for _ in 0..60 {
-            let got = self
-                .recv(sysid, Duration::from_millis(1000), |m| match m {
-                    MavMessage::MISSION_REQUEST_INT(r) => Some(Ok(r.seq)),
-                    MavMessage::MISSION_ACK(a) => Some(Err(a.mavtype)),
-                    _ => None,
-                })
-                .await;
-            match got {
-                Some(Ok(seq)) if (seq as usize) < items.len() => {
-                    let mut it = items[seq as usize].clone();
-                    it.target_system = sysid;
-                    let m = MavMessage::MISSION_ITEM_INT(it);
-                    self.send(&m).await;
-                    last = Some(m);
-                }
-                Some(Ok(_)) => return false,
-                Some(Err(r)) => return r == MavMissionResult::MAV_MISSION_ACCEPTED,
-                None => {
-                    let m = last.clone().unwrap_or_else(|| count.clone());
-                    self.send(&m).await;
-                }
-            }
-        }
-        false
-    }
-
-    async fn download(&mut self, sysid: u8) -> Option<Vec<MISSION_ITEM_INT_DATA>> {
-        let mut n = None;
-        for _ in 0..10 {
-            let m = MavMessage::MISSION_REQUEST_LIST(MISSION_REQUEST_LIST_DATA {
-                target_system: sysid,
-                target_component: 1,
-                ..Default::default()
-            });
-            self.send(&m).await;
-            n = self
-                .recv(sysid, Duration::from_millis(500), |m| match m {
-                    MavMessage::MISSION_COUNT(c) => Some(c.count),
-                    _ => None,
-                })
-                .await;
-            if n.is_some() {
-                break;
-            }
-        }
-        let n = n?;
-        let mut items = vec![];
-        let mut tries = 0;
-        while items.len() < n as usize && tries < 60 {
-            tries += 1;
-            let seq = items.len() as u16;
-            let m = MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
-                seq,
-                target_system: sysid,
-                target_component: 1,
-                ..Default::default()
-            });
-            self.send(&m).await;
-            if let Some(it) = self
-                .recv(sysid, Duration::from_millis(500), |m| match m {
-                    MavMessage::MISSION_ITEM_INT(it) if it.seq == seq => Some(it.clone()),
-                    _ => None,
-                })
-                .await
-            {
-                items.push(it);
-            }
-        }
-        let ack = MavMessage::MISSION_ACK(MISSION_ACK_DATA {
-            target_system: sysid,
-            target_component: 1,
-            mavtype: MavMissionResult::MAV_MISSION_ACCEPTED,
-            ..Default::default()
-        });
-        self.send(&ack).await;
-        (items.len() == n as usize).then_some(items)
-    }
-
-    /// The whole list, re-asking for the indices that got lost.
-    async fn param_list(&mut self, sysid: u8) -> bool {
-        let m = MavMessage::PARAM_REQUEST_LIST(PARAM_REQUEST_LIST_DATA {
-            target_system: sysid,
-            target_component: 1,
-        });
-        self.send(&m).await;
-        let mut count = 0usize;
-        let mut got = std::collections::BTreeSet::new();
-        for _ in 0..20 {
-            while let Some((c, i)) = self
-                .recv(sysid, Duration::from_millis(300), |m| match m {
-                    MavMessage::PARAM_VALUE(p) => Some((p.param_count, p.param_index)),
-                    _ => None,
-                })
-                .await
-            {
-                count = c as usize;
-                got.insert(i);
-                if got.len() == count {
-                    return true;
-                }
-            }
-            if count == 0 {
-                self.send(&m).await;
-                continue;
-            }
-            for i in 0..count as u16 {
-                if !got.contains(&i) {
-                    let r = MavMessage::PARAM_REQUEST_READ(PARAM_REQUEST_READ_DATA {
-                        param_index: i as i16,
-                        target_system: sysid,
-                        target_component: 1,
-                        param_id: "".into(),
-                    });
-                    self.send(&r).await;
-                }
-            }
-        }
-        false
+fn tally(ok: bool, c: &mut (u64, u64)) {
+    if ok {
+        c.0 += 1
+    } else {
+        c.1 += 1
     }
 }
 
@@ -361,9 +108,10 @@ async fn station(
     offset: u32,
     stop: Arc<AtomicBool>,
     gone: Arc<AtomicBool>,
-) -> GcsReport {
+) -> (Gcs, Ops) {
+    let mut ops = Ops::default();
     // udpin peers speak first; the udpout station waits to be spoken to.
-    while g.to.is_none() {
+    while g.server.is_none() {
         g.idle(Duration::from_millis(200)).await;
     }
     let mut k = offset;
@@ -371,42 +119,26 @@ async fn station(
         let sysid = (k % n + 1) as u8;
         match k % 4 {
             0 => {
-                let ok = g.set_param(sysid, 3.0 + (k % 7) as f32).await;
-                let p = &mut g.r.param_sets;
-                if ok {
-                    p.0 += 1
-                } else {
-                    p.1 += 1
-                }
+                let v = 3.0 + (k % 7) as f32;
+                let ok = g.set_param(sysid, "MPC_XY_CRUISE", v).await == Some(v);
+                tally(ok, &mut ops.param_sets);
             }
             1 => {
                 let items: Vec<_> = (0..6).map(|s| item(s, k)).collect();
                 let t = Instant::now();
-                let ok = g.upload(sysid, &items).await;
-                g.r.upload_s.push(t.elapsed().as_secs_f64());
-                if ok {
-                    g.r.uploads.0 += 1
-                } else {
-                    g.r.uploads.1 += 1
-                }
-                let back = g.download(sysid).await;
-                let same = back.is_some_and(|b| {
+                let ok =
+                    g.upload(sysid, &items).await == Some(MavMissionResult::MAV_MISSION_ACCEPTED);
+                ops.upload_s.push(t.elapsed().as_secs_f64());
+                tally(ok, &mut ops.uploads);
+                let same = g.download(sysid).await.is_some_and(|b| {
                     b.len() == items.len()
                         && b.iter().zip(&items).all(|(a, i)| a.x == i.x && a.z == i.z)
                 });
-                if same {
-                    g.r.downloads.0 += 1
-                } else {
-                    g.r.downloads.1 += 1
-                }
+                tally(same, &mut ops.downloads);
             }
             2 => {
                 let ok = g.param_list(sysid).await;
-                if ok {
-                    g.r.param_lists.0 += 1
-                } else {
-                    g.r.param_lists.1 += 1
-                }
+                tally(ok, &mut ops.param_lists);
             }
             _ => {}
         }
@@ -417,7 +149,7 @@ async fn station(
         g.idle(Duration::from_millis(100)).await;
     }
     g.idle(Duration::from_millis(500)).await;
-    g.r
+    (g, ops)
 }
 
 fn counter(line: &str, key: &str) -> u64 {
@@ -465,23 +197,17 @@ fn main() {
         tokio::time::sleep(Duration::from_millis(500)).await;
         let stop = Arc::new(AtomicBool::new(false));
         let gone = Arc::new(AtomicBool::new(false));
-        let mk = |sock: UdpSocket, to: Option<SocketAddr>, sysid: u8, name| Gcs {
-            sock,
-            to,
-            sysid,
-            seq: 0,
-            buf: vec![0; 65_536],
-            next_hb: Instant::now(),
-            r: GcsReport {
-                name,
-                ..Default::default()
-            },
+        let mk = |sock: UdpSocket, to: Option<SocketAddr>, sysid: u8| {
+            let mut g = Gcs::new(sock, to, sysid);
+            g.heartbeat = true;
+            g
         };
         let pb_addr: SocketAddr = format!("127.0.0.1:{pb}").parse().unwrap();
+        let names = ["qgc-like (udpout)", "script 1 (udpin peer)", "script 2 (udpin peer)"];
         let stations = [
-            mk(a, None, 255, "qgc-like (udpout)"),
-            mk(UdpSocket::bind("127.0.0.1:0").await.unwrap(), Some(pb_addr), 254, "script 1 (udpin peer)"),
-            mk(UdpSocket::bind("127.0.0.1:0").await.unwrap(), Some(pb_addr), 253, "script 2 (udpin peer)"),
+            mk(a, None, 255),
+            mk(UdpSocket::bind("127.0.0.1:0").await.unwrap(), Some(pb_addr), 254),
+            mk(UdpSocket::bind("127.0.0.1:0").await.unwrap(), Some(pb_addr), 253),
         ];
         let tasks: Vec<_> = stations
             .into_iter()
@@ -493,11 +219,12 @@ fn main() {
         println!("|---|---|---|---|");
         let t0 = Instant::now();
         let mut rss = Vec::new();
+        let cpu_secs = |pid| procfs::cpu_time(pid).as_secs_f64();
         let (mut cpu_prev, mut t_prev) = (cpu_secs(pid), Instant::now());
         let every = Duration::from_secs(60.min(secs.max(1)));
         while t0.elapsed() < Duration::from_secs(secs) {
             tokio::time::sleep(every.min(Duration::from_secs(secs).saturating_sub(t0.elapsed()))).await;
-            let r = proc_status_kb(pid, "VmRSS:") / 1024.0;
+            let r = procfs::status_mb(pid, "VmRSS:");
             let c = cpu_secs(pid);
             let cpu = (c - cpu_prev) / t_prev.elapsed().as_secs_f64() * 100.0;
             (cpu_prev, t_prev) = (c, Instant::now());
@@ -508,7 +235,7 @@ fn main() {
                 udp_snmp().rcvbuf_errors - snmp0.rcvbuf_errors
             );
         }
-        let hwm = proc_status_kb(pid, "VmHWM:") / 1024.0;
+        let hwm = procfs::status_mb(pid, "VmHWM:");
         stop.store(true, Ordering::Relaxed);
         // Let each station finish the operation it is in.
         tokio::time::sleep(Duration::from_secs(8)).await;
@@ -548,13 +275,13 @@ fn main() {
         );
         println!("| station | frames received | frames sent | bad bytes | param sets ok/failed | uploads ok/failed (p50, max s) | downloads identical/not | param lists ok/failed |");
         println!("|---|---|---|---|---|---|---|---|");
-        for r in &mut reports {
+        for ((g, r), name) in reports.iter_mut().zip(names) {
             r.upload_s.sort_by(|a, b| a.partial_cmp(b).unwrap());
             let p50 = r.upload_s.get(r.upload_s.len() / 2).copied().unwrap_or(f64::NAN);
             let max = r.upload_s.last().copied().unwrap_or(f64::NAN);
             println!(
-                "| {} | {} | {} | {} | {}/{} | {}/{} ({p50:.2}, {max:.2}) | {}/{} | {}/{} |",
-                r.name, r.frames_rx, r.frames_tx, r.bad_rx, r.param_sets.0, r.param_sets.1,
+                "| {name} | {} | {} | {} | {}/{} | {}/{} ({p50:.2}, {max:.2}) | {}/{} | {}/{} |",
+                g.frames_rx, g.frames_tx, g.bad_rx, r.param_sets.0, r.param_sets.1,
                 r.uploads.0, r.uploads.1, r.downloads.0, r.downloads.1, r.param_lists.0, r.param_lists.1
             );
         }
@@ -562,8 +289,8 @@ fn main() {
         let out_b = counter(lb, "frames_out");
         let in_sitl = counter(la, "frames_in") + counter(lb, "frames_in");
         let qd = counter(la, "queue_drops") + counter(lb, "queue_drops");
-        let rx_gcs: u64 = reports.iter().map(|r| r.frames_rx).sum();
-        let tx_gcs: u64 = reports.iter().map(|r| r.frames_tx).sum();
+        let rx_gcs: u64 = reports.iter().map(|(g, _)| g.frames_rx).sum();
+        let tx_gcs: u64 = reports.iter().map(|(g, _)| g.frames_tx).sum();
         let kernel = snmp1.rcvbuf_errors - snmp0.rcvbuf_errors;
         let lost_down = (out_a + out_b).saturating_sub(rx_gcs);
         let lost_up = tx_gcs.saturating_sub(in_sitl);

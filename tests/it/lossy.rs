@@ -8,7 +8,7 @@ use std::time::Instant;
 
 use mavlink::dialects::common::*;
 
-use crate::lossy_client::lossy_sitl;
+use crate::gcs_client::lossy_sitl;
 use crate::swarm::wp;
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -19,15 +19,16 @@ async fn missions_parameters_and_commands_get_through_30_percent_loss() {
     for s in 1..=3u8 {
         assert_eq!(
             g.upload(s, &items).await,
-            MavMissionResult::MAV_MISSION_ACCEPTED,
+            Some(MavMissionResult::MAV_MISSION_ACCEPTED),
             "vehicle {s}"
         );
-        let back = g.download(s).await;
+        let back = g.download(s).await.expect("download completes");
         assert_eq!(
             back.iter().map(|i| (i.x, i.y)).collect::<Vec<_>>(),
             items.iter().map(|i| (i.x, i.y)).collect::<Vec<_>>()
         );
-        assert_eq!(g.set_param(s, "FORM_ORIG_N", 4.5).await, 4.5);
+        assert_eq!(g.set_param(s, "FORM_ORIG_N", 4.5).await, Some(4.5));
+        assert!(g.param_list(s).await, "vehicle {s}: whole parameter list");
         assert_eq!(
             g.command(
                 s,
@@ -35,10 +36,10 @@ async fn missions_parameters_and_commands_get_through_30_percent_loss() {
                 [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0]
             )
             .await,
-            MavResult::MAV_RESULT_ACCEPTED
+            Some(MavResult::MAV_RESULT_ACCEPTED)
         );
     }
-    eprintln!("3 vehicles: 8-item upload + download, a parameter and a command each at 30% loss in {:.1} s", t.elapsed().as_secs_f64());
+    eprintln!("3 vehicles: 8-item upload + download, a parameter, the parameter list and a command each at 30% loss in {:.1} s", t.elapsed().as_secs_f64());
     let _ = stop.send(());
     h.await.unwrap().unwrap();
 }

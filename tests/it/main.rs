@@ -4,8 +4,8 @@
 
 mod cli;
 mod gateway;
+mod gcs_client;
 mod lossy;
-mod lossy_client;
 mod props;
 mod swarm;
 mod udp;
