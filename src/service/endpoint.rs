@@ -384,6 +384,20 @@ async fn udp_in(
         .is_ok()
 }
 
+/// Where a packet from the hub goes: the udpout remote, the one peer it is
+/// addressed to, or every peer of a udpin endpoint.
+fn udp_targets(
+    remote: Option<SocketAddr>,
+    peer: Option<SocketAddr>,
+    peers: &[SocketAddr],
+) -> Vec<SocketAddr> {
+    match (remote, peer) {
+        (Some(r), _) => vec![r],
+        (None, Some(p)) => vec![p],
+        (None, None) => peers.to_vec(),
+    }
+}
+
 // The socket, its options and its three channels; a struct would only
 // rename them.
 #[allow(clippy::too_many_arguments)]
@@ -459,11 +473,7 @@ async fn udp_loop(
             m = from_hub.recv() => {
                 let Some(mut m) = m else { break };
                 m.bytes = sign_out(&signing, m.bytes);
-                let targets: Vec<SocketAddr> = match (remote, m.peer) {
-                    (Some(r), _) => vec![r],
-                    (None, Some(p)) => vec![p],
-                    (None, None) => peers.clone(),
-                };
+                let targets = udp_targets(remote, m.peer, &peers);
                 for t in targets {
                     if let Some(f) = f_out.as_mut() {
                         f.push(now(), (m.bytes.clone(), t));
@@ -482,11 +492,7 @@ async fn udp_loop(
     // loses nothing), unless the fault queue holds it.
     while let Ok(mut m) = from_hub.try_recv() {
         m.bytes = sign_out(&signing, m.bytes);
-        let targets: Vec<SocketAddr> = match (remote, m.peer) {
-            (Some(r), _) => vec![r],
-            (None, Some(p)) => vec![p],
-            (None, None) => peers.clone(),
-        };
+        let targets = udp_targets(remote, m.peer, &peers);
         for t in targets {
             if sock.send_to(&m.bytes, t).await.is_err() {
                 send_errors += 1;

@@ -6,6 +6,7 @@ import os
 import signal
 import socket
 import subprocess
+import sys
 import time
 
 import pytest
@@ -82,3 +83,23 @@ def sitl(tmp_path, request):
     yield s
     code = s.stop()
     assert code == 0, f"sitl exited {code}:\n{s.output()[-3000:]}"
+
+
+def mavproxy_session(master, script, cwd, timeout=20):
+    """Runs MAVProxy headless on `master`, typing each (wait_s, line) of
+    `script` at its prompt as a user would; returns what it printed."""
+    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
+    cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "MAVProxy.mavproxy"]
+    mp = subprocess.Popen(cmd + [f"--master={master}", "--target-system=1"],
+                          cwd=cwd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                          stderr=subprocess.STDOUT, text=True)
+    try:
+        for wait, line in script:
+            time.sleep(wait)
+            mp.stdin.write(line + "\n")
+            mp.stdin.flush()
+        out, _ = mp.communicate(timeout=timeout)
+    finally:
+        if mp.poll() is None:
+            mp.kill()
+    return out

@@ -2,13 +2,10 @@
 types (`param show`, `wp load`/`wp list`, `mode`, `arm throttle`,
 `takeoff`), piped to its stdin as the client transcripts were recorded."""
 
-import os
 import re
 import subprocess
-import sys
-import time
 
-from conftest import BIN, free_udp_port
+from conftest import BIN, free_udp_port, mavproxy_session
 
 WPL = """QGC WPL 110
 0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
@@ -19,19 +16,11 @@ WPL = """QGC WPL 110
 """
 
 
-def mavproxy():
-    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
-    return [exe] if os.path.exists(exe) else [sys.executable, "-m", "MAVProxy.mavproxy"]
-
-
 def test_mavproxy_session(tmp_path):
     port = free_udp_port()
     (tmp_path / "m.wpl").write_text(WPL)
     sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "3", "--endpoint", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    mp = subprocess.Popen(mavproxy() + [f"--master=udpin:127.0.0.1:{port}", "--target-system=1"],
-                          cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True)
     script = [
         (8, "param show SYSID_THISMAV"),
         (1, "param set MPC_XY_CRUISE 4.5"),
@@ -49,14 +38,8 @@ def test_mavproxy_session(tmp_path):
         (2, "exit"),
     ]
     try:
-        for wait, line in script:
-            time.sleep(wait)
-            mp.stdin.write(line + "\n")
-            mp.stdin.flush()
-        out, _ = mp.communicate(timeout=20)
+        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
     finally:
-        if mp.poll() is None:
-            mp.kill()
         sitl.send_signal(2)
         _, err = sitl.communicate(timeout=10)
     print(out)

@@ -8,17 +8,15 @@ when a state directory is set."""
 
 import hashlib
 import json
-import os
 import re
 import signal
 import socket
 import subprocess
-import sys
 import time
 
 from pymavlink import mavutil
 
-from conftest import BIN, free_udp_port
+from conftest import BIN, free_udp_port, mavproxy_session
 
 M = mavutil.mavlink
 PASS = "swarmgate-test-passphrase"
@@ -235,11 +233,6 @@ def test_mavproxy_signing_headless(tmp_path):
                              "--endpoint", f"udpout:127.0.0.1:{port}?signing=require&passphrase={PASS}",
                              "--endpoint", f"udpin:127.0.0.1:{obs_port}"],
                             stdout=log, stderr=subprocess.STDOUT)
-    exe = os.path.join(os.path.dirname(sys.executable), "mavproxy.py")
-    cmd = [exe] if os.path.exists(exe) else [sys.executable, "-m", "MAVProxy.mavproxy"]
-    mp = subprocess.Popen(cmd + [f"--master=udpin:127.0.0.1:{port}", "--target-system=1"],
-                          cwd=tmp_path, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
-                          stderr=subprocess.STDOUT, text=True)
     script = [
         (6, "arm throttle"),
         (2, "signing key not-the-passphrase"),
@@ -252,11 +245,7 @@ def test_mavproxy_signing_headless(tmp_path):
         (1, "exit"),
     ]
     try:
-        for wait, line in script:
-            time.sleep(wait)
-            mp.stdin.write(line + "\n")
-            mp.stdin.flush()
-        out, _ = mp.communicate(timeout=20)
+        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
         obs = mavutil.mavlink_connection(f"udpout:127.0.0.1:{obs_port}", source_system=250,
                                          source_component=190, dialect="common")
         v = None
@@ -269,8 +258,6 @@ def test_mavproxy_signing_headless(tmp_path):
                 break
         hb = recv(obs, "HEARTBEAT", lambda m: m.get_srcSystem() == 1)
     finally:
-        if mp.poll() is None:
-            mp.kill()
         sitl.send_signal(signal.SIGINT)
         sitl.wait(10)
     print(out)
