@@ -310,6 +310,27 @@ impl Gcs {
     }
 }
 
+/// The service in this process with options `o`: the addresses its
+/// endpoints bound, its stop signal and its task.
+pub async fn spawn_sitl(
+    o: swarmgate::service::SitlOptions,
+) -> (
+    Vec<SocketAddr>,
+    tokio::sync::oneshot::Sender<()>,
+    tokio::task::JoinHandle<anyhow::Result<swarmgate::service::RunReport>>,
+) {
+    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
+    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
+    let h = tokio::spawn(swarmgate::service::run(
+        o,
+        async {
+            let _ = stop_rx.await;
+        },
+        Some(ready_tx),
+    ));
+    (ready_rx.await.unwrap(), stop_tx, h)
+}
+
 /// A 3-vehicle SITL in this process whose udpin endpoint loses `loss` of
 /// the datagrams each way, and a GCS it has heard from.
 pub async fn lossy_sitl(
@@ -324,16 +345,8 @@ pub async fn lossy_sitl(
     o.endpoints = vec![format!("udpin:127.0.0.1:0?loss={loss}&seed={seed}")
         .parse()
         .unwrap()];
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let h = tokio::spawn(swarmgate::service::run(
-        o,
-        async {
-            let _ = stop_rx.await;
-        },
-        Some(ready_tx),
-    ));
-    let server = ready_rx.await.unwrap()[0];
+    let (addrs, stop_tx, h) = spawn_sitl(o).await;
+    let server = addrs[0];
     let mut g = Gcs::new(
         UdpSocket::bind("127.0.0.1:0").await.unwrap(),
         Some(server),

@@ -32,16 +32,7 @@ async fn start(
 ) {
     let mut o = options(3, "ardupilot");
     o.endpoints = endpoints.iter().map(|e| e.parse().unwrap()).collect();
-    let (stop_tx, stop_rx) = tokio::sync::oneshot::channel::<()>();
-    let (ready_tx, ready_rx) = tokio::sync::oneshot::channel();
-    let h = tokio::spawn(swarmgate::service::run(
-        o,
-        async {
-            let _ = stop_rx.await;
-        },
-        Some(ready_tx),
-    ));
-    (ready_rx.await.unwrap(), stop_tx, h)
+    crate::gcs_client::spawn_sitl(o).await
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
