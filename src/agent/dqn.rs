@@ -98,6 +98,12 @@ pub struct DqnConfig {
     pub updates_per_transition: f32,
     /// n-step returns (the paper: 1).
     pub n_step: usize,
+    /// Polyak averaging of the online weights, fraction per update (None:
+    /// the paper, the policy is the online network). The greedy policy of
+    /// the online network swings between nearby checkpoints; the average is
+    /// what is validated, kept and shipped.
+    #[serde(default)]
+    pub polyak: Option<f32>,
 }
 
 impl DqnConfig {
@@ -126,6 +132,7 @@ impl DqnConfig {
             double: false,
             updates_per_transition: 1.0,
             n_step: 1,
+            polyak: None,
         }
     }
 
@@ -214,6 +221,8 @@ pub struct Dqn {
     pub cfg: DqnConfig,
     pub online: QNet,
     target: Option<QNet>,
+    /// The Polyak average of `online` when `cfg.polyak` is set.
+    averaged: Option<QNet>,
     opt: Optimizer,
     pub replay: Replay,
     rng: ChaCha8Rng,
@@ -234,6 +243,7 @@ impl Dqn {
         let mut init_rng = crate::rng::stream(seed, "dqn-init", 0);
         let online = QNet::new(&cfg, state_dim, &mut init_rng);
         let target = cfg.target_sync.map(|_| online.clone());
+        let averaged = cfg.polyak.map(|_| online.clone());
         let opt = Optimizer::new(cfg.optim, online.mlp.params.len());
         let replay = Replay::new(cfg.replay_capacity, state_dim);
         let n = online.mlp.params.len();
@@ -241,6 +251,7 @@ impl Dqn {
             cfg,
             online,
             target,
+            averaged,
             opt,
             replay,
             rng: crate::rng::stream(seed, "dqn-sample", 0),
@@ -254,6 +265,12 @@ impl Dqn {
             updates: 0,
             credit: 0.0,
         }
+    }
+
+    /// The network whose greedy policy is validated and saved: the Polyak
+    /// average when configured, else the online network.
+    pub fn policy_net(&self) -> &QNet {
+        self.averaged.as_ref().unwrap_or(&self.online)
     }
 
     pub fn learning(&self) -> bool {
@@ -338,6 +355,11 @@ impl Dqn {
             .mlp
             .backward(&self.d_out, &mut self.sc_pred.ws, &mut self.grad);
         self.opt.step(&mut self.online.mlp.params, &self.grad);
+        if let (Some(tau), Some(avg)) = (self.cfg.polyak, self.averaged.as_mut()) {
+            for (a, p) in avg.mlp.params.iter_mut().zip(&self.online.mlp.params) {
+                *a += tau * (p - *a);
+            }
+        }
         self.updates += 1;
         if let (Some(every), Some(t)) = (self.cfg.target_sync, self.target.as_mut()) {
             if self.updates.is_multiple_of(every as u64) {
@@ -418,6 +440,36 @@ mod tests {
         let mut sc = QScratch::default();
         assert_eq!(dqn.online.greedy(&[0.5, 0.5], &mut sc), Action::PosY);
         assert!((sc.q[2] - 1.0).abs() < 0.2, "{:?}", sc.q);
+        // Without averaging the policy is the online network itself.
+        assert_eq!(dqn.policy_net().mlp.params, dqn.online.mlp.params);
+    }
+
+    #[test]
+    fn polyak_average_trails_the_online_network() {
+        let mut cfg = DqnConfig::paper();
+        cfg.gamma = 0.0;
+        cfg.learn_start = 50;
+        cfg.replay_capacity = 1000;
+        cfg.polyak = Some(0.01);
+        let mut dqn = Dqn::new(cfg, 2, 3);
+        let init = dqn.policy_net().mlp.params.clone();
+        let mut rng = crate::rng::stream(0, "polyak", 0);
+        for _ in 0..1000 {
+            let s = [rng.random::<f32>(), rng.random::<f32>()];
+            let a = Action::from_index(rng.random_range(0..5));
+            dqn.observe(&s, a, 1.0, 0.0, &s);
+        }
+        assert!(dqn.updates > 500);
+        let (avg, online) = (&dqn.policy_net().mlp.params, &dqn.online.mlp.params);
+        let dist =
+            |a: &[f32], b: &[f32]| -> f32 { a.iter().zip(b).map(|(x, y)| (x - y).abs()).sum() };
+        // Between the start and the online weights, nearer the online ones
+        // after many time constants (1 / 0.01 updates each).
+        assert!(dist(avg, online) > 0.0);
+        assert!(
+            dist(avg, online) < dist(&init, online),
+            "the average moved towards the online network"
+        );
     }
 
     #[test]

@@ -173,7 +173,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
             if dqn.learning() && ((ep + 1).is_multiple_of(every) || ep + 1 == o.episodes) {
                 let f = AgentFactory {
                     label: "validation".into(),
-                    net: dqn.online.clone(),
+                    net: dqn.policy_net().clone(),
                     obs: spec.clone(),
                 };
                 let mut total = 0.0;
@@ -189,7 +189,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
                 let v = total / count.max(1) as f64;
                 validation_return = Some(v);
                 if best.as_ref().is_none_or(|b| v > b.0) {
-                    best = Some((v, ep + 1, dqn.online.clone()));
+                    best = Some((v, ep + 1, dqn.policy_net().clone()));
                 }
             }
         }
@@ -232,7 +232,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
 
     let (net, selected_episode, selected_val) = match best {
         Some((v, e, net)) => (net, e, Some(v)),
-        None => (dqn.online.clone(), o.episodes, None),
+        None => (dqn.policy_net().clone(), o.episodes, None),
     };
     let model = Model {
         info: ModelInfo {
