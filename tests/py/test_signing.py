@@ -22,6 +22,14 @@ M = mavutil.mavlink
 PASS = "swarmgate-test-passphrase"
 
 
+def start_sitl(tmp_path, *endpoints):
+    """Two vehicles on `endpoints`, logging to tmp_path/sitl.log (returned
+    open, for the counters it prints at exit)."""
+    log = open(tmp_path / "sitl.log", "w+")
+    args = [a for e in endpoints for a in ("--endpoint", e)]
+    return subprocess.Popen([BIN, "sitl", "--vehicles", "2", *args], stdout=log, stderr=subprocess.STDOUT), log
+
+
 def link(port, key=None):
     c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190,
                                    dialect="common")
@@ -56,10 +64,7 @@ def test_signing_required_keeps_unsigned_wrong_key_and_replayed_frames_out(tmp_p
     monkeypatch.setenv("MAVLINK20", "1")
     port = free_udp_port()
     key = hashlib.sha256(PASS.encode()).digest()
-    log = open(tmp_path / "sitl.log", "w+")
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2",
-                             "--endpoint", f"udpin:127.0.0.1:{port}?signing=require&passphrase={PASS}"],
-                            stdout=log, stderr=subprocess.STDOUT)
+    sitl, log = start_sitl(tmp_path, f"udpin:127.0.0.1:{port}?signing=require&passphrase={PASS}")
     good = link(port, key)
     try:
         # Heard only once our heartbeat is accepted; pymavlink with a key
@@ -134,10 +139,7 @@ def test_signing_on_tcp_endpoints(tmp_path, monkeypatch):
     monkeypatch.setenv("MAVLINK20", "1")
     port = free_tcp_port()
     key = hashlib.sha256(PASS.encode()).digest()
-    log = open(tmp_path / "sitl.log", "w+")
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2",
-                             "--endpoint", f"tcpin:127.0.0.1:{port}?signing=require&passphrase={PASS}"],
-                            stdout=log, stderr=subprocess.STDOUT)
+    sitl, log = start_sitl(tmp_path, f"tcpin:127.0.0.1:{port}?signing=require&passphrase={PASS}")
     try:
         good = None
         for _ in range(50):
@@ -228,11 +230,8 @@ def test_mavproxy_signing_headless(tmp_path):
     parameters and sets one. An unsigned local endpoint (per-endpoint
     policy) lets the test read the outcome."""
     port, obs_port = free_udp_port(), free_udp_port()
-    log = open(tmp_path / "sitl.log", "w+")
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2",
-                             "--endpoint", f"udpout:127.0.0.1:{port}?signing=require&passphrase={PASS}",
-                             "--endpoint", f"udpin:127.0.0.1:{obs_port}"],
-                            stdout=log, stderr=subprocess.STDOUT)
+    sitl, log = start_sitl(tmp_path, f"udpout:127.0.0.1:{port}?signing=require&passphrase={PASS}",
+                           f"udpin:127.0.0.1:{obs_port}")
     script = [
         (6, "arm throttle"),
         (2, "signing key not-the-passphrase"),
