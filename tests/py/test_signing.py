@@ -30,6 +30,17 @@ def start_sitl(tmp_path, *endpoints):
     return subprocess.Popen([BIN, "sitl", "--vehicles", "2", *args], stdout=log, stderr=subprocess.STDOUT), log
 
 
+def refusals(log, endpoint=""):
+    """The refusal counters of the last `link counters` line (of the
+    endpoint whose URL starts with `endpoint`) the SITL logged."""
+    log.seek(0)
+    out = log.read()
+    lines = [l for l in out.splitlines() if "link counters" in l and f"endpoint={endpoint}" in l]
+    assert lines, out[-2000:]
+    return {k: int(re.search(rf"\b{k}=(\d+)", lines[-1]).group(1))
+            for k in ("unsigned_rejected", "bad_signature", "replayed")}
+
+
 def link(port, key=None):
     c = mavutil.mavlink_connection(f"udpout:127.0.0.1:{port}", source_system=255, source_component=190,
                                    dialect="common")
@@ -112,12 +123,8 @@ def test_signing_required_keeps_unsigned_wrong_key_and_replayed_frames_out(tmp_p
     finally:
         sitl.send_signal(signal.SIGINT)
         sitl.wait(10)
-    log.seek(0)
-    out = log.read()
-    counters = re.search(r"link counters .*unsigned_rejected=(\d+) bad_signature=(\d+) replayed=(\d+)", out)
-    assert counters, out[-2000:]
-    unsigned, badsig, replayed = map(int, counters.groups())
-    assert unsigned >= 4 and badsig >= 3 and replayed >= 1, counters.group(0)
+    c = refusals(log)
+    assert c["unsigned_rejected"] >= 4 and c["bad_signature"] >= 3 and c["replayed"] >= 1, c
 
 
 def free_tcp_port():
@@ -171,11 +178,8 @@ def test_signing_on_tcp_endpoints(tmp_path, monkeypatch):
     finally:
         sitl.send_signal(signal.SIGINT)
         sitl.wait(10)
-    log.seek(0)
-    out = log.read()
-    counters = re.search(r"link counters .*unsigned_rejected=(\d+) bad_signature=(\d+)", out)
-    assert counters, out[-2000:]
-    assert int(counters.group(1)) >= 2 and int(counters.group(2)) >= 1, counters.group(0)
+    c = refusals(log)
+    assert c["unsigned_rejected"] >= 2 and c["bad_signature"] >= 1, c
 
 
 def test_signing_timestamps_keep_increasing_across_a_crash(tmp_path, monkeypatch):
@@ -268,8 +272,5 @@ def test_mavproxy_signing_headless(tmp_path):
     assert "COMPONENT_ARM_DISARM: ACCEPTED" not in out
     assert v is not None and v.param_value == 3.0
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
-    log.seek(0)
-    sl = log.read()
-    counters = re.search(r"link counters endpoint=udpout\S+ .*unsigned_rejected=(\d+) bad_signature=(\d+)", sl)
-    assert counters, sl[-2000:]
-    assert int(counters.group(1)) >= 1 and int(counters.group(2)) >= 1, counters.group(0)
+    c = refusals(log, "udpout:")
+    assert c["unsigned_rejected"] >= 1 and c["bad_signature"] >= 1, c
