@@ -194,6 +194,30 @@ impl Net {
     }
 
     /// Distance of each vehicle from the slot its agent flies.
+    /// The GCS launches every ArduPilot vehicle (GUIDED, arm, take-off to
+    /// 10 m, each acknowledged by all `n`) and lets them climb; the agents
+    /// switch nothing yet.
+    fn launch_ardupilot(&mut self, n: usize) {
+        for (cmd, p) in [
+            (
+                MavCmd::MAV_CMD_DO_SET_MODE,
+                [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            (
+                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            ),
+            (
+                MavCmd::MAV_CMD_NAV_TAKEOFF,
+                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
+            ),
+        ] {
+            let acks = self.command(0, 1, cmd, p);
+            assert_eq!(acks.len(), n, "{cmd:?}: {acks:?}");
+        }
+        self.fly(60);
+    }
+
     fn errors(&self) -> Vec<f64> {
         self.swarm
             .vehicles
@@ -226,24 +250,7 @@ fn all_accepted(acks: &[(u8, u8, MavResult)], n: usize) {
 fn waypoint_missions_uploaded_to_the_agents_fly_and_a_bad_upload_keeps_the_old_one() {
     let mut n = Net::new(3, "ardupilot");
     // The GCS launches the autopilots; the agents switch nothing yet.
-    for (cmd, p) in [
-        (
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        ),
-        (
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        ),
-        (
-            MavCmd::MAV_CMD_NAV_TAKEOFF,
-            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
-        ),
-    ] {
-        let acks = n.command(0, 1, cmd, p);
-        assert_eq!(acks.len(), 3, "{cmd:?}: {acks:?}");
-    }
-    n.fly(60);
+    n.launch_ardupilot(3);
     // The agent's own parameters: FORM_ASSEMBLE 5 s, answered by component 191.
     for s in 1..=3u8 {
         n.rx.clear();
@@ -376,23 +383,7 @@ fn the_formation_converges_with_20_percent_telemetry_and_setpoint_loss() {
     let mut means = vec![];
     for loss in [0.0, 0.2] {
         let mut n = Net::new(5, "ardupilot");
-        for (cmd, p) in [
-            (
-                MavCmd::MAV_CMD_DO_SET_MODE,
-                [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            ),
-            (
-                MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-                [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-            ),
-            (
-                MavCmd::MAV_CMD_NAV_TAKEOFF,
-                [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
-            ),
-        ] {
-            n.command(0, 1, cmd, p);
-        }
-        n.fly(60);
+        n.launch_ardupilot(5);
         let acks = n.command(0, COMPID, MavCmd::MAV_CMD_MISSION_START, P0);
         all_accepted(&acks, 5);
         // From now on the agents' link loses frames both ways: the

@@ -140,7 +140,7 @@ fn op() -> impl Strategy<Value = Op> {
                 drop
             }),
         (
-            0usize..20,
+            0usize..PARAM_NAMES.len(),
             prop_oneof![
                 any::<f32>(),
                 -10.0f32..10.0,
@@ -155,28 +155,16 @@ fn op() -> impl Strategy<Value = Op> {
     ]
 }
 
-const PARAM_NAMES: &[&str] = &[
-    "FORM_ID",
-    "FORM_SLOT",
-    "FORM_ORIG_N",
-    "FORM_ORIG_E",
-    "FORM_ASSEMBLE",
-    "FORM_CENTRE",
-    "WPNAV_SPEED",
-    "MPC_XY_CRUISE",
-    "PILOT_TKOFF_ALT",
-    "MIS_TAKEOFF_ALT",
-    "RTL_ALT",
-    "COM_OF_LOSS_T",
-    "GUID_TIMEOUT",
-    "SYSID_THISMAV",
-    "NO_SUCH_PARAM",
-    "FORM_IDX",
-    "WPNAV_SPEED_UP",
-    "WPNAV_SPEED_DN",
-    "COM_RC_IN_MODE",
-    "",
-];
+/// Every parameter a vehicle has, then names it must refuse (unknown, a
+/// near miss, empty).
+static PARAM_NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
+    let mut v: Vec<&'static str> = swarmgate::vehicle::params::defaults(1, 0, 10.0, 5.0)
+        .iter()
+        .map(|p| p.name)
+        .collect();
+    v.extend(["NO_SUCH_PARAM", "FORM_IDX", ""]);
+    v
+});
 
 /// A GCS upload with the GCS side of the retries (count again when no
 /// request comes, the last item again when no ack comes), giving up after
