@@ -103,6 +103,9 @@ pub struct TrainArgs {
     /// Episodes per training formation in each validation.
     #[arg(long, default_value_t = 2)]
     pub validation_seeds: usize,
+    /// Also write every validated checkpoint to this directory.
+    #[arg(long, value_name = "DIR")]
+    pub checkpoints: Option<PathBuf>,
     /// TOML configuration (simulation and sensor settings).
     #[arg(long)]
     pub config: Option<PathBuf>,
@@ -855,6 +858,7 @@ fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         set,
         validate_every,
         validation_seeds: a.validation_seeds.max(1),
+        checkpoints: a.checkpoints.clone(),
         progress: true,
         command,
     };

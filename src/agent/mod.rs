@@ -72,11 +72,17 @@ impl Preset {
             decay_episodes: 150,
         };
         d.updates_per_transition = 0.25;
+        // The greedy policy swings between checkpoints 25 episodes apart;
+        // validating and shipping a slow average of the weights (a window
+        // of about 5000 updates) steadies it.
+        d.polyak = Some(2e-4);
         Preset {
             name: "tuned".into(),
             dqn: d,
             frame: Frame::Relative,
-            preview: vec![2, 5, 10, 15, 20],
+            // Up to 4 s of the vehicle's own future slot: long enough to
+            // start braking before a corner at 4.75 m/s (the acute star).
+            preview: vec![2, 5, 10, 15, 20, 30, 40],
             slot_velocity: true,
             fine_scale: Some(1.0),
             squash: true,

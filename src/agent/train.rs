@@ -34,6 +34,10 @@ pub struct TrainOptions {
     /// best checkpoint is kept (None: keep the final network).
     pub validate_every: Option<usize>,
     pub validation_seeds: usize,
+    /// Also write every validated checkpoint here, as
+    /// `episode-NNNNN.safetensors`, for looking at how the greedy policy
+    /// moves between checkpoints (None: only the kept one is written).
+    pub checkpoints: Option<PathBuf>,
     pub progress: bool,
     /// The command line, recorded in the model's metadata.
     pub command: String,
@@ -188,6 +192,11 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
                 }
                 let v = total / count.max(1) as f64;
                 validation_return = Some(v);
+                if let Some(dir) = &o.checkpoints {
+                    std::fs::create_dir_all(dir)?;
+                    model_of(o, &spec, dqn.policy_net().clone())?
+                        .save(&dir.join(format!("episode-{:05}.safetensors", ep + 1)))?;
+                }
                 if best.as_ref().is_none_or(|b| v > b.0) {
                     best = Some((v, ep + 1, dqn.policy_net().clone()));
                 }
@@ -234,20 +243,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         Some((v, e, net)) => (net, e, Some(v)),
         None => (dqn.policy_net().clone(), o.episodes, None),
     };
-    let model = Model {
-        info: ModelInfo {
-            preset: o.preset.name.clone(),
-            obs: spec.clone(),
-            head: o.preset.dqn.head,
-            dt: params.dt,
-            a_max: params.a_max,
-            dqn_config_json: serde_json::to_string(&o.preset)?,
-            training_command: o.command.clone(),
-            seed: o.seed,
-            episodes: o.episodes,
-        },
-        net,
-    };
+    let model = model_of(o, &spec, net)?;
     if let Some(dir) = o.model_out.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)?;
@@ -302,6 +298,24 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         serde_json::to_string_pretty(&summary)?,
     )?;
     Ok(summary)
+}
+
+/// A trained network with the metadata that makes it a model file.
+fn model_of(o: &TrainOptions, spec: &ObsSpec, net: QNet) -> anyhow::Result<Model> {
+    Ok(Model {
+        info: ModelInfo {
+            preset: o.preset.name.clone(),
+            obs: spec.clone(),
+            head: o.preset.dqn.head,
+            dt: o.config.sim.dt,
+            a_max: o.config.sim.a_max,
+            dqn_config_json: serde_json::to_string(&o.preset)?,
+            training_command: o.command.clone(),
+            seed: o.seed,
+            episodes: o.episodes,
+        },
+        net,
+    })
 }
 
 /// Pushes the oldest pending transition of one vehicle as an m-step return

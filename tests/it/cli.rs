@@ -285,6 +285,8 @@ fn train_writes_model_csv_png_and_is_deterministic() {
             "1",
             "--out",
             out.to_str().unwrap(),
+            "--checkpoints",
+            d.path().join(format!("{name}-ckpt")).to_str().unwrap(),
         ])
         .ok()
         .stdout_has("trained small / localization: 4 episodes");
@@ -325,6 +327,15 @@ fn train_writes_model_csv_png_and_is_deterministic() {
     assert!(
         weights(&a) != weights(&c),
         "another seed gave the same weights"
+    );
+    // --checkpoints wrote every validated checkpoint; the kept model is one of them.
+    let ckpts: Vec<_> = ["episode-00002", "episode-00004"]
+        .iter()
+        .map(|n| d.path().join("a-ckpt").join(format!("{n}.safetensors")))
+        .collect();
+    assert!(
+        ckpts.iter().any(|p| weights(p) == weights(&a)),
+        "the kept model is none of the checkpoints"
     );
     // The model evaluates, with its own state layout.
     let out = d.path().join("ev");

@@ -16,6 +16,13 @@ ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__)
 BIN = os.environ.get("SWARMGATE_BIN", os.path.join(ROOT, "target", "debug", "swarmgate"))
 
 
+def library_index(name):
+    """FORM_ID of a library formation, as `swarmgate formations list --set all` numbers them."""
+    out = subprocess.run([BIN, "formations", "list", "--set", "all"],
+                         capture_output=True, text=True, check=True).stdout.splitlines()[1:]
+    return [l.split()[1] for l in out].index(name)
+
+
 def free_udp_port():
     s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     s.bind(("127.0.0.1", 0))

@@ -5,7 +5,7 @@ types (`param show`, `wp load`/`wp list`, `mode`, `arm throttle`,
 import re
 import subprocess
 
-from conftest import BIN, free_udp_port, mavproxy_session
+from conftest import BIN, free_udp_port, library_index, mavproxy_session
 
 WPL = """QGC WPL 110
 0\t1\t0\t16\t0\t0\t0\t0\t47.397742\t8.545594\t488.0\t1
@@ -30,7 +30,7 @@ def test_mavproxy_session(tmp_path):
         (2, "mode GUIDED"),
         (1, "arm throttle"),
         (2, "takeoff 10"),
-        (5, "param set FORM_ID 14"),
+        (5, f"param set FORM_ID {library_index('figure-eight-5')}"),
         (1, "mode FOLLOW"),
         (3, "mode AUTO"),
         (3, "vehicle 2"),

@@ -8,6 +8,8 @@ import time
 import pytest
 from pymavlink import mavutil, mavwp
 
+from conftest import library_index
+
 M = mavutil.mavlink
 
 
@@ -109,9 +111,7 @@ def test_library_formation_converges(sitl):
     """FORM_ID picks a formation, DO_SET_MODE FOLLOW (23) to system 0 starts
     all vehicles at once; distances to the slots come from telemetry."""
     sitl.recv("HEARTBEAT")
-    names = subprocess.run([sitl.cmd[0], "formations", "list", "--set", "all"],
-                           capture_output=True, text=True, check=True).stdout.splitlines()[1:]
-    fid = [l.split()[1] for l in names].index("figure-eight-5")
+    fid = library_index("figure-eight-5")
     for s in range(1, 6):
         sitl.gcs.mav.param_set_send(s, 1, b"FORM_ID", float(fid), M.MAV_PARAM_TYPE_INT32)
         sitl.recv("PARAM_VALUE", cond=lambda m, s=s: m.get_srcSystem() == s and m.param_id == "FORM_ID")
