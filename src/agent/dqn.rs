@@ -414,13 +414,20 @@ mod tests {
         }
     }
 
-    #[test]
-    fn dqn_learns_a_one_step_bandit() {
-        // Reward 1 for action 2, 0 otherwise, gamma 0: Q(s, 2) must become the greedy choice.
+    /// The paper's learner on a one-step problem: gamma 0, a small replay
+    /// memory that starts learning after 50 transitions.
+    fn one_step_cfg() -> DqnConfig {
         let mut cfg = DqnConfig::paper();
         cfg.gamma = 0.0;
         cfg.learn_start = 50;
         cfg.replay_capacity = 1000;
+        cfg
+    }
+
+    #[test]
+    fn dqn_learns_a_one_step_bandit() {
+        // Reward 1 for action 2, 0 otherwise, gamma 0: Q(s, 2) must become the greedy choice.
+        let mut cfg = one_step_cfg();
         cfg.optim = OptimConfig::Adam {
             lr: 1e-3,
             beta1: 0.9,
@@ -446,10 +453,7 @@ mod tests {
 
     #[test]
     fn polyak_average_trails_the_online_network() {
-        let mut cfg = DqnConfig::paper();
-        cfg.gamma = 0.0;
-        cfg.learn_start = 50;
-        cfg.replay_capacity = 1000;
+        let mut cfg = one_step_cfg();
         cfg.polyak = Some(0.01);
         let mut dqn = Dqn::new(cfg, 2, 3);
         let init = dqn.policy_net().mlp.params.clone();
