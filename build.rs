@@ -1,5 +1,5 @@
 //! Compiles the shipped formation library into the binary so `swarmgate`
-//! runs on its defaults from any directory (DESIGN.md: embedded defaults).
+//! runs on its defaults from any directory (embedded defaults: no file needed at run time).
 use std::{env, fs, path::Path};
 
 fn main() {

@@ -1,4 +1,4 @@
-//! DQN speed (issue #3 figures), single thread:
+//! DQN speed, single thread:
 //! * `dqn/update_paper_*`: one update as the paper defines it (16 sampled
 //!   transitions, 80-row target forward, 16-row forward and backward,
 //!   RMSProp step), sampling included;
@@ -9,17 +9,17 @@
 use criterion::{criterion_group, criterion_main, Criterion, Throughput};
 use rand::Rng;
 use std::hint::black_box;
-use swarmgate::agent::dqn::{Dqn, DqnConfig, QScratch};
-use swarmgate::agent::kernels;
-use swarmgate::agent::Preset;
-use swarmgate::sim::Action;
+use swarmgate::core::sim::Action;
+use swarmgate::learn::dqn::{Dqn, DqnConfig, QScratch};
+use swarmgate::learn::kernels;
+use swarmgate::learn::Preset;
 
 fn filled(cfg: DqnConfig, dim: usize) -> Dqn {
     let mut cfg = cfg;
     cfg.replay_capacity = 100_000;
     cfg.learn_start = 20_000;
     let mut d = Dqn::new(cfg, dim, 1);
-    let mut r = swarmgate::rng::stream(0, "bench", 0);
+    let mut r = swarmgate::core::rng::stream(0, "bench", 0);
     let mut s = vec![0f32; dim];
     let mut s2 = vec![0f32; dim];
     for _ in 0..20_000 {
@@ -54,8 +54,10 @@ fn bench(c: &mut Criterion) {
     let tuned = Preset::tuned();
     let dim = tuned
         .obs_spec(
-            swarmgate::sensors::SensorKind::Localization,
-            &swarmgate::sensors::ObsSpec::paper(swarmgate::sensors::SensorKind::Localization),
+            swarmgate::core::sensors::SensorKind::Localization,
+            &swarmgate::core::sensors::ObsSpec::paper(
+                swarmgate::core::sensors::SensorKind::Localization,
+            ),
         )
         .dim();
     let mut d = filled(tuned.dqn.clone(), dim);

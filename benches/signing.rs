@@ -1,4 +1,4 @@
-//! MAVLink 2 signing cost per frame (issue #7 figure): signing one
+//! MAVLink 2 signing cost per frame: signing one
 //! outgoing LOCAL_POSITION_NED frame, and verifying one incoming signed
 //! frame (signature and replay check), single thread.
 //! Run: `cargo bench --bench signing`.

@@ -1,15 +1,17 @@
-//! Simulator and baseline speed (issue #2 figures): vehicle-steps per second
+//! Simulator and baseline speed: vehicle-steps per second
 //! on one core for the paper's setup, and the cost of one baseline decision.
 //! Run: `cargo bench --bench sim`. Criterion prints "thrpt" in elements/s,
 //! where one element is one vehicle-step.
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use std::hint::black_box;
-use swarmgate::env::SwarmEnv;
-use swarmgate::formation::{FormationSet, SetName};
-use swarmgate::policy::{Classical, ClassicalGains, Oracle, OracleSetting, Policy, VehicleView};
-use swarmgate::sensors::{ObsSpec, SensorKind};
-use swarmgate::sim::{self, Action, SimParams, Vec2, VehicleState};
+use swarmgate::core::env::SwarmEnv;
+use swarmgate::core::formation::{FormationSet, SetName};
+use swarmgate::core::policy::{
+    Classical, ClassicalGains, Oracle, OracleSetting, Policy, VehicleView,
+};
+use swarmgate::core::sensors::{ObsSpec, SensorKind};
+use swarmgate::core::sim::{self, Action, SimParams, Vec2, VehicleState};
 
 fn env_for(sensor: SensorKind) -> SwarmEnv {
     let set = FormationSet::embedded(SetName::Test)

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Regenerates the README's results section (issue #3): every F_test
+# Regenerates the README's results section: every F_test
 # formation, both sensors, random / classical / paper / tuned / oracle, over
 # the same 10 fixed-seed episodes; trajectory figures of the shipped agent on
 # the figure-eight and the infeasible star; learning curves. Nothing in the

@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Trains the shipped models with fixed seeds (issue #3): the tuned preset is
+# Trains the shipped models with fixed seeds: the tuned preset is
 # the default model per sensor, the paper preset is kept for comparison.
 # Writes models/{localization,landmarks}.safetensors (tuned) and
 # models/paper-{localization,landmarks}.safetensors, each with its per-episode

@@ -2,24 +2,15 @@
 //! driven into time-varying formations by deep-Q-network agents (Conde,
 //! Llata, Torre-Ferrero). See ARCHITECTURE.md for the map.
 //!
-//! Data flows `formation` -> `sim` -> `sensors` -> policies (`policy`, later
-//! `agent`) -> `eval`; `env` packages the first three as the training and
-//! evaluation interface.
+//! Six layers, each importing only those before it:
+//! `core` (simulation, sensors, formations, environment, baseline policies)
+//! -> `learn` (network, DQN, model bytes) -> `mav` (MAVLink machines, sans-IO)
+//! -> `config` (files and flags compiled into validated plans, no I/O)
+//! -> `service` (sockets, clocks, files) -> `app` (the commands).
 
-pub mod agent;
-pub mod cli;
+pub mod app;
 pub mod config;
-pub mod diag;
-pub mod env;
-pub mod eval;
-pub mod formation;
-pub mod gateway;
+pub mod core;
+pub mod learn;
 pub mod mav;
-pub mod plot;
-pub mod policy;
-pub mod rng;
-pub mod sensors;
 pub mod service;
-pub mod sim;
-pub mod swarm;
-pub mod vehicle;

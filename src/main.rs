@@ -3,7 +3,7 @@
 use clap::Parser;
 
 fn main() {
-    let cli = swarmgate::cli::Cli::parse();
+    let cli = swarmgate::app::cli::Cli::parse();
     let filter = tracing_subscriber::EnvFilter::try_new(&cli.log_level).unwrap_or_else(|_| {
         eprintln!(
             "error: --log-level `{}` is not a valid filter",
@@ -17,7 +17,7 @@ fn main() {
         // Colour codes only for a person at a terminal, not in files or CI logs.
         .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
-    if let Err(e) = swarmgate::cli::run(cli) {
+    if let Err(e) = swarmgate::app::cli::run(cli) {
         eprintln!("error: {e}");
         std::process::exit(e.exit_code());
     }

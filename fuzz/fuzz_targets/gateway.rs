@@ -6,9 +6,9 @@ use std::sync::{Arc, OnceLock};
 use libfuzzer_sys::fuzz_target;
 use mavlink::dialects::common::MavMessage;
 use mavlink::MavHeader;
-use swarmgate::agent::model::Model;
-use swarmgate::formation::{FormationSet, SetName};
-use swarmgate::gateway::AgentLink;
+use swarmgate::learn::model::Model;
+use swarmgate::core::formation::{FormationSet, SetName};
+use swarmgate::mav::companion::AgentLink;
 use swarmgate::mav::codec::{encode_raw, parse_datagram, ParseStats};
 
 fn fixtures() -> &'static (Arc<FormationSet>, Model) {
@@ -16,7 +16,7 @@ fn fixtures() -> &'static (Arc<FormationSet>, Model) {
     F.get_or_init(|| {
         (
             Arc::new(FormationSet::embedded(SetName::Train).expect("library")),
-            swarmgate::agent::shipped_model(swarmgate::sensors::SensorKind::Localization)
+            swarmgate::learn::shipped_model(swarmgate::core::sensors::SensorKind::Localization)
                 .expect("model"),
         )
     })

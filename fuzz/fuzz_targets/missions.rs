@@ -6,7 +6,7 @@
 use libfuzzer_sys::fuzz_target;
 use mavlink::MavHeader;
 use swarmgate::mav::codec::{encode_raw, parse_datagram, ParseStats};
-use swarmgate::vehicle::mission::{self, Missions, Peer, ITEM_TIMEOUT_US, MAX_RETRIES};
+use swarmgate::mav::mission::{self, Missions, Peer, ITEM_TIMEOUT_US, MAX_RETRIES};
 
 const IDS: [u32; 9] = [39, 40, 41, 43, 44, 45, 47, 51, 73];
 

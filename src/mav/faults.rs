@@ -111,7 +111,7 @@ impl<T: Clone> Faults<T> {
     pub fn new(spec: FaultSpec, stream: u64) -> Faults<T> {
         Faults {
             spec,
-            rng: crate::rng::stream(spec.seed, "faults", stream),
+            rng: crate::core::rng::stream(spec.seed, "faults", stream),
             queue: BTreeMap::new(),
             n: 0,
             held: None,

@@ -1,11 +1,20 @@
-//! MAVLink plumbing that does no I/O: frame codec, endpoint addresses and
-//! routing. (Named `mav` so that `mavlink` keeps meaning the codec crate.)
+//! Everything MAVLink that does no I/O: the frame codec, endpoint addresses,
+//! routing, signing and fault queues, the per-vehicle micro-services
+//! (parameters, missions), the vehicle machine, the companion agent and the
+//! swarm that holds them. Time comes in as an argument everywhere. (Named
+//! `mav` so that `mavlink` keeps meaning the codec crate.)
 
 pub mod codec;
+pub mod companion;
 pub mod faults;
+pub mod mission;
+pub mod params;
 pub mod router;
 pub mod signing;
+pub mod swarm;
+pub mod time;
 pub mod url;
+pub mod vehicle;
 
 pub use ::mavlink::dialects::common as msg;
 

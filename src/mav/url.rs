@@ -40,10 +40,51 @@ pub struct EndpointUrl {
     pub signing: Option<SigningSpec>,
 }
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
 pub struct SigningSpec {
     pub policy: crate::mav::signing::Policy,
-    pub key: crate::mav::signing::Key,
+    pub key: KeySource,
+}
+
+/// Where the signing key comes from. A `key_file` is read by the service
+/// (this layer does no I/O) before any endpoint opens.
+#[derive(Debug, Clone, PartialEq, Eq, Hash)]
+pub enum KeySource {
+    Key(crate::mav::signing::Key),
+    File(String),
+}
+
+impl KeySource {
+    /// The key, once a file has been read into it.
+    pub fn key(&self) -> Option<crate::mav::signing::Key> {
+        match self {
+            KeySource::Key(k) => Some(*k),
+            KeySource::File(_) => None,
+        }
+    }
+}
+
+impl EndpointUrl {
+    /// Reads a `key_file` (64 hex digits) with `read`, so the URL holds
+    /// the key itself; errors name the file.
+    pub fn resolve_key(
+        &mut self,
+        read: impl FnOnce(&str) -> Result<String, String>,
+    ) -> Result<(), UrlError> {
+        let Some(s) = &mut self.signing else {
+            return Ok(());
+        };
+        if let KeySource::File(path) = &s.key {
+            let fail = |why: String| UrlError {
+                url: format!("{}:{}", self.kind.as_str(), self.port),
+                why: format!("key_file {path}: {why}"),
+            };
+            let text = read(path).map_err(fail)?;
+            let key = crate::mav::signing::Key::from_hex(&text).map_err(|e| fail(e.to_string()))?;
+            s.key = KeySource::Key(key);
+        }
+        Ok(())
+    }
 }
 
 /// Splits the signing options off a query string; the rest are faults.
@@ -60,11 +101,8 @@ fn signing_options(q: &str) -> Result<(Option<SigningSpec>, String), String> {
                     _ => return Err(format!("signing: `{v}` is not sign or require")),
                 })
             }
-            Some(("passphrase", v)) => key = Some(Key::from_passphrase(v)),
-            Some(("key_file", v)) => {
-                let text = std::fs::read_to_string(v).map_err(|e| format!("key_file {v}: {e}"))?;
-                key = Some(Key::from_hex(&text).map_err(|e| format!("key_file {v}: {e}"))?);
-            }
+            Some(("passphrase", v)) => key = Some(KeySource::Key(Key::from_passphrase(v))),
+            Some(("key_file", v)) => key = Some(KeySource::File(v.to_string())),
             _ => rest.push(kv),
         }
     }

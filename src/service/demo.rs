@@ -5,8 +5,8 @@
 
 use ::mavlink::dialects::common::{MavCmd, MavResult};
 
-use crate::swarm::Swarm;
-use crate::vehicle::{Command, Mode};
+use crate::mav::swarm::Swarm;
+use crate::mav::vehicle::{Command, Mode};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Stage {
@@ -42,8 +42,8 @@ impl DemoPilot {
                     let guided = f.encode_mode(Mode::Guided);
                     // ArduPilot numbers go in param2; PX4 packs main/sub.
                     let (p2, p3) = match f {
-                        crate::vehicle::Flavour::ArduPilot => (guided as f32, 0.0),
-                        crate::vehicle::Flavour::Px4 => (3.0, 0.0),
+                        crate::mav::vehicle::Flavour::ArduPilot => (guided as f32, 0.0),
+                        crate::mav::vehicle::Flavour::Px4 => (3.0, 0.0),
                     };
                     swarm.local_command(
                         link_us,
@@ -82,10 +82,10 @@ impl DemoPilot {
                         // formation in phase.
                         let f = v.cfg.flavour;
                         let (p2, p3) = match f {
-                            crate::vehicle::Flavour::ArduPilot => {
+                            crate::mav::vehicle::Flavour::ArduPilot => {
                                 (f.encode_mode(Mode::Formation) as f32, 0.0)
                             }
-                            crate::vehicle::Flavour::Px4 => (4.0, 8.0),
+                            crate::mav::vehicle::Flavour::Px4 => (4.0, 8.0),
                         };
                         let r = swarm.local_command(
                             link_us,

@@ -92,10 +92,18 @@ pub async fn run(
     ready: tokio::sync::oneshot::Sender<Result<SocketAddr, String>>,
     lease: Arc<Mutex<SigningLease>>,
 ) {
-    let signing: SharedSigning = url
-        .signing
-        .as_ref()
-        .map(|s| Arc::new(Mutex::new(EpSigning::new(s, ep as u8, lease))));
+    let signing: SharedSigning = match url.signing.as_ref() {
+        None => None,
+        Some(s) => match s.key.key() {
+            Some(key) => Some(Arc::new(Mutex::new(EpSigning::new(
+                key, s.policy, ep as u8, lease,
+            )))),
+            None => {
+                let _ = ready.send(Err(format!("{url}: its key_file was not read")));
+                return;
+            }
+        },
+    };
     match url.kind {
         Kind::UdpIn | Kind::UdpOut => {
             let sock = match bind_udp(&url).await {
@@ -230,7 +238,7 @@ impl SigningLease {
             signing_timestamp_floor: until,
         })
         .unwrap_or_default();
-        match super::write_atomic(path, json.as_bytes()) {
+        match super::files::write_atomic(path, json.as_bytes()) {
             Ok(()) => self.until = until,
             // Still sign (the link matters more), but say so: after a
             // restart these timestamps could repeat.
@@ -251,11 +259,12 @@ pub struct EpSigning {
 
 impl EpSigning {
     fn new(
-        spec: &crate::mav::url::SigningSpec,
+        key: crate::mav::signing::Key,
+        policy: crate::mav::signing::Policy,
         link_id: u8,
         lease: Arc<Mutex<SigningLease>>,
     ) -> EpSigning {
-        let mut sg = Signing::new(spec.key, spec.policy, link_id);
+        let mut sg = Signing::new(key, policy, link_id);
         sg.tick(lease.lock().map(|l| l.floor()).unwrap_or(0));
         EpSigning { sg, lease }
     }
@@ -701,7 +710,6 @@ async fn tcpout_loop(
 mod tests {
     use super::*;
     use crate::mav::signing::{Key, Policy};
-    use crate::mav::url::SigningSpec;
 
     fn hb() -> Arc<[u8]> {
         crate::mav::codec::encode(
@@ -727,16 +735,13 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("swarmgate-lease-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&dir);
         std::fs::create_dir_all(&dir).unwrap();
-        let spec = SigningSpec {
-            policy: Policy::Sign,
-            key: Key([3; 32]),
-        };
+        let (key, policy) = (Key([3; 32]), Policy::Sign);
         // A burst far faster than 10 µs per frame runs ahead of the wall
         // clock; then the process dies without any shutdown step.
         let mut last = 0;
         {
             let lease = SigningLease::open(&dir).unwrap();
-            let mut s = EpSigning::new(&spec, 0, lease.clone());
+            let mut s = EpSigning::new(key, policy, 0, lease.clone());
             for _ in 0..200_000 {
                 last = ts(&s.sign(&hb()));
             }
@@ -747,7 +752,7 @@ mod tests {
         }
         let lease = SigningLease::open(&dir).unwrap();
         assert!(lease.lock().unwrap().floor() > last);
-        let mut s = EpSigning::new(&spec, 0, lease);
+        let mut s = EpSigning::new(key, policy, 0, lease);
         let first = ts(&s.sign(&hb()));
         assert!(first > last, "restart went back: {first} <= {last}");
         // A damaged file stops the start rather than guessing.

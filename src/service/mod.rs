@@ -4,10 +4,10 @@
 //! locks. Shutdown is a future passed in (mini-redis style): a broadcast
 //! stops the endpoint tasks, the tlog is flushed, the report returned.
 
-pub mod agent;
-pub mod config;
+pub mod companion;
 pub mod demo;
 pub mod endpoint;
+pub mod files;
 pub mod tlog;
 
 use std::collections::BTreeMap;
@@ -21,16 +21,16 @@ use anyhow::Context;
 use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 
-use crate::agent::model::Model;
-use crate::formation::FormationSet;
+use crate::core::formation::FormationSet;
+use crate::core::sim::Vec2;
+use crate::learn::model::Model;
 use crate::mav::codec::ParseStats;
 use crate::mav::router::LinkId;
+use crate::mav::swarm::Swarm;
 use crate::mav::url::EndpointUrl;
-use crate::sim::Vec2;
-use crate::swarm::Swarm;
-use crate::vehicle::VehicleConfig;
+use crate::mav::vehicle::VehicleConfig;
 
-pub use config::SitlConfig;
+pub use crate::config::sitl::SitlConfig;
 use endpoint::{EpId, Inbound, Outbound};
 
 /// Everything `run` needs, resolved and validated.
@@ -46,17 +46,23 @@ pub struct SitlOptions {
     pub duration: Option<f64>,
     /// Keep what GCSs set (parameters, missions) here across restarts.
     pub state_dir: Option<PathBuf>,
+    /// The simulation's Unix epoch (SYSTEM_TIME, the gateway agents' shared
+    /// formation clock): `None` reads the wall clock once at start; tests,
+    /// fuzzers and benchmarks inject one so their runs reproduce.
+    pub epoch_unix_us: Option<u64>,
 }
+
+/// The epoch injected by [`SitlOptions::shipped`]: 2024-01-01T00:00:00Z.
+pub const FIXED_EPOCH_UNIX_US: u64 = 1_704_067_200_000_000;
 
 impl SitlOptions {
     /// The shipped defaults (config, library, localization model) with
     /// `vehicles` vehicles and no endpoints: for tests and benchmarks.
-    pub fn shipped(vehicles: usize) -> Result<SitlOptions, crate::cli::CliError> {
+    pub fn shipped(vehicles: usize) -> Result<SitlOptions, files::LoadError> {
         let mut config = SitlConfig::default();
         config.swarm.vehicles = vehicles;
-        let library = crate::cli::sitl_library(&crate::cli::FormationSource { formations: None })?;
-        let model = crate::agent::shipped_model(config.swarm.sensor)
-            .map_err(|e| crate::cli::CliError::Runtime(e.into()))?;
+        let library = files::sitl_library(None)?;
+        let model = crate::learn::shipped_model(config.swarm.sensor)?;
         Ok(SitlOptions {
             config,
             endpoints: vec![],
@@ -66,6 +72,7 @@ impl SitlOptions {
             demo: false,
             duration: None,
             state_dir: None,
+            epoch_unix_us: Some(FIXED_EPOCH_UNIX_US),
         })
     }
 }
@@ -122,7 +129,7 @@ pub fn vehicle_configs(
             formation: s.formation.clone(),
             dt,
             a_max,
-            external: s.control == config::Control::External,
+            external: s.control == crate::config::sitl::Control::External,
             boot_unix_us,
         })
         .collect()
@@ -130,11 +137,13 @@ pub fn vehicle_configs(
 
 pub fn build_swarm(o: &SitlOptions) -> Swarm {
     let info = &o.model.info;
-    // The one wall-clock reading of the simulation: its Unix epoch.
-    let boot_unix_us = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_micros() as u64)
-        .unwrap_or(0);
+    // The one wall-clock reading of the simulation, unless injected.
+    let boot_unix_us = o.epoch_unix_us.unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or(0)
+    });
     let cfgs = vehicle_configs(&o.config, info.dt, info.a_max, boot_unix_us);
     Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
 }
@@ -345,26 +354,6 @@ pub async fn run(
     })
 }
 
-/// Writes `bytes` to `path` so that a crash at any point leaves either the
-/// old file or the new one: a temporary file beside it, flushed to disk,
-/// renamed over it, and the directory synced.
-pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let tmp = path.with_extension("tmp");
-    {
-        let mut f = std::fs::File::create(&tmp)?;
-        f.write_all(bytes)?;
-        f.sync_all()?;
-    }
-    std::fs::rename(&tmp, path)?;
-    if let Some(dir) = path.parent() {
-        if let Ok(d) = std::fs::File::open(dir) {
-            let _ = d.sync_all();
-        }
-    }
-    Ok(())
-}
-
 fn vehicle_state_file(dir: &Path, sysid: u8) -> PathBuf {
     dir.join(format!("vehicle-{sysid}.json"))
 }
@@ -380,7 +369,7 @@ pub fn restore_vehicles(dir: &Path, swarm: &mut Swarm) -> anyhow::Result<()> {
             Err(e) if e.kind() == std::io::ErrorKind::NotFound => continue,
             Err(e) => anyhow::bail!("{}: {e}", path.display()),
         };
-        let saved: crate::vehicle::VehicleSaved =
+        let saved: crate::mav::vehicle::VehicleSaved =
             serde_json::from_str(&text).map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
         v.restore(&saved)
             .map_err(|e| anyhow::anyhow!("{}: {e}", path.display()))?;
@@ -394,7 +383,7 @@ fn save_vehicles(dir: &Path, swarm: &mut Swarm) {
         if let Some(s) = v.take_saved() {
             let path = vehicle_state_file(dir, s.sysid);
             let json = serde_json::to_string_pretty(&s).unwrap_or_default();
-            if let Err(e) = write_atomic(&path, json.as_bytes()) {
+            if let Err(e) = files::write_atomic(&path, json.as_bytes()) {
                 tracing::error!(sysid = s.sysid, file = %path.display(), "cannot save the vehicle state: {e}");
             }
         }

@@ -5,12 +5,13 @@
 
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
-use swarmgate::gateway::{AgentLink, COMPID};
+use swarmgate::config::sitl::Control;
+use swarmgate::core::sensors::SensorKind;
 use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
-use swarmgate::sensors::SensorKind;
-use swarmgate::service::{build_swarm, config::Control};
-use swarmgate::swarm::Swarm;
-use swarmgate::vehicle::Mode;
+use swarmgate::mav::companion::{AgentLink, COMPID};
+use swarmgate::mav::swarm::Swarm;
+use swarmgate::mav::vehicle::Mode;
+use swarmgate::service::build_swarm;
 
 use crate::swarm::{options, wp, P0};
 
@@ -32,7 +33,7 @@ struct Net {
 }
 
 fn agent(sysid: u8, o: &swarmgate::service::SitlOptions) -> AgentLink {
-    let model = swarmgate::agent::shipped_model(SensorKind::Localization).unwrap();
+    let model = swarmgate::learn::shipped_model(SensorKind::Localization).unwrap();
     let f = o.library.get("figure-eight-5").unwrap().clone();
     AgentLink::new(
         sysid,
@@ -295,13 +296,13 @@ fn waypoint_missions_uploaded_to_the_agents_fly_and_a_bad_upload_keeps_the_old_o
     // In GUIDED, assembling at the first waypoints.
     for v in &n.swarm.vehicles {
         assert_eq!(v.mode, Mode::Guided);
-        assert!((v.state.pos - swarmgate::sim::Vec2::new(10.0, east(v.sysid))).norm() < 2.0);
+        assert!((v.state.pos - swarmgate::core::sim::Vec2::new(10.0, east(v.sysid))).norm() < 2.0);
     }
     n.fly(250);
     let e = n.errors();
     assert!(e.iter().all(|&d| d < 1.0), "slot errors {e:?}");
     for v in &n.swarm.vehicles {
-        let end = swarmgate::sim::Vec2::new(30.0, east(v.sysid));
+        let end = swarmgate::core::sim::Vec2::new(30.0, east(v.sysid));
         assert!(
             (v.state.pos - end).norm() < 1.0,
             "{}: {}",
@@ -344,7 +345,7 @@ fn a_restarted_agent_rejoins_in_phase_and_a_pilot_switch_is_respected() {
     n.fly(50);
     // Restarted from its state (as --state does through JSON): the same
     // start, so the same slot at the same formation time.
-    let saved: swarmgate::gateway::Saved =
+    let saved: swarmgate::mav::companion::Saved =
         serde_json::from_str(&serde_json::to_string(&saved).unwrap()).unwrap();
     let o = options(3, "px4");
     let mut a = agent(1, &o);

@@ -8,6 +8,7 @@ mod gcs_client;
 mod lossy;
 mod props;
 mod swarm;
+mod tidy;
 mod udp;
 
 use std::path::{Path, PathBuf};

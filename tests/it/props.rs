@@ -1,8 +1,8 @@
 //! Property tests: user files never panic the loaders.
 
 use proptest::prelude::*;
-use swarmgate::config::Config;
-use swarmgate::formation::Formation;
+use swarmgate::config::eval::Config;
+use swarmgate::core::formation::Formation;
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(256))]
@@ -91,7 +91,7 @@ proptest! {
             for (v, b) in g.swarm.vehicles.iter().zip(&before) {
                 // Either unchanged, cleared, or a complete stored plan.
                 let now = v.missions.items.len();
-                prop_assert!(now == *b || now == 0 || v.missions.items.iter().all(|it| swarmgate::vehicle::mission::validate(it).is_ok()));
+                prop_assert!(now == *b || now == 0 || v.missions.items.iter().all(|it| swarmgate::mav::mission::validate(it).is_ok()));
             }
             if k % 10 == 0 {
                 g.wait(200_000);
@@ -158,7 +158,7 @@ fn op() -> impl Strategy<Value = Op> {
 /// Every parameter a vehicle has, then names it must refuse (unknown, a
 /// near miss, empty).
 static PARAM_NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
-    let mut v: Vec<&'static str> = swarmgate::vehicle::params::defaults(1, 0, 10.0, 5.0)
+    let mut v: Vec<&'static str> = swarmgate::mav::params::defaults(1, 0, 10.0, 5.0)
         .iter()
         .map(|p| p.name)
         .collect();
@@ -212,8 +212,8 @@ fn try_upload(
 
 /// Bound on any mission transfer after the GCS falls silent: the item
 /// timeout times the retries, plus one timeout.
-const TRANSFER_BOUND_US: u64 = (swarmgate::vehicle::mission::MAX_RETRIES as u64 + 1)
-    * swarmgate::vehicle::mission::ITEM_TIMEOUT_US;
+const TRANSFER_BOUND_US: u64 =
+    (swarmgate::mav::mission::MAX_RETRIES as u64 + 1) * swarmgate::mav::mission::ITEM_TIMEOUT_US;
 
 proptest! {
     #![proptest_config(ProptestConfig::with_cases(48))]
@@ -229,7 +229,7 @@ proptest! {
         let mut g = crate::swarm::Gcs::new(1, "ardupilot");
         let nparams = g.swarm.vehicles[0].params.len();
         let mut stored: Vec<(i32, i32)> = vec![];
-        let key = |v: &swarmgate::vehicle::Vehicle| v.missions.items.iter().map(|i| (i.x, i.y)).collect::<Vec<_>>();
+        let key = |v: &swarmgate::mav::vehicle::Vehicle| v.missions.items.iter().map(|i| (i.x, i.y)).collect::<Vec<_>>();
         for (k, o) in ops.iter().enumerate() {
             match o {
                 Op::Upload { n, bad, abandon, drop } => {

@@ -7,8 +7,8 @@
 use mavlink::dialects::common::*;
 use mavlink::MavHeader;
 use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
+use swarmgate::mav::swarm::Swarm;
 use swarmgate::service::{build_swarm, SitlOptions};
-use swarmgate::swarm::Swarm;
 
 const GCS_LINK: u32 = 0;
 
@@ -468,8 +468,8 @@ fn library_formation_started_by_parameter_and_mode_converges() {
 }
 
 pub fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
-    let g = swarmgate::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]);
-    let (lat, lon) = g.to_global(swarmgate::sim::Vec2::new(north, east));
+    let g = swarmgate::mav::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]);
+    let (lat, lon) = g.to_global(swarmgate::core::sim::Vec2::new(north, east));
     MISSION_ITEM_INT_DATA {
         seq,
         command: MavCmd::MAV_CMD_NAV_WAYPOINT,
@@ -539,7 +539,7 @@ fn waypoint_missions_start_together_on_a_broadcast_mission_start() {
         .vehicles
         .iter()
         .map(|v| match &v.target {
-            swarmgate::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
+            swarmgate::mav::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
             o => panic!("{o:?}"),
         })
         .collect();
@@ -692,7 +692,7 @@ fn a_formation_centre_mission_carries_the_library_shape_along_the_path() {
     let slots: Vec<_> = g.swarm.vehicles.iter().map(|v| v.target.at(t)).collect();
     let centre_now = (slots[0] + slots[1] + slots[2]) / 3.0;
     let epoch = match &g.swarm.vehicles[0].target {
-        swarmgate::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
+        swarmgate::mav::vehicle::Target::Path { epoch_us, .. } => *epoch_us,
         o => panic!("{o:?}"),
     };
     let ft = (t - epoch) as f64 * 1e-6;
@@ -703,7 +703,8 @@ fn a_formation_centre_mission_carries_the_library_shape_along_the_path() {
     }
     // ... whose centre has moved along the path (25 m north, then east).
     let (lat, lon) = (centre[4].x as f64 * 1e-7, centre[4].y as f64 * 1e-7);
-    let end = swarmgate::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]).to_local(lat, lon);
+    let end =
+        swarmgate::mav::vehicle::geo::Geo::new([47.397742, 8.545594, 488.0]).to_local(lat, lon);
     assert!(
         (centre_now - end).norm() < 1.0,
         "centre {centre_now} vs path end {end}"
@@ -727,12 +728,12 @@ fn accel_setpoint(target: u8, ax: f32, ay: f32, mask: PositionTargetTypemask) ->
 }
 
 fn accel_only() -> PositionTargetTypemask {
-    swarmgate::vehicle::accel_only_typemask()
+    swarmgate::mav::vehicle::accel_only_typemask()
 }
 
 fn external(flavour: &str) -> Gcs {
     let mut o = options(2, flavour);
-    o.config.swarm.control = swarmgate::service::config::Control::External;
+    o.config.swarm.control = swarmgate::config::sitl::Control::External;
     Gcs::with(&o)
 }
 
@@ -785,7 +786,7 @@ fn px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops() {
     g.take();
     g.fly(15);
     let v = &g.swarm.vehicles[0];
-    assert_eq!(v.mode, swarmgate::vehicle::Mode::Loiter);
+    assert_eq!(v.mode, swarmgate::mav::vehicle::Mode::Loiter);
     assert_eq!(v.stats.setpoint_timeouts, 1);
     assert!(g.take().iter().any(|(_, m)| matches!(m, MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap_or("").contains("Setpoint timeout"))));
     g.fly(100);
@@ -832,7 +833,7 @@ fn ardupilot_guided_flies_setpoints_only_in_guided_and_holds_after_the_timeout()
     // ... holding (still GUIDED) after it.
     g.fly(150);
     let v = &g.swarm.vehicles[0];
-    assert_eq!(v.mode, swarmgate::vehicle::Mode::Guided);
+    assert_eq!(v.mode, swarmgate::mav::vehicle::Mode::Guided);
     assert!(v.state.vel.norm() < 0.3, "vel {}", v.state.vel);
 }
 
@@ -863,7 +864,7 @@ fn rtl_flies_home_and_lands_and_land_disarms_on_touchdown() {
     for v in [v1, v2] {
         assert_eq!(
             v.mode,
-            swarmgate::vehicle::Mode::Land,
+            swarmgate::mav::vehicle::Mode::Land,
             "vehicle {}",
             v.sysid
         );
@@ -912,7 +913,7 @@ fn statustexts(rx: &[(u8, MavMessage)]) -> Vec<String> {
 
 #[test]
 fn gcs_heartbeat_loss_triggers_the_configured_failsafe_once() {
-    use swarmgate::vehicle::Mode;
+    use swarmgate::mav::vehicle::Mode;
     let mut g = Gcs::new(2, "ardupilot");
     g.launch();
     for s in 1..=2 {
@@ -970,7 +971,7 @@ fn gcs_heartbeat_loss_triggers_the_configured_failsafe_once() {
 
 #[test]
 fn a_fence_breach_holds_and_is_reported_in_statustext_and_sys_status() {
-    use swarmgate::vehicle::Mode;
+    use swarmgate::mav::vehicle::Mode;
     let mut g = Gcs::new(1, "ardupilot");
     g.launch();
     g.set_param(1, "FENCE_ENABLE", 1.0);

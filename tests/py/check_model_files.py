@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """Opens the shipped models with the `safetensors` Python package (as a
-PyTorch or NumPy user would), checks the metadata contract of DESIGN.md
-section 2 and runs the network in NumPy on one state to show the layout is
+PyTorch or NumPy user would), checks the metadata contract the README describes
+and runs the network in NumPy on one state to show the layout is
 usable outside swarmgate. Run by .ci/run; exits non-zero on any problem."""
 import json
 import sys

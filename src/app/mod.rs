@@ -1,0 +1,7 @@
+//! The commands: clap definitions, training, evaluation and plots. The only
+//! layer that knows all the others.
+
+pub mod cli;
+pub mod eval;
+pub mod plot;
+pub mod train;

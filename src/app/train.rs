@@ -1,0 +1,401 @@
+//! Offline training (`swarmgate train`): the paper's training cycle
+//! (section 3.1) over the training formations, all vehicles feeding one
+//! learner, with a per-episode CSV, a learning-curve PNG (raw and
+//! Savitzky-Golay smoothed, the paper's Figs. 2 and 3) and a model file.
+
+use std::collections::VecDeque;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use serde::Serialize;
+
+use crate::app::eval::{run_episode, PolicyFactory};
+use crate::config::eval::Config;
+use crate::core::env::SwarmEnv;
+use crate::core::formation::FormationSet;
+use crate::core::policy::Policy;
+use crate::core::rng;
+use crate::core::sensors::{ObsSpec, SensorKind};
+use crate::core::sim::Action;
+use crate::learn::dqn::{Dqn, QNet};
+use crate::learn::model::{Model, ModelInfo};
+use crate::learn::{AgentPolicy, Preset};
+
+pub struct TrainOptions {
+    pub preset: Preset,
+    pub sensor: SensorKind,
+    pub episodes: usize,
+    pub seed: u64,
+    pub model_out: PathBuf,
+    pub config: Config,
+    pub set: FormationSet,
+    /// Validation: every this many episodes the greedy policy is evaluated on
+    /// `validation_seeds` fixed episodes of the training formations and the
+    /// best checkpoint is kept (None: keep the final network).
+    pub validate_every: Option<usize>,
+    pub validation_seeds: usize,
+    /// Also write every validated checkpoint here, as
+    /// `episode-NNNNN.safetensors`, for looking at how the greedy policy
+    /// moves between checkpoints (None: only the kept one is written).
+    pub checkpoints: Option<PathBuf>,
+    pub progress: bool,
+    /// The command line, recorded in the model's metadata.
+    pub command: String,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct EpisodeRecord {
+    pub episode: usize,
+    /// Mean over vehicles of the clipped return, with exploration.
+    pub episode_return: f64,
+    pub epsilon: f32,
+    pub mean_loss: f64,
+    pub updates: u64,
+    pub wall_time_s: f64,
+    /// Greedy validation return when validated this episode.
+    pub validation_return: Option<f64>,
+}
+
+#[derive(Debug, Clone, Serialize)]
+pub struct TrainSummary {
+    pub preset: String,
+    pub sensor: String,
+    pub episodes: usize,
+    pub seed: u64,
+    pub env_steps: u64,
+    pub transitions: u64,
+    pub updates: u64,
+    pub wall_time_s: f64,
+    pub env_steps_per_s: f64,
+    pub transitions_per_s: f64,
+    pub final_smoothed_return: f64,
+    /// First episode whose smoothed return covers 90% of the way from the
+    /// first smoothed value to the final one.
+    pub episodes_to_90pct: Option<usize>,
+    pub selected_episode: usize,
+    pub selected_validation_return: Option<f64>,
+    pub model: String,
+    pub csv: String,
+    pub png: String,
+}
+
+/// Savitzky-Golay smoothing (cubic, window up to 101 episodes, odd, clipped to the series).
+pub fn smooth(v: &[f64]) -> Vec<f64> {
+    let mut w = v.len().min(101);
+    if w.is_multiple_of(2) {
+        w -= 1;
+    }
+    if w < 5 {
+        return v.to_vec();
+    }
+    sci_rs::signal::filter::savgol_filter_dyn(v.iter(), w, 3, None, None)
+}
+
+pub fn episodes_to_fraction(smoothed: &[f64], fraction: f64) -> Option<usize> {
+    let first = *smoothed.first()?;
+    let tail = (smoothed.len() / 10).max(1);
+    let last = smoothed[smoothed.len() - tail..].iter().sum::<f64>() / tail as f64;
+    if last <= first {
+        return None;
+    }
+    let goal = first + fraction * (last - first);
+    smoothed.iter().position(|x| *x >= goal).map(|i| i + 1)
+}
+
+pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
+    let base: ObsSpec = o.config.sensors.paper_spec(o.sensor);
+    let spec = o.preset.obs_spec(o.sensor, &base);
+    let params = o.config.sim.clone();
+    let mut env = SwarmEnv::new(&o.set, params.clone(), spec.clone());
+    let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
+    let mut act_rng = rng::stream(o.seed, "train-actions", 0);
+    let dim = spec.dim();
+    let started = Instant::now();
+    let bar = if o.progress {
+        indicatif::ProgressBar::new(o.episodes as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("train {} {}", o.preset.name, o.sensor));
+    let mut records = Vec::with_capacity(o.episodes);
+    let (mut env_steps, mut transitions) = (0u64, 0u64);
+    let mut prev = vec![0f32; 0];
+    let mut actions = Vec::new();
+    let mut best: Option<(f64, usize, crate::learn::dqn::QNet)> = None;
+    let validation_prepared: Vec<_> = env.formations().to_vec();
+    let n_step = o.preset.dqn.n_step.max(1);
+    let gamma = o.preset.dqn.gamma;
+    for ep in 0..o.episodes {
+        let eps = o.preset.dqn.epsilon.at(ep);
+        env.reset(rng::derive(o.seed, "train-episode", ep as u64));
+        let n = env.vehicles();
+        let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
+        let mut ret = 0.0;
+        let (mut loss_sum, mut loss_n) = (0.0, 0u64);
+        while !env.done() {
+            prev.clear();
+            prev.extend_from_slice(env.observations());
+            actions.clear();
+            for i in 0..n {
+                actions.push(dqn.act(&prev[i * dim..(i + 1) * dim], eps, &mut act_rng));
+            }
+            let (rewards, _) = env.step(&actions);
+            let rewards: Vec<f32> = rewards.iter().map(|r| *r as f32).collect();
+            ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
+            env_steps += 1;
+            for (i, (a, r)) in actions.iter().zip(&rewards).enumerate() {
+                pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
+                if pending[i].len() == n_step {
+                    let s2 = &env.observations()[i * dim..(i + 1) * dim];
+                    let (l, k) = flush_one(&mut dqn, &mut pending[i], gamma, s2);
+                    loss_sum += l;
+                    loss_n += k as u64;
+                    transitions += 1;
+                }
+            }
+        }
+        // The episode ends on a time limit: what is still pending is
+        // bootstrapped from the last state with a shorter return.
+        for (i, p) in pending.iter_mut().enumerate() {
+            while !p.is_empty() {
+                let s2 = &env.observations()[i * dim..(i + 1) * dim];
+                let (l, k) = flush_one(&mut dqn, p, gamma, s2);
+                loss_sum += l;
+                loss_n += k as u64;
+                transitions += 1;
+            }
+        }
+        let mut validation_return = None;
+        if let Some(every) = o.validate_every {
+            if dqn.learning() && ((ep + 1).is_multiple_of(every) || ep + 1 == o.episodes) {
+                let f = AgentFactory {
+                    label: "validation".into(),
+                    net: dqn.policy_net().clone(),
+                    obs: spec.clone(),
+                };
+                let mut total = 0.0;
+                let mut count = 0;
+                for pf in &validation_prepared {
+                    for s in 0..o.validation_seeds {
+                        let seed = rng::derive(o.seed, "validation-episode", s as u64);
+                        total += run_episode(pf, &params, &spec, seed, &f, &o.config.eval, false)
+                            .mean_return;
+                        count += 1;
+                    }
+                }
+                let v = total / count.max(1) as f64;
+                validation_return = Some(v);
+                if let Some(dir) = &o.checkpoints {
+                    std::fs::create_dir_all(dir)?;
+                    crate::service::files::save_model(
+                        &model_of(o, &spec, dqn.policy_net().clone())?,
+                        &dir.join(format!("episode-{:05}.safetensors", ep + 1)),
+                    )?;
+                }
+                if best.as_ref().is_none_or(|b| v > b.0) {
+                    best = Some((v, ep + 1, dqn.policy_net().clone()));
+                }
+            }
+        }
+        let rec = EpisodeRecord {
+            episode: ep + 1,
+            episode_return: ret,
+            epsilon: if dqn.learning() { eps } else { 1.0 },
+            mean_loss: if loss_n > 0 {
+                loss_sum / loss_n as f64
+            } else {
+                f64::NAN
+            },
+            updates: dqn.updates,
+            wall_time_s: started.elapsed().as_secs_f64(),
+            validation_return,
+        };
+        bar.set_message(format!(
+            "return {:>6.1}{}",
+            ret,
+            best.as_ref()
+                .map(|b| format!(", best val {:.1} @{}", b.0, b.1))
+                .unwrap_or_default()
+        ));
+        bar.inc(1);
+        // Without a terminal the bar is hidden; say how it goes in the log.
+        if bar.is_hidden() && ((ep + 1) % 50 == 0 || ep + 1 == o.episodes) {
+            tracing::info!(
+                episode = ep + 1,
+                episodes = o.episodes,
+                episode_return = format!("{ret:.1}"),
+                epsilon = eps,
+                updates = dqn.updates,
+                "training"
+            );
+        }
+        records.push(rec);
+    }
+    bar.finish_and_clear();
+    let wall = started.elapsed().as_secs_f64();
+
+    let (net, selected_episode, selected_val) = match best {
+        Some((v, e, net)) => (net, e, Some(v)),
+        None => (dqn.policy_net().clone(), o.episodes, None),
+    };
+    let model = model_of(o, &spec, net)?;
+    if let Some(dir) = o.model_out.parent() {
+        if !dir.as_os_str().is_empty() {
+            std::fs::create_dir_all(dir)?;
+        }
+    }
+    crate::service::files::save_model(&model, &o.model_out)?;
+    let csv_path = o.model_out.with_extension("csv");
+    let png_path = o.model_out.with_extension("png");
+    write_csv(&csv_path, &records)?;
+    let raw: Vec<f64> = records.iter().map(|r| r.episode_return).collect();
+    let sm = smooth(&raw);
+    let pts = |v: &[f64]| {
+        v.iter()
+            .enumerate()
+            .map(|(i, y)| ((i + 1) as f64, *y))
+            .collect::<Vec<_>>()
+    };
+    crate::app::plot::curve(
+        &png_path,
+        &format!(
+            "{} preset, {} sensor: clipped return per episode (epsilon-greedy)",
+            o.preset.name, o.sensor
+        ),
+        "episode",
+        "total clipped reward",
+        &pts(&raw),
+        &pts(&sm),
+    )?;
+    let tail = (sm.len() / 10).max(1);
+    let summary = TrainSummary {
+        preset: o.preset.name.clone(),
+        sensor: o.sensor.to_string(),
+        episodes: o.episodes,
+        seed: o.seed,
+        env_steps,
+        transitions,
+        updates: dqn.updates,
+        wall_time_s: wall,
+        env_steps_per_s: env_steps as f64 / wall,
+        transitions_per_s: transitions as f64 / wall,
+        final_smoothed_return: sm[sm.len().saturating_sub(tail)..].iter().sum::<f64>()
+            / tail.min(sm.len()).max(1) as f64,
+        episodes_to_90pct: episodes_to_fraction(&sm, 0.9),
+        selected_episode,
+        selected_validation_return: selected_val,
+        model: o.model_out.display().to_string(),
+        csv: csv_path.display().to_string(),
+        png: png_path.display().to_string(),
+    };
+    std::fs::write(
+        o.model_out.with_extension("json"),
+        serde_json::to_string_pretty(&summary)?,
+    )?;
+    Ok(summary)
+}
+
+/// A trained network with the metadata that makes it a model file.
+fn model_of(o: &TrainOptions, spec: &ObsSpec, net: QNet) -> anyhow::Result<Model> {
+    Ok(Model {
+        info: ModelInfo {
+            preset: o.preset.name.clone(),
+            obs: spec.clone(),
+            head: o.preset.dqn.head,
+            dt: o.config.sim.dt,
+            a_max: o.config.sim.a_max,
+            dqn_config_json: serde_json::to_string(&o.preset)?,
+            training_command: o.command.clone(),
+            seed: o.seed,
+            episodes: o.episodes,
+        },
+        net,
+    })
+}
+
+/// Pushes the oldest pending transition of one vehicle as an m-step return
+/// (m = what is pending) bootstrapped from `s2`.
+fn flush_one(
+    dqn: &mut Dqn,
+    p: &mut VecDeque<(Vec<f32>, Action, f32)>,
+    gamma: f32,
+    s2: &[f32],
+) -> (f64, u32) {
+    let mut ret = 0.0;
+    let mut disc = 1.0;
+    for (_, _, r) in p.iter() {
+        ret += disc * r;
+        disc *= gamma;
+    }
+    let (s, a, _) = p.pop_front().expect("non-empty");
+    dqn.observe(&s, a, ret, disc, s2)
+}
+
+fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
+    let mut w = csv::Writer::from_path(path)?;
+    w.write_record([
+        "episode",
+        "return",
+        "epsilon",
+        "loss",
+        "updates",
+        "wall_time_s",
+        "validation_return",
+    ])?;
+    for r in records {
+        w.write_record([
+            r.episode.to_string(),
+            r.episode_return.to_string(),
+            r.epsilon.to_string(),
+            if r.mean_loss.is_finite() {
+                r.mean_loss.to_string()
+            } else {
+                String::new()
+            },
+            r.updates.to_string(),
+            format!("{:.3}", r.wall_time_s),
+            r.validation_return
+                .map(|v| v.to_string())
+                .unwrap_or_default(),
+        ])?;
+    }
+    w.flush()?;
+    Ok(())
+}
+
+/// A greedy agent as a policy factory: every vehicle gets its own copy of
+/// the network, and states are built with the layout it was trained on.
+pub struct AgentFactory {
+    pub label: String,
+    pub net: QNet,
+    pub obs: ObsSpec,
+}
+
+impl AgentFactory {
+    pub fn from_model(label: String, model: &Model) -> AgentFactory {
+        AgentFactory {
+            label,
+            net: model.net.clone(),
+            obs: model.info.obs.clone(),
+        }
+    }
+}
+
+impl PolicyFactory for AgentFactory {
+    fn label(&self) -> String {
+        self.label.clone()
+    }
+    fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
+        Box::new(AgentPolicy::new(self.net.clone()))
+    }
+    fn obs_spec(&self) -> Option<ObsSpec> {
+        Some(self.obs.clone())
+    }
+}

@@ -1,0 +1,241 @@
+//! Configuration files (`config/*.toml`). Raw serde structs with
+//! `deny_unknown_fields` and a default for every key, then a validation pass
+//! that collects every problem, each naming file, line and key.
+
+use serde::{Deserialize, Serialize};
+
+use crate::core::diag::{Source, SourceErrors};
+use crate::core::policy::classical::ClassicalGains;
+use crate::core::policy::oracle::{default_grid, OracleSetting};
+use crate::core::sensors::{Frame, ObsSpec, SensorKind, DEFAULT_LANDMARKS};
+use crate::core::sim::SimParams;
+
+/// The shipped evaluation config, compiled in: `swarmgate eval` runs on it
+/// when no `--config` is given.
+pub const EMBEDDED_EVAL_CONFIG: &str = include_str!("../../config/eval.toml");
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct SensorConfig {
+    /// Four landmark positions [x north, y east], m.
+    pub landmarks: [[f64; 2]; 4],
+    pub pos_scale: f64,
+    pub vel_scale: f64,
+}
+
+impl Default for SensorConfig {
+    fn default() -> Self {
+        let p = ObsSpec::paper(SensorKind::Localization);
+        SensorConfig {
+            landmarks: DEFAULT_LANDMARKS,
+            pos_scale: p.pos_scale,
+            vel_scale: p.vel_scale,
+        }
+    }
+}
+
+impl SensorConfig {
+    /// The paper's state layout for `sensor` with these landmarks and scales.
+    pub fn paper_spec(&self, sensor: SensorKind) -> ObsSpec {
+        ObsSpec {
+            sensor,
+            frame: Frame::Absolute,
+            landmarks: self.landmarks,
+            preview: vec![],
+            pos_scale: self.pos_scale,
+            vel_scale: self.vel_scale,
+            slot_velocity: false,
+            fine_scale: None,
+            squash: false,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct OracleConfig {
+    /// Hold schedules searched; the oracle's figure is the best of them.
+    pub grid: Vec<Vec<usize>>,
+}
+
+impl Default for OracleConfig {
+    fn default() -> Self {
+        OracleConfig {
+            grid: default_grid().into_iter().map(|s| s.holds).collect(),
+        }
+    }
+}
+
+impl OracleConfig {
+    pub fn settings(&self) -> Vec<OracleSetting> {
+        self.grid.iter().map(|h| OracleSetting::new(h)).collect()
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct EvalSettings {
+    /// Episodes per formation and policy.
+    pub seeds: usize,
+    /// Master seed: episode start positions derive from it.
+    pub seed: u64,
+    /// Tracking error is the mean distance to the slot from this time on, s.
+    pub settle_time: f64,
+    /// "Reached" means within this distance of the slot, m.
+    pub reach_distance: f64,
+}
+
+impl Default for EvalSettings {
+    fn default() -> Self {
+        EvalSettings {
+            seeds: 10,
+            seed: 0,
+            settle_time: 20.0,
+            reach_distance: 1.0,
+        }
+    }
+}
+
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields, default)]
+pub struct Config {
+    pub sim: SimParams,
+    pub sensors: SensorConfig,
+    pub classical: ClassicalGains,
+    pub oracle: OracleConfig,
+    pub eval: EvalSettings,
+}
+
+impl Config {
+    pub fn embedded() -> Config {
+        Config::from_toml_str("<embedded>/config/eval.toml", EMBEDDED_EVAL_CONFIG)
+            .expect("the shipped config is valid (tested)")
+    }
+
+    pub fn from_toml_str(origin: &str, text: &str) -> Result<Config, SourceErrors> {
+        let src = Source::new(origin, text);
+        let cfg: Config =
+            toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
+        let mut errs = Vec::new();
+        let mut bad = |table: &str, key: &str, msg: String| {
+            errs.push(src.error(src.span_of_key(table, key), format!("{table}.{key}"), msg));
+        };
+        let s = &cfg.sim;
+        if !(s.dt.is_finite() && s.dt > 0.0 && s.dt <= 10.0) {
+            bad("sim", "dt", format!("must be in (0, 10] s, got {}", s.dt));
+        }
+        if !(s.a_max.is_finite() && s.a_max > 0.0) {
+            bad(
+                "sim",
+                "a_max",
+                format!("must be a positive acceleration, got {}", s.a_max),
+            );
+        }
+        if s.episode_steps == 0 || s.episode_steps > 1_000_000 {
+            bad(
+                "sim",
+                "episode_steps",
+                format!("must be 1 ..= 1000000, got {}", s.episode_steps),
+            );
+        }
+        if !(s.spawn_half_width.is_finite() && s.spawn_half_width >= 0.0) {
+            bad(
+                "sim",
+                "spawn_half_width",
+                format!("must be >= 0 m, got {}", s.spawn_half_width),
+            );
+        }
+        if !s.start_time.is_finite() {
+            bad("sim", "start_time", "must be finite".into());
+        }
+        let se = &cfg.sensors;
+        if se.landmarks.iter().flatten().any(|v| !v.is_finite()) {
+            bad("sensors", "landmarks", "positions must be finite".into());
+        }
+        for (k, v) in [("pos_scale", se.pos_scale), ("vel_scale", se.vel_scale)] {
+            if !(v.is_finite() && v > 0.0) {
+                bad("sensors", k, format!("must be positive, got {v}"));
+            }
+        }
+        for (k, v) in [("kp", cfg.classical.kp), ("kd", cfg.classical.kd)] {
+            if !(v.is_finite() && v >= 0.0) {
+                bad(
+                    "classical",
+                    k,
+                    format!("must be a finite gain >= 0, got {v}"),
+                );
+            }
+        }
+        if cfg.oracle.grid.is_empty() {
+            bad("oracle", "grid", "needs at least one hold schedule".into());
+        }
+        for h in &cfg.oracle.grid {
+            let text: Vec<String> = h.iter().map(|x| x.to_string()).collect();
+            if let Err(m) = OracleSetting::parse(&text.join(",")) {
+                bad("oracle", "grid", m);
+            }
+        }
+        let e = &cfg.eval;
+        if e.seeds == 0 {
+            bad("eval", "seeds", "must be at least 1".into());
+        }
+        if !(e.settle_time.is_finite() && e.settle_time >= 0.0) {
+            bad(
+                "eval",
+                "settle_time",
+                format!("must be >= 0 s, got {}", e.settle_time),
+            );
+        } else if s.dt > 0.0 && e.settle_time >= s.dt * s.episode_steps as f64 {
+            bad(
+                "eval",
+                "settle_time",
+                format!(
+                    "{} s is not inside the {} s episode",
+                    e.settle_time,
+                    s.dt * s.episode_steps as f64
+                ),
+            );
+        }
+        if !(e.reach_distance.is_finite() && e.reach_distance > 0.0) {
+            bad(
+                "eval",
+                "reach_distance",
+                format!("must be positive, got {}", e.reach_distance),
+            );
+        }
+        if errs.is_empty() {
+            Ok(cfg)
+        } else {
+            Err(SourceErrors(errs))
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn shipped_config_documents_the_defaults() {
+        // Every key in config/eval.toml has its default value, so the file is
+        // the documentation of the defaults and cannot drift from the code.
+        assert_eq!(Config::embedded(), Config::default());
+    }
+
+    #[test]
+    fn errors_name_file_line_and_key() {
+        let e = Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\na_max = -2\n").unwrap_err();
+        assert_eq!(
+            e.0[0].to_string(),
+            "c.toml:3: key `sim.a_max`: must be a positive acceleration, got -2"
+        );
+        let e =
+            Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\n\n[eval]\nseedz = 3\n").unwrap_err();
+        assert_eq!((e.0[0].line, e.0[0].key.as_str()), (5, "eval.seedz"));
+        let e = Config::from_toml_str("c.toml", "[sim]\ndt = \"fast\"\n").unwrap_err();
+        assert_eq!((e.0[0].line, e.0[0].key.as_str()), (2, "sim.dt"));
+        let e =
+            Config::from_toml_str("c.toml", "[eval]\nseeds = 0\nreach_distance = 0\n").unwrap_err();
+        assert_eq!(e.0.len(), 2);
+    }
+}

@@ -1,0 +1,319 @@
+//! The oracle: a receding-horizon planner that knows the future slot
+//! trajectory and searches action sequences for the best clipped return over
+//! its horizon, then applies the first action and plans again next step.
+//!
+//! Sequences are structured by a *hold schedule*: the horizon is split into
+//! segments of given lengths (e.g. [1, 1, 2, 4, 8, 8] steps) and one action is
+//! held per segment, so the search is exhaustive over 5^segments sequences
+//! that cover a long horizon with fine control early and coarse control late.
+//! No single schedule is best everywhere (fine early holds suit smooth
+//! curves, long lookahead suits sharp corners), so the reported oracle figure
+//! per formation is the best over [`default_grid`], and the evaluation table
+//! says which setting won.
+//!
+//! Search is a depth-first branch and bound. The bound is exact, not a
+//! heuristic: over tau seconds, any acceleration of norm <= a_max moves the
+//! vehicle at most a_max tau^2 / 2 from its coasting position p + v tau, so
+//! the distance to the slot can be no less than |p + v tau - s| minus that,
+//! and the reward no more than the clipped reward of that distance. A branch
+//! whose accumulated reward plus this bound cannot beat the best sequence so
+//! far is skipped; the result is the same as the full enumeration.
+//!
+//! Ties: far from the slot every sequence scores -1 per step (the reward is
+//! clipped), and a planner that stops there would idle. Ties on the clipped
+//! return are broken by the unclipped distance sum (the paper's raw eq. 1),
+//! which never changes the primary objective and keeps the planner moving
+//! towards the slot on the plateau. Both are bounded, so pruning stays exact.
+
+use serde::Serialize;
+
+use super::{Policy, VehicleView};
+use crate::core::formation::SlotTrack;
+use crate::core::sim::{self, Action, SimParams, VehicleState};
+
+/// One point of the oracle's grid.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize)]
+pub struct OracleSetting {
+    pub name: String,
+    /// Segment lengths in control steps; one action is held per segment.
+    pub holds: Vec<usize>,
+}
+
+impl OracleSetting {
+    pub fn new(holds: &[usize]) -> OracleSetting {
+        let steps: usize = holds.iter().sum();
+        // Named by steps, not seconds: the same schedule is a different
+        // horizon in seconds under another dt.
+        let name = format!(
+            "H{steps}[{}]",
+            holds
+                .iter()
+                .map(|h| h.to_string())
+                .collect::<Vec<_>>()
+                .join("-")
+        );
+        OracleSetting {
+            name,
+            holds: holds.to_vec(),
+        }
+    }
+
+    pub fn horizon_steps(&self) -> usize {
+        self.holds.iter().sum()
+    }
+
+    /// Parses `1,1,2,4` into a setting.
+    pub fn parse(s: &str) -> Result<OracleSetting, String> {
+        let holds: Result<Vec<usize>, _> =
+            s.split(',').map(|x| x.trim().parse::<usize>()).collect();
+        match holds {
+            Ok(h) if !h.is_empty() && h.len() <= 8 && h.iter().all(|&x| x >= 1) => {
+                Ok(OracleSetting::new(&h))
+            }
+            _ => Err(format!(
+                "bad oracle hold schedule `{s}`: give 1 to 8 comma-separated step counts >= 1"
+            )),
+        }
+    }
+}
+
+/// The documented grid (config/eval.toml): horizons from 0.4 s to 6.0 s at
+/// dt = 0.1 s, mostly with fine early holds, plus two coarse schedules.
+/// Measured on F_test: smooth formations peak at 2.4-3.2 s, the acute star
+/// at 4.6-4.8 s with fine early holds; coarse holds lose everywhere. The shortest and longest settings
+/// are its edges; the evaluation prints every setting's return so one can
+/// check that the edges stop helping.
+pub fn default_grid() -> Vec<OracleSetting> {
+    [
+        &[1, 1, 2][..],
+        &[1, 1, 2, 4],
+        &[1, 1, 2, 4, 4],
+        &[1, 1, 2, 4, 8],
+        &[1, 1, 2, 4, 8, 8],
+        &[2, 4, 6, 12],
+        &[1, 1, 2, 4, 8, 16],
+        &[1, 1, 2, 4, 8, 12, 12],
+        &[1, 1, 2, 4, 6, 8, 10, 14],
+        &[1, 1, 2, 4, 8, 12, 20],
+        &[2, 4, 8, 10, 12, 12],
+        &[1, 1, 2, 4, 8, 16, 28],
+    ]
+    .iter()
+    .map(|h| OracleSetting::new(h))
+    .collect()
+}
+
+/// A cheaper grid for quick runs and tests.
+pub fn quick_grid() -> Vec<OracleSetting> {
+    [&[1, 1, 2, 4][..], &[1, 1, 2, 4, 8], &[2, 4, 8, 10, 12]]
+        .iter()
+        .map(|h| OracleSetting::new(h))
+        .collect()
+}
+
+pub struct Oracle {
+    setting: OracleSetting,
+    /// First action of the previous plan: tried first so the bound tightens early.
+    last: Action,
+}
+
+struct Search<'a> {
+    track: &'a SlotTrack,
+    slot: usize,
+    params: &'a SimParams,
+    holds: &'a [usize],
+    /// Last step whose reward counts (the episode end).
+    k_end: usize,
+    /// Best (clipped return, raw return) found so far, compared lexicographically.
+    best: (f64, f64),
+    best_first: Action,
+}
+
+impl Oracle {
+    pub fn new(setting: OracleSetting) -> Oracle {
+        Oracle {
+            setting,
+            last: Action::Idle,
+        }
+    }
+
+    /// Best planned return over the horizon from `s` at step `k`, and the
+    /// first action of the plan.
+    pub fn plan(
+        &self,
+        s: &VehicleState,
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        params: &SimParams,
+    ) -> (Action, f64) {
+        let mut search = Search {
+            track,
+            slot,
+            params,
+            holds: &self.setting.holds,
+            k_end: params.episode_steps,
+            best: (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            best_first: Action::Idle,
+        };
+        search.descend(0, *s, k, (0.0, 0.0), None, self.last);
+        (search.best_first, search.best.0)
+    }
+}
+
+impl Search<'_> {
+    /// Upper bounds on the (clipped, raw) reward still obtainable over
+    /// steps k+1 ..= k+m.
+    fn bound(&self, s: &VehicleState, k: usize, m: usize) -> (f64, f64) {
+        let dt = self.params.dt;
+        let half_a = 0.5 * self.params.a_max;
+        let (mut ub, mut raw) = (0.0, 0.0);
+        for j in 1..=m {
+            let tau = j as f64 * dt;
+            let coast = s.pos + s.vel * tau;
+            let d =
+                ((coast - self.track.pos(self.slot, k + j)).norm() - half_a * tau * tau).max(0.0);
+            ub += sim::reward_from_distance(d);
+            raw -= d;
+        }
+        (ub, raw)
+    }
+
+    fn descend(
+        &mut self,
+        level: usize,
+        s: VehicleState,
+        k: usize,
+        acc: (f64, f64),
+        first: Option<Action>,
+        prefer: Action,
+    ) {
+        let remaining_steps: usize = self.holds[level..]
+            .iter()
+            .sum::<usize>()
+            .min(self.k_end.saturating_sub(k));
+        if level == self.holds.len() || remaining_steps == 0 {
+            if acc.0 > self.best.0 || (acc.0 == self.best.0 && acc.1 > self.best.1) {
+                self.best = acc;
+                self.best_first = first.unwrap_or(Action::Idle);
+            }
+            return;
+        }
+        // The bound costs one pass over the remaining steps; it pays off only
+        // where a subtree with two or more levels below would be pruned.
+        if self.holds.len() - level >= 2 {
+            let (ub, raw) = self.bound(&s, k, remaining_steps);
+            let (c, r) = (acc.0 + ub, acc.1 + raw);
+            if c < self.best.0 || (c == self.best.0 && r <= self.best.1) {
+                return;
+            }
+        }
+        let hold = self.holds[level].min(self.k_end - k);
+        let order = std::iter::once(prefer).chain(Action::ALL.into_iter().filter(|a| *a != prefer));
+        for a in order {
+            let mut st = s;
+            let mut r = acc;
+            for j in 1..=hold {
+                sim::step(&mut st, a, self.params);
+                let d = (st.pos - self.track.pos(self.slot, k + j)).norm();
+                r.0 += sim::reward_from_distance(d);
+                r.1 -= d;
+            }
+            self.descend(level + 1, st, k + hold, r, Some(first.unwrap_or(a)), a);
+        }
+    }
+}
+
+impl Policy for Oracle {
+    fn act(&mut self, v: &VehicleView<'_>) -> Action {
+        let (a, _) = self.plan(v.state, v.track, v.slot, v.k, v.params);
+        self.last = a;
+        a
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::formation::Formation;
+    use crate::core::sim::Vec2;
+
+    /// Full enumeration without pruning, for comparison.
+    fn brute(s: VehicleState, tr: &SlotTrack, k: usize, holds: &[usize], p: &SimParams) -> f64 {
+        if holds.is_empty() || k >= p.episode_steps {
+            return 0.0;
+        }
+        let mut best = f64::NEG_INFINITY;
+        for a in Action::ALL {
+            let mut st = s;
+            let mut r = 0.0;
+            let h = holds[0].min(p.episode_steps - k);
+            for j in 1..=h {
+                sim::step(&mut st, a, p);
+                r += sim::reward(st.pos, tr.pos(0, k + j));
+            }
+            best = best.max(r + brute(st, tr, k + h, &holds[1..], p));
+        }
+        best
+    }
+
+    #[test]
+    fn branch_and_bound_equals_enumeration() {
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"4*sin(0.5*t)\"\ny = \"3*cos(0.3*t)\"\n",
+        )
+        .unwrap();
+        let p = SimParams::default();
+        let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        let setting = OracleSetting::new(&[1, 2, 3, 4]);
+        let o = Oracle::new(setting.clone());
+        for (k, pos, vel) in [
+            (0, Vec2::new(3.0, -2.0), Vec2::zeros()),
+            (100, Vec2::new(0.0, 0.0), Vec2::new(1.0, 1.0)),
+            (395, Vec2::new(-1.0, 0.5), Vec2::new(0.0, -2.0)),
+        ] {
+            let s = VehicleState { pos, vel };
+            let (_, got) = o.plan(&s, &tr, 0, k, &p);
+            let want = brute(s, &tr, k, &setting.holds, &p);
+            assert!((got - want).abs() < 1e-9, "k={k}: {got} vs {want}");
+        }
+    }
+
+    #[test]
+    fn oracle_reaches_a_fixed_point_and_stays() {
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"5\"\ny = \"-3\"\n",
+        )
+        .unwrap();
+        let p = SimParams::default();
+        let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        let mut o = Oracle::new(OracleSetting::new(&[1, 1, 2, 4, 8]));
+        let mut s = VehicleState::at_rest(Vec2::zeros());
+        let obs = [];
+        for k in 0..200 {
+            let v = VehicleView {
+                state: &s,
+                slot: 0,
+                k,
+                track: &tr,
+                obs: &obs,
+                params: &p,
+            };
+            let a = o.act(&v);
+            sim::step(&mut s, a, &p);
+        }
+        assert!((s.pos - Vec2::new(5.0, -3.0)).norm() < 0.3, "{:?}", s.pos);
+    }
+
+    #[test]
+    fn parse_settings() {
+        assert_eq!(OracleSetting::parse("1,1,2").unwrap().horizon_steps(), 4);
+        assert!(OracleSetting::parse("0,1").is_err());
+        assert!(OracleSetting::parse("").is_err());
+        assert!(OracleSetting::parse("1,1,1,1,1,1,1,1,1").is_err());
+    }
+}

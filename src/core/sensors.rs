@@ -1,0 +1,334 @@
+//! Sensory inputs and the agent's state vector (the paper, sections 2.1 and
+//! 3.1).
+//!
+//! A sensor turns the vehicle's true state into a reading; the state vector
+//! joins that reading with the vehicle's role in the formation (its slot),
+//! expressed with the same sensor. A vehicle sees only its own sensor and its
+//! own slot (now and, optionally, a preview of its own future slot, which is
+//! known in advance): never another vehicle's state.
+//!
+//! The layout and normalisation are data ([`ObsSpec`]) so a model file can
+//! record them and a loader can refuse a model built for another layout.
+
+use serde::{Deserialize, Serialize};
+
+use crate::core::formation::SlotTrack;
+use crate::core::sim::{Vec2, VehicleState};
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "lowercase")]
+pub enum SensorKind {
+    /// Precise position and velocity estimate.
+    Localization,
+    /// Distances to four landmarks at known positions, plus the velocity estimate.
+    Landmarks,
+}
+
+impl SensorKind {
+    pub fn as_str(self) -> &'static str {
+        match self {
+            SensorKind::Localization => "localization",
+            SensorKind::Landmarks => "landmarks",
+        }
+    }
+}
+
+impl std::fmt::Display for SensorKind {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// How slot information enters the state.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Frame {
+    /// The paper: the vehicle's reading and the slot's reading side by side.
+    Absolute,
+    /// Slot reading minus own reading (a reward-preserving change of
+    /// coordinates that lets one network generalise across formation placement).
+    Relative,
+}
+
+/// Everything needed to build, and to check, an agent's state vector.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ObsSpec {
+    pub sensor: SensorKind,
+    pub frame: Frame,
+    /// Landmark positions (x north, y east), m. Used by `landmarks` only.
+    pub landmarks: [[f64; 2]; 4],
+    /// Future slot samples added to the state, in control steps ahead.
+    pub preview: Vec<usize>,
+    /// Positions and distances are divided by this, m.
+    pub pos_scale: f64,
+    /// Velocities are divided by this, m/s.
+    pub vel_scale: f64,
+    /// Add the slot's velocity minus the own velocity (the formation is
+    /// known in advance, so the slot's velocity is role information).
+    #[serde(default)]
+    pub slot_velocity: bool,
+    /// Add a fine copy of the current slot-minus-own reading, divided by this
+    /// many metres and clipped to [-1, 1], so small errors are resolved.
+    #[serde(default)]
+    pub fine_scale: Option<f64>,
+    /// Pass every normalised element through x / (1 + |x|): bounded inputs,
+    /// so a vehicle far from anything seen in training still sees "far, in
+    /// this direction" instead of values the network never saw (with plain
+    /// linear inputs the agent ran away on the infeasible star). The map is
+    /// monotonic, so no information is lost.
+    #[serde(default)]
+    pub squash: bool,
+}
+
+/// Default landmarks: corners of a 60 m square around the origin, well outside
+/// every shipped formation so distances stay informative (no landmark inside
+/// the working area where its distance would fold the plane).
+pub const DEFAULT_LANDMARKS: [[f64; 2]; 4] =
+    [[30.0, 30.0], [30.0, -30.0], [-30.0, -30.0], [-30.0, 30.0]];
+
+impl ObsSpec {
+    /// The paper's state: own reading, own velocity, slot reading now.
+    pub fn paper(sensor: SensorKind) -> ObsSpec {
+        ObsSpec {
+            sensor,
+            frame: Frame::Absolute,
+            landmarks: DEFAULT_LANDMARKS,
+            preview: Vec::new(),
+            pos_scale: 10.0,
+            vel_scale: 5.0,
+            slot_velocity: false,
+            fine_scale: None,
+            squash: false,
+        }
+    }
+
+    fn reading_len(&self) -> usize {
+        match self.sensor {
+            SensorKind::Localization => 2,
+            SensorKind::Landmarks => 4,
+        }
+    }
+
+    /// Length of the state vector.
+    pub fn dim(&self) -> usize {
+        let r = self.reading_len();
+        // own reading + own velocity + slot reading now + one per preview sample
+        // (+ relative velocity) (+ fine relative reading)
+        r + 2
+            + r * (1 + self.preview.len())
+            + if self.slot_velocity { 2 } else { 0 }
+            + if self.fine_scale.is_some() { r } else { 0 }
+    }
+
+    /// Name of every element of the state vector, in order.
+    pub fn layout(&self) -> Vec<String> {
+        let reading: Vec<String> = match self.sensor {
+            SensorKind::Localization => vec!["x".into(), "y".into()],
+            SensorKind::Landmarks => (1..=4).map(|j| format!("d{j}")).collect(),
+        };
+        let mut out: Vec<String> = reading.iter().map(|r| format!("own.{r}")).collect();
+        out.push("own.vx".into());
+        out.push("own.vy".into());
+        let slot_prefix = match self.frame {
+            Frame::Absolute => "slot",
+            Frame::Relative => "slot-own",
+        };
+        out.extend(reading.iter().map(|r| format!("{slot_prefix}.{r}@+0")));
+        for p in &self.preview {
+            out.extend(reading.iter().map(|r| format!("{slot_prefix}.{r}@+{p}")));
+        }
+        if self.slot_velocity {
+            out.push("slot-own.vx".into());
+            out.push("slot-own.vy".into());
+        }
+        if self.fine_scale.is_some() {
+            out.extend(reading.iter().map(|r| format!("fine.slot-own.{r}")));
+        }
+        out
+    }
+
+    /// A one-line description of the normalisation, for model metadata.
+    pub fn normalisation(&self) -> String {
+        let mut s = format!(
+            "positions and distances / {} m; velocities / {} m/s",
+            self.pos_scale, self.vel_scale
+        );
+        if let Some(f) = self.fine_scale {
+            s += &format!("; fine readings / {f} m clipped to [-1, 1]");
+        }
+        if self.squash {
+            s += "; then every element x -> x / (1 + |x|)";
+        }
+        s
+    }
+
+    /// Writes the raw (unnormalised) sensor reading of a position.
+    fn read(&self, p: Vec2, out: &mut [f64]) {
+        match self.sensor {
+            SensorKind::Localization => {
+                out[0] = p.x;
+                out[1] = p.y;
+            }
+            SensorKind::Landmarks => {
+                for (j, l) in self.landmarks.iter().enumerate() {
+                    out[j] = (p - Vec2::new(l[0], l[1])).norm();
+                }
+            }
+        }
+    }
+
+    /// Builds the state of a vehicle at step `k` from its own state and the
+    /// (future-known) track of its own slot. `out.len()` must be `dim()`.
+    pub fn observe(
+        &self,
+        s: &VehicleState,
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        out: &mut [f32],
+    ) {
+        self.observe_at(s, |j| track.pos(slot, k + j), track.vel(slot, k), out)
+    }
+
+    /// As [`observe`](Self::observe), with the slot given as a function of the
+    /// steps ahead and its current velocity: the MAVLink service computes
+    /// slots on the fly.
+    pub fn observe_at(
+        &self,
+        s: &VehicleState,
+        slot_at: impl Fn(usize) -> Vec2,
+        slot_vel: Vec2,
+        out: &mut [f32],
+    ) {
+        debug_assert_eq!(out.len(), self.dim());
+        let r = self.reading_len();
+        let mut own = [0.0f64; 4];
+        let mut buf = [0.0f64; 4];
+        self.read(s.pos, &mut own[..r]);
+        let ps = self.pos_scale;
+        for j in 0..r {
+            out[j] = (own[j] / ps) as f32;
+        }
+        out[r] = (s.vel.x / self.vel_scale) as f32;
+        out[r + 1] = (s.vel.y / self.vel_scale) as f32;
+        let mut o = r + 2;
+        for ahead in std::iter::once(0).chain(self.preview.iter().copied()) {
+            self.read(slot_at(ahead), &mut buf[..r]);
+            for j in 0..r {
+                let v = match self.frame {
+                    Frame::Absolute => buf[j],
+                    Frame::Relative => buf[j] - own[j],
+                };
+                out[o + j] = (v / ps) as f32;
+            }
+            o += r;
+        }
+        if self.slot_velocity {
+            out[o] = ((slot_vel.x - s.vel.x) / self.vel_scale) as f32;
+            out[o + 1] = ((slot_vel.y - s.vel.y) / self.vel_scale) as f32;
+            o += 2;
+        }
+        if let Some(f) = self.fine_scale {
+            self.read(slot_at(0), &mut buf[..r]);
+            for j in 0..r {
+                out[o + j] = ((buf[j] - own[j]) / f).clamp(-1.0, 1.0) as f32;
+            }
+        }
+        if self.squash {
+            for v in out.iter_mut() {
+                *v /= 1.0 + v.abs();
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::formation::Formation;
+
+    fn track() -> SlotTrack {
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"t\"\ny = \"2\"\n",
+        )
+        .unwrap();
+        SlotTrack::new(&f, 0.0, 0.1, 50)
+    }
+
+    #[test]
+    fn localization_paper_layout() {
+        let spec = ObsSpec::paper(SensorKind::Localization);
+        assert_eq!(spec.dim(), 6);
+        assert_eq!(
+            spec.layout(),
+            [
+                "own.x",
+                "own.y",
+                "own.vx",
+                "own.vy",
+                "slot.x@+0",
+                "slot.y@+0"
+            ]
+        );
+        let s = VehicleState {
+            pos: Vec2::new(5.0, -10.0),
+            vel: Vec2::new(2.5, 0.0),
+        };
+        let mut out = [0f32; 6];
+        spec.observe(&s, &track(), 0, 10, &mut out);
+        // slot at k = 10 is (1.0, 2.0)
+        assert_eq!(out, [0.5, -1.0, 0.5, 0.0, 0.1, 0.2]);
+    }
+
+    #[test]
+    fn squash_bounds_every_element_and_keeps_order() {
+        let mut spec = ObsSpec::paper(SensorKind::Localization);
+        spec.frame = Frame::Relative;
+        spec.slot_velocity = true;
+        spec.fine_scale = Some(1.0);
+        spec.squash = true;
+        let tr = track();
+        let far = VehicleState {
+            pos: Vec2::new(-500.0, 300.0),
+            vel: Vec2::new(40.0, -40.0),
+        };
+        let near = VehicleState {
+            pos: Vec2::new(0.9, 1.9),
+            vel: Vec2::zeros(),
+        };
+        let (mut a, mut b) = (vec![0f32; spec.dim()], vec![0f32; spec.dim()]);
+        spec.observe(&far, &tr, 0, 10, &mut a);
+        spec.observe(&near, &tr, 0, 10, &mut b);
+        assert!(a.iter().all(|v| v.abs() < 1.0), "{a:?}");
+        // own.x: -50 (normalised) squashes below 0.09 (near), order kept
+        assert!(a[0] < b[0]);
+        // slot - own x is +0.1 m / 10 = 0.01 near the slot: squash is ~linear there
+        assert!((b[4] - 0.01 / 1.01).abs() < 1e-6, "{}", b[4]);
+    }
+
+    #[test]
+    fn landmarks_relative_with_preview() {
+        let mut spec = ObsSpec::paper(SensorKind::Landmarks);
+        spec.frame = Frame::Relative;
+        spec.preview = vec![5];
+        assert_eq!(spec.dim(), 4 + 2 + 4 + 4);
+        assert_eq!(spec.layout().len(), spec.dim());
+        let s = VehicleState {
+            pos: Vec2::new(0.0, 0.0),
+            vel: Vec2::zeros(),
+        };
+        let mut out = vec![0f32; spec.dim()];
+        spec.observe(&s, &track(), 0, 0, &mut out);
+        let d = |p: Vec2, l: [f64; 2]| (p - Vec2::new(l[0], l[1])).norm();
+        let own0 = d(Vec2::zeros(), DEFAULT_LANDMARKS[0]);
+        assert!((out[0] as f64 - own0 / 10.0).abs() < 1e-6);
+        // preview slot at +5 steps is (0.5, 2.0)
+        let want = (d(Vec2::new(0.5, 2.0), DEFAULT_LANDMARKS[2])
+            - d(Vec2::zeros(), DEFAULT_LANDMARKS[2]))
+            / 10.0;
+        assert!((out[10 + 2] as f64 - want).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,377 @@
+//! The parameter table of one vehicle: list, read, set (sans-IO).
+//!
+//! Values live for the run; the service keeps them across restarts with
+//! `--state DIR`.
+//! Integer parameters go on the wire the way the flavour's autopilot
+//! encodes them: ArduPilot casts to float, PX4 copies the bytes; which one
+//! is advertised in AUTOPILOT_VERSION capabilities.
+
+use ::mavlink::dialects::common::*;
+
+use super::time::Peer;
+
+/// A reply and where it goes (None = every ground station).
+pub type Reply = (Option<Peer>, MavMessage);
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Encoding {
+    /// `value as f32` (ArduPilot, MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST).
+    CCast,
+    /// The integer's bytes reinterpreted as f32 (PX4, ..._PARAM_ENCODE_BYTEWISE).
+    Bytewise,
+}
+
+#[derive(Debug, Clone)]
+pub struct Param {
+    pub name: &'static str,
+    pub kind: MavParamType,
+    pub value: f64,
+    pub min: f64,
+    pub max: f64,
+    pub read_only: bool,
+    pub doc: &'static str,
+}
+
+/// Why a PARAM_SET was not applied.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SetError {
+    Unknown,
+    NotFinite,
+    OutOfRange,
+    ReadOnly,
+}
+
+#[derive(Debug, Clone)]
+pub struct Params {
+    table: Vec<Param>,
+    pub encoding: Encoding,
+}
+
+fn p(
+    name: &'static str,
+    kind: MavParamType,
+    value: f64,
+    min: f64,
+    max: f64,
+    doc: &'static str,
+) -> Param {
+    Param {
+        name,
+        kind,
+        value,
+        min,
+        max,
+        read_only: false,
+        doc,
+    }
+}
+
+/// Names of the parameters every vehicle has, with their meaning, for the
+/// README table (`swarmgate sitl --list-params`).
+pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Param> {
+    use MavParamType::*;
+    let i32t = MAV_PARAM_TYPE_INT32;
+    let f = MAV_PARAM_TYPE_REAL32;
+    let mut v = vec![
+        Param {
+            read_only: true,
+            ..p("SYSID_THISMAV", i32t, sysid as f64, 1.0, 254.0, "this vehicle's MAVLink system id (read-only)")
+        },
+        p("FORM_ID", i32t, -1.0, -1.0, 1000.0, "library formation flown in the formation mode: index in `swarmgate formations list` order (-1 = the configured one)"),
+        p("FORM_SLOT", i32t, slot as f64, 0.0, 253.0, "this vehicle's slot in the formation"),
+        p("FORM_ORIG_N", f, 0.0, -1e5, 1e5, "formation origin north of home, m"),
+        p("FORM_ORIG_E", f, 0.0, -1e5, 1e5, "formation origin east of home, m"),
+        p("FORM_ASSEMBLE", f, 10.0, 0.0, 600.0, "after MISSION_START, slots wait this long at their first waypoint before moving, s (the same for every vehicle, so they still set off together)"),
+        p("FORM_CENTRE", i32t, 0.0, 0.0, 1.0, "1: the uploaded mission is the formation centre's path, flown with the FORM_ID shape"),
+        p("WPNAV_SPEED", f, speed * 100.0, 10.0, 2000.0, "mission speed, cm/s (ArduPilot name; DO_CHANGE_SPEED overrides)"),
+        p("MPC_XY_CRUISE", f, speed, 0.1, 20.0, "mission speed, m/s (PX4 name; kept equal to WPNAV_SPEED/100)"),
+        p("PILOT_TKOFF_ALT", f, takeoff_alt * 100.0, 50.0, 10000.0, "take-off altitude when the command gives none, cm (ArduPilot name)"),
+        p("MIS_TAKEOFF_ALT", f, takeoff_alt, 0.5, 100.0, "take-off altitude when the command gives none, m (PX4 name; kept equal to PILOT_TKOFF_ALT/100)"),
+        p("WPNAV_SPEED_UP", f, 250.0, 10.0, 1000.0, "climb rate, cm/s"),
+        p("WPNAV_SPEED_DN", f, 150.0, 10.0, 500.0, "descent rate, cm/s"),
+        p("RTL_ALT", f, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current)"),
+        p("COM_OF_LOSS_T", f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
+        p("GUID_TIMEOUT", f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
+        p("COM_RC_IN_MODE", i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
+        p("FS_GCS_ENABLE", i32t, 0.0, 0.0, 3.0, "GCS heartbeat-loss failsafe: 0 off, 1 RTL, 2 LAND, 3 hold (LOITER); armed only once a GCS heartbeat was heard"),
+        p("FS_GCS_TIMEOUT", f, 5.0, 1.0, 120.0, "seconds without a GCS heartbeat before the GCS failsafe"),
+        p("FENCE_ENABLE", i32t, 0.0, 0.0, 1.0, "geofence: 1 = a circle of FENCE_RADIUS around home and a ceiling of FENCE_ALT_MAX"),
+        p("FENCE_RADIUS", f, 300.0, 10.0, 10000.0, "geofence circle radius around home, m"),
+        p("FENCE_ALT_MAX", f, 100.0, 5.0, 1000.0, "geofence ceiling above home, m"),
+        p("FENCE_ACTION", i32t, 1.0, 0.0, 3.0, "on a fence breach: 0 report only, 1 RTL, 2 LAND, 3 hold (LOITER); reported by STATUSTEXT and SYS_STATUS geofence health"),
+    ];
+    v.sort_by_key(|p| p.name);
+    v
+}
+
+impl Params {
+    pub fn new(table: Vec<Param>, encoding: Encoding) -> Params {
+        Params { table, encoding }
+    }
+    pub fn len(&self) -> usize {
+        self.table.len()
+    }
+    pub fn is_empty(&self) -> bool {
+        self.table.is_empty()
+    }
+    pub fn get(&self, index: usize) -> Option<&Param> {
+        self.table.get(index)
+    }
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.table.iter().position(|p| p.name == name)
+    }
+    pub fn value(&self, name: &str) -> f64 {
+        self.index_of(name)
+            .map(|i| self.table[i].value)
+            .unwrap_or(f64::NAN)
+    }
+    /// Sets from inside the vehicle (no range check; used to keep twin
+    /// parameters in step).
+    pub fn set_internal(&mut self, name: &str, v: f64) {
+        if let Some(i) = self.index_of(name) {
+            self.table[i].value = v;
+        }
+    }
+
+    /// The wire value of parameter `i`.
+    pub fn wire_value(&self, i: usize) -> f32 {
+        let p = &self.table[i];
+        if p.kind == MavParamType::MAV_PARAM_TYPE_REAL32 || self.encoding == Encoding::CCast {
+            return p.value as f32;
+        }
+        f32::from_bits((p.value as i32) as u32)
+    }
+
+    /// Decodes a wire value for parameter `i`.
+    fn decode_wire(&self, i: usize, v: f32) -> f64 {
+        let p = &self.table[i];
+        if p.kind == MavParamType::MAV_PARAM_TYPE_REAL32 || self.encoding == Encoding::CCast {
+            return v as f64;
+        }
+        v.to_bits() as i32 as f64
+    }
+
+    /// Applies a PARAM_SET. On success returns the index; the caller
+    /// answers with PARAM_VALUE either way (the current value) or
+    /// PARAM_ERROR for unknown names.
+    pub fn set(&mut self, name: &str, wire: f32) -> Result<usize, (Option<usize>, SetError)> {
+        let i = self.index_of(name).ok_or((None, SetError::Unknown))?;
+        let v = self.decode_wire(i, wire);
+        let p = &self.table[i];
+        if !v.is_finite() {
+            return Err((Some(i), SetError::NotFinite));
+        }
+        if p.read_only {
+            return Err((Some(i), SetError::ReadOnly));
+        }
+        if v < p.min || v > p.max {
+            return Err((Some(i), SetError::OutOfRange));
+        }
+        let v = if p.kind == MavParamType::MAV_PARAM_TYPE_INT32 {
+            v.round()
+        } else {
+            v
+        };
+        self.table[i].value = v;
+        // Twin names for the two flavours stay equal.
+        match name {
+            "WPNAV_SPEED" => self.set_internal("MPC_XY_CRUISE", v / 100.0),
+            "MPC_XY_CRUISE" => self.set_internal("WPNAV_SPEED", v * 100.0),
+            "PILOT_TKOFF_ALT" => self.set_internal("MIS_TAKEOFF_ALT", v / 100.0),
+            "MIS_TAKEOFF_ALT" => self.set_internal("PILOT_TKOFF_ALT", v * 100.0),
+            _ => {}
+        }
+        Ok(i)
+    }
+}
+
+impl Params {
+    /// The parameter microservice: answers PARAM_REQUEST_LIST, _READ and
+    /// PARAM_SET addressed to us. None when `msg` is not a parameter
+    /// message. Vehicles and the gateway's agent component share it.
+    pub fn handle(&mut self, from: Peer, msg: &MavMessage) -> Option<Vec<Reply>> {
+        let mut out = vec![];
+        match msg {
+            MavMessage::PARAM_REQUEST_LIST(_) => {
+                for i in 0..self.len() {
+                    out.push((Some(from), self.param_value(i)));
+                }
+            }
+            MavMessage::PARAM_REQUEST_READ(r) => {
+                let idx = if r.param_index >= 0 {
+                    Some(r.param_index as usize).filter(|&i| i < self.len())
+                } else {
+                    self.index_of(r.param_id.to_str().unwrap_or(""))
+                };
+                match idx {
+                    Some(i) => out.push((Some(from), self.param_value(i))),
+                    None => out.push(param_error(
+                        from,
+                        &r.param_id,
+                        r.param_index,
+                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                    )),
+                }
+            }
+            MavMessage::PARAM_SET(s) => {
+                let name = s.param_id.to_str().unwrap_or("").to_string();
+                match self.set(&name, s.param_value) {
+                    // A change is announced to every GCS, as autopilots do.
+                    Ok(i) => out.push((None, self.param_value(i))),
+                    Err((Some(i), why)) => {
+                        out.push((Some(from), self.param_value(i)));
+                        let code = match why {
+                            SetError::ReadOnly => MavParamError::MAV_PARAM_ERROR_READ_ONLY,
+                            _ => MavParamError::MAV_PARAM_ERROR_VALUE_OUT_OF_RANGE,
+                        };
+                        out.push(param_error(from, &s.param_id, i as i16, code));
+                    }
+                    Err((None, _)) => out.push(param_error(
+                        from,
+                        &s.param_id,
+                        -1,
+                        MavParamError::MAV_PARAM_ERROR_DOES_NOT_EXIST,
+                    )),
+                }
+            }
+            _ => return None,
+        }
+        Some(out)
+    }
+
+    /// The settable values, for a state file.
+    pub fn saved(&self) -> Vec<(String, f64)> {
+        self.table
+            .iter()
+            .filter(|p| !p.read_only)
+            .map(|p| (p.name.to_string(), p.value))
+            .collect()
+    }
+
+    /// Values from a state file, each checked as a PARAM_SET would be; the
+    /// error names the parameter. Nothing is changed unless all are good.
+    pub fn restore(&mut self, values: &[(String, f64)]) -> Result<(), String> {
+        let mut next = self.table.clone();
+        for (name, v) in values {
+            let p = next
+                .iter_mut()
+                .find(|p| p.name == name)
+                .ok_or(format!("unknown parameter {name}"))?;
+            if p.read_only {
+                return Err(format!("{name} is read-only"));
+            }
+            if !v.is_finite() || *v < p.min || *v > p.max {
+                return Err(format!("{name} = {v} is outside {}..{}", p.min, p.max));
+            }
+            p.value = *v;
+        }
+        self.table = next;
+        Ok(())
+    }
+
+    fn param_value(&self, i: usize) -> MavMessage {
+        let p = self.get(i).expect("index in range");
+        MavMessage::PARAM_VALUE(PARAM_VALUE_DATA {
+            param_value: self.wire_value(i),
+            param_count: self.len() as u16,
+            param_index: i as u16,
+            param_id: p.name.into(),
+            param_type: p.kind,
+        })
+    }
+}
+
+fn param_error(
+    to: Peer,
+    id: &::mavlink::types::CharArray<16>,
+    index: i16,
+    e: MavParamError,
+) -> Reply {
+    (
+        Some(to),
+        MavMessage::PARAM_ERROR(PARAM_ERROR_DATA {
+            param_index: index,
+            target_system: to.sysid,
+            target_component: to.compid,
+            param_id: *id,
+            error: e,
+        }),
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn params(e: Encoding) -> Params {
+        Params::new(defaults(3, 2, 10.0, 3.0), e)
+    }
+
+    #[test]
+    fn set_read_and_refusals() {
+        let mut p = params(Encoding::CCast);
+        assert_eq!(
+            p.set("MPC_XY_CRUISE", 6.5),
+            Ok(p.index_of("MPC_XY_CRUISE").unwrap())
+        );
+        assert_eq!(p.value("WPNAV_SPEED"), 650.0);
+        assert_eq!(p.set("NO_SUCH", 1.0), Err((None, SetError::Unknown)));
+        let i = p.index_of("FORM_ORIG_N").unwrap();
+        assert_eq!(
+            p.set("FORM_ORIG_N", f32::NAN),
+            Err((Some(i), SetError::NotFinite))
+        );
+        assert_eq!(
+            p.set("FORM_ORIG_N", f32::INFINITY),
+            Err((Some(i), SetError::NotFinite))
+        );
+        assert_eq!(p.value("FORM_ORIG_N"), 0.0);
+        let s = p.index_of("SYSID_THISMAV").unwrap();
+        assert_eq!(
+            p.set("SYSID_THISMAV", 9.0),
+            Err((Some(s), SetError::ReadOnly))
+        );
+        assert_eq!(p.value("SYSID_THISMAV"), 3.0);
+        assert!(p.set("FORM_SLOT", 1e9).is_err());
+    }
+
+    #[test]
+    fn restore_is_checked_and_all_or_nothing() {
+        let mut p = params(Encoding::CCast);
+        let mut saved = p.saved();
+        assert!(saved.iter().all(|(n, _)| n != "SYSID_THISMAV"));
+        for (n, v) in saved.iter_mut() {
+            if n == "FORM_ORIG_N" {
+                *v = 7.0;
+            }
+        }
+        let mut q = params(Encoding::CCast);
+        q.restore(&saved).unwrap();
+        assert_eq!(q.value("FORM_ORIG_N"), 7.0);
+        // One bad value: nothing changes.
+        let bad = vec![
+            ("FORM_ORIG_E".to_string(), 3.0),
+            ("FORM_SLOT".to_string(), 1e9),
+        ];
+        assert!(p.restore(&bad).unwrap_err().contains("FORM_SLOT"));
+        assert_eq!(p.value("FORM_ORIG_E"), 0.0);
+        assert!(p
+            .restore(&[("NOPE".into(), 1.0)])
+            .unwrap_err()
+            .contains("NOPE"));
+        assert!(p.restore(&[("FORM_ORIG_N".into(), f64::NAN)]).is_err());
+    }
+
+    #[test]
+    fn integer_encodings() {
+        let mut px4 = params(Encoding::Bytewise);
+        let i = px4.index_of("FORM_SLOT").unwrap();
+        assert_eq!(px4.wire_value(i).to_bits(), 2);
+        px4.set("FORM_SLOT", f32::from_bits(4)).unwrap();
+        assert_eq!(px4.value("FORM_SLOT"), 4.0);
+        let mut ap = params(Encoding::CCast);
+        assert_eq!(ap.wire_value(i), 2.0);
+        ap.set("FORM_SLOT", 4.0).unwrap();
+        assert_eq!(ap.value("FORM_SLOT"), 4.0);
+    }
+}

@@ -1,0 +1,419 @@
+//! The whole simulated swarm as one sans-IO machine: vehicles, their agent
+//! instances, the router and the per-vehicle sequence counters. The service
+//! feeds it frames and time and carries its output to sockets; tests drive
+//! it directly with injected time and no sockets.
+//!
+//! Two clocks are injected: `link_us` (wall time in the service; protocol
+//! timeouts and telemetry rates, so a GCS link carries the same load at any
+//! speed-up) and the simulation clock, advanced only by [`Swarm::step`],
+//! one control period at a time for every vehicle at once, so vehicles can
+//! never drift apart in time.
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use ::mavlink::dialects::common::*;
+use ::mavlink::error::ParserError;
+use ::mavlink::{MavHeader, Message};
+
+use crate::core::formation::FormationSet;
+use crate::core::sensors::ObsSpec;
+use crate::core::sim::Vec2;
+use crate::learn::model::Model;
+use crate::learn::AgentPolicy;
+use crate::mav::codec::{self, RawFrame};
+use crate::mav::mission::Peer;
+use crate::mav::router::{LinkId, Local, Router};
+use crate::mav::vehicle::{Ctx, Mode, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
+
+/// The in-process pilot's address (system 0 never sends on a link).
+pub const LOCAL_PEER: Peer = Peer {
+    sysid: 0,
+    compid: 0,
+};
+
+/// A packet for some links.
+#[derive(Debug, Clone)]
+pub struct Outgoing {
+    pub links: Vec<LinkId>,
+    pub bytes: Arc<[u8]>,
+}
+
+/// The agent was trained with vehicles starting within 10 m of their slots.
+/// Farther out it is outside what it has seen and can run away (measured:
+/// a formation-centre mission with the figure-eight shape drove vehicles
+/// kilometres off). Beyond `GUARD_ENTER` m the vehicle is flown back by the
+/// classical tracking controller (the baseline of `swarmgate eval`, same
+/// action set) until it is within `GUARD_EXIT` m, then the agent resumes.
+/// Engagements are counted, logged and announced by STATUSTEXT.
+pub const GUARD_ENTER: f64 = 12.0;
+pub const GUARD_EXIT: f64 = 3.0;
+
+/// Counters for `swarmgate sitl` status lines and tests.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct SwarmStats {
+    pub frames_in: u64,
+    pub frames_out: u64,
+    /// Frames for us whose payload the dialect rejected (unknown enum).
+    pub undecodable: u64,
+    /// Frames addressed to a component we do not have.
+    pub other_component: u64,
+    pub steps: u64,
+    /// Times a vehicle was handed to the catch-up guard, and steps it flew so.
+    pub guard_engagements: u64,
+    pub guard_steps: u64,
+}
+
+pub struct Swarm {
+    pub vehicles: Vec<Vehicle>,
+    /// One agent instance per vehicle: no shared state between them.
+    agents: Vec<AgentPolicy>,
+    /// One tracing span per vehicle: everything a vehicle logs carries its sysid.
+    spans: Vec<tracing::Span>,
+    /// Vehicles currently flown by the catch-up guard.
+    pub guarded: Vec<bool>,
+    guard_gains: crate::core::policy::ClassicalGains,
+    spec: ObsSpec,
+    obs: Vec<f32>,
+    pub library: Arc<FormationSet>,
+    /// Formations being flown and their epochs (sim µs).
+    running: BTreeMap<String, u64>,
+    pub router: Router,
+    seq: Vec<u8>,
+    /// Simulation time, µs, and the control period.
+    pub sim_us: u64,
+    pub step_us: u64,
+    /// Link time of the last step and between the last two (the pace).
+    last_step_link_us: Option<u64>,
+    step_link_us: u64,
+    out: VecDeque<Outgoing>,
+    pub stats: SwarmStats,
+    /// Simulation time of the last ground-station HEARTBEAT (the GCS
+    /// failsafe's input; None until one was heard, as ArduPilot arms it).
+    pub gcs_heartbeat_us: Option<u64>,
+}
+
+impl Swarm {
+    /// `configs[i]` is vehicle i with system id `sysid_base + i`.
+    pub fn new(
+        sysid_base: u8,
+        configs: Vec<VehicleConfig>,
+        model: &Model,
+        library: Arc<FormationSet>,
+    ) -> Swarm {
+        let step_us = (configs.first().map(|c| c.dt).unwrap_or(0.1) * 1e6).round() as u64;
+        let vehicles: Vec<Vehicle> = configs
+            .into_iter()
+            .enumerate()
+            .map(|(i, c)| Vehicle::new(sysid_base + i as u8, i, c))
+            .collect();
+        let agents = vehicles
+            .iter()
+            .map(|_| AgentPolicy::new(model.net.clone()))
+            .collect();
+        let spec = model.info.obs.clone();
+        Swarm {
+            router: Router::new(vehicles.iter().map(|v| v.sysid)),
+            seq: vec![0; vehicles.len()],
+            guarded: vec![false; vehicles.len()],
+            spans: vehicles
+                .iter()
+                .map(|v| tracing::info_span!("vehicle", sysid = v.sysid))
+                .collect(),
+            guard_gains: crate::core::policy::ClassicalGains::default(),
+            obs: vec![0.0; spec.dim()],
+            spec,
+            agents,
+            vehicles,
+            library,
+            running: BTreeMap::new(),
+            sim_us: 0,
+            step_us,
+            last_step_link_us: None,
+            step_link_us: step_us,
+            out: VecDeque::new(),
+            stats: SwarmStats::default(),
+            gcs_heartbeat_us: None,
+        }
+    }
+
+    pub fn poll_transmit(&mut self) -> Option<Outgoing> {
+        self.out.pop_front()
+    }
+
+    /// Earliest link time at which `handle_timeout` has work.
+    pub fn poll_timeout(&self) -> Option<u64> {
+        self.vehicles.iter().filter_map(|v| v.poll_timeout()).min()
+    }
+
+    pub fn vehicle_by_sysid(&self, sysid: u8) -> Option<&Vehicle> {
+        self.vehicles.iter().find(|v| v.sysid == sysid)
+    }
+
+    fn index_of(&self, sysid: u8) -> Option<usize> {
+        self.vehicles.iter().position(|v| v.sysid == sysid)
+    }
+
+    /// Encodes everything vehicle `i` has queued.
+    fn flush(&mut self, i: usize) {
+        while let Some((to, msg)) = self.vehicles[i].poll_transmit() {
+            if to == Some(LOCAL_PEER) {
+                continue; // answers to the in-process pilot go nowhere
+            }
+            let header = MavHeader {
+                system_id: self.vehicles[i].sysid as u32,
+                component_id: COMPID,
+                sequence: self.seq[i],
+            };
+            self.seq[i] = self.seq[i].wrapping_add(1);
+            let bytes = match &msg {
+                MavMessage::COMMAND_ACK(a) if a.result_param2 & RAW_ACK_MARK != 0 => {
+                    let id = (a.result_param2 & 0xffff) as u16;
+                    let mut p = [0u8; 10];
+                    p[0..2].copy_from_slice(&id.to_le_bytes());
+                    p[2] = MavResult::MAV_RESULT_UNSUPPORTED as u8;
+                    p[8] = a.target_system;
+                    p[9] = a.target_component;
+                    codec::encode_raw(header, msg.message_id(), &p)
+                        .expect("COMMAND_ACK is in the dialect")
+                }
+                _ => codec::encode(header, &msg),
+            };
+            let links = self.router.route_local(to.map(|p| p.sysid));
+            self.stats.frames_out += 1;
+            self.out.push_back(Outgoing {
+                links,
+                bytes: bytes.into(),
+            });
+        }
+    }
+
+    /// A frame from link `from`.
+    pub fn handle_frame(&mut self, link_us: u64, from: LinkId, f: &RawFrame) {
+        self.stats.frames_in += 1;
+        if f.msgid == 0 {
+            if let Ok(::mavlink::dialects::common::MavMessage::HEARTBEAT(h)) = f.decode() {
+                if h.mavtype == ::mavlink::dialects::common::MavType::MAV_TYPE_GCS {
+                    self.gcs_heartbeat_us = Some(self.sim_us);
+                }
+            }
+        }
+        let route = self.router.route_in(from, f);
+        if !route.links.is_empty() {
+            self.out.push_back(Outgoing {
+                links: route.links,
+                bytes: f.bytes.clone().into(),
+            });
+        }
+        let targets: Vec<usize> = match route.local {
+            Local::None => return,
+            Local::One(s) => self.index_of(s).into_iter().collect(),
+            Local::All => {
+                // Untargeted traffic (GCS heartbeats, telemetry of other
+                // systems) needs no vehicle; target 0 means all of them.
+                match f.target().0 {
+                    Some(0) => (0..self.vehicles.len()).collect(),
+                    _ => return,
+                }
+            }
+        };
+        let (_, tc) = f.target();
+        if let Some(c) = tc {
+            if c != 0 && c != COMPID {
+                self.stats.other_component += 1;
+                return;
+            }
+        }
+        let peer = Peer {
+            sysid: f.sysid,
+            compid: f.compid,
+        };
+        let decoded = f.decode();
+        let ctx = Ctx {
+            link_us,
+            sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
+            library: &self.library,
+            running: &self.running,
+        };
+        for &i in &targets {
+            let _span = self.spans[i].enter();
+            match &decoded {
+                Ok(m) => self.vehicles[i].handle_message(&ctx, peer, m),
+                Err(ParserError::InvalidEnum { enum_type, .. }) => {
+                    self.stats.undecodable += 1;
+                    self.vehicles[i].handle_undecodable(&ctx, peer, f.msgid, f.payload(), enum_type)
+                }
+                Err(_) => self.stats.undecodable += 1,
+            }
+        }
+        for i in targets {
+            self.flush(i);
+        }
+        self.update_running();
+    }
+
+    /// Telemetry and protocol timers due at `link_us`; a heartbeat for any
+    /// vehicle silent for `keepalive_us`.
+    pub fn handle_timeout(&mut self, link_us: u64, keepalive_us: u64) {
+        let ctx = Ctx {
+            link_us,
+            sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
+            library: &self.library,
+            running: &self.running,
+        };
+        for v in self.vehicles.iter_mut() {
+            v.handle_timeout(&ctx);
+            v.keep_alive(&ctx, keepalive_us);
+        }
+        for i in 0..self.vehicles.len() {
+            self.flush(i);
+        }
+    }
+
+    /// One control period for every vehicle: each agent instance sees only
+    /// its own vehicle's state vector and slot, then physics advances.
+    /// Simulation time carried on between steps at the pace the steps
+    /// come (real time, speed-up or lockstep), never past the next step.
+    pub fn clock_us(&self, link_us: u64) -> u64 {
+        match self.last_step_link_us {
+            Some(l) if self.step_link_us > 0 => {
+                let since = link_us.saturating_sub(l).min(self.step_link_us);
+                self.sim_us + since * self.step_us / self.step_link_us
+            }
+            _ => self.sim_us,
+        }
+    }
+
+    pub fn step(&mut self, link_us: u64) {
+        if let Some(l) = self.last_step_link_us {
+            self.step_link_us = link_us.saturating_sub(l);
+        }
+        self.last_step_link_us = Some(link_us);
+        let t = self.sim_us;
+        let dt = self.step_us;
+        let ctx = Ctx {
+            link_us,
+            sim_us: t,
+            clock_us: t,
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
+            library: &self.library,
+            running: &self.running,
+        };
+        for (i, v) in self.vehicles.iter_mut().enumerate() {
+            let _span = self.spans[i].enter();
+            // External setpoints (gateway mode) come first when in force.
+            if let Some(a) = v.external_setpoint(&ctx) {
+                v.step(&ctx, a);
+                continue;
+            }
+            let accel = if v.agent_active() {
+                let h = dt as f64 * 1e-6;
+                let (prev, now_p, next) = (
+                    v.target.at(t.saturating_sub(dt)),
+                    v.target.at(t),
+                    v.target.at(t + dt),
+                );
+                let vel = (next - prev) / (2.0 * h);
+                let dist = (now_p - v.state.pos).norm();
+                if !v.cfg.external && !self.guarded[i] && dist > GUARD_ENTER {
+                    self.guarded[i] = true;
+                    self.stats.guard_engagements += 1;
+                    tracing::warn!(sysid = v.sysid, distance_m = format!("{dist:.1}"), "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m");
+                    v.notice(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        &format!("Slot {dist:.0} m away: catch-up"),
+                    );
+                } else if self.guarded[i] && dist < GUARD_EXIT {
+                    self.guarded[i] = false;
+                    v.notice(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
+                }
+                if self.guarded[i] || v.cfg.external {
+                    if self.guarded[i] {
+                        self.stats.guard_steps += 1;
+                    }
+                    let acc = (next - now_p * 2.0 + prev) / (h * h);
+                    let g = self.guard_gains;
+                    let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;
+                    let a =
+                        crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max);
+                    v.step(&ctx, a);
+                    continue;
+                }
+                let tgt = &v.target;
+                // Seen from the target's formation frame (see
+                // `Target::frame_origin`): a mission 100 m from home looks
+                // to the agent like a formation at the origin.
+                let o = tgt.frame_origin(t);
+                let local = crate::core::sim::VehicleState {
+                    pos: v.state.pos - o,
+                    vel: v.state.vel,
+                };
+                self.spec.observe_at(
+                    &local,
+                    |j| tgt.at(t + j as u64 * dt) - o,
+                    vel,
+                    &mut self.obs,
+                );
+                self.agents[i].decide(&self.obs).acceleration(v.cfg.a_max)
+            } else {
+                Vec2::zeros()
+            };
+            v.step(&ctx, accel);
+        }
+        self.sim_us += dt;
+        self.stats.steps += 1;
+        for i in 0..self.vehicles.len() {
+            self.flush(i);
+        }
+        self.update_running();
+    }
+
+    fn update_running(&mut self) {
+        self.running.clear();
+        for v in &self.vehicles {
+            if v.mode == Mode::Formation {
+                if let crate::mav::vehicle::Target::Formation { f, epoch_us, .. } = &v.target {
+                    self.running.entry(f.name.clone()).or_insert(*epoch_us);
+                }
+            }
+        }
+    }
+
+    /// Runs a command on vehicle `i` from inside the process (the demo
+    /// pilot), through the same handler a GCS reaches; returns the result
+    /// instead of sending an ack.
+    pub fn local_command(
+        &mut self,
+        link_us: u64,
+        i: usize,
+        cmd: crate::mav::vehicle::Command,
+    ) -> MavResult {
+        let ctx = Ctx {
+            link_us,
+            sim_us: self.sim_us,
+            clock_us: self.clock_us(link_us),
+            gcs_heartbeat_us: self.gcs_heartbeat_us,
+            library: &self.library,
+            running: &self.running,
+        };
+        let r = {
+            let _span = self.spans[i].enter();
+            self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd)
+        };
+        self.flush(i);
+        self.update_running();
+        r
+    }
+
+    /// Distance of each vehicle to its slot, m.
+    pub fn slot_errors(&self) -> Vec<f64> {
+        self.vehicles
+            .iter()
+            .map(|v| (v.target.at(self.sim_us) - v.state.pos).norm())
+            .collect()
+    }
+}

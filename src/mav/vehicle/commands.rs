@@ -1,0 +1,300 @@
+//! Command dispatch (COMMAND_LONG and COMMAND_INT) and the result code of
+//! each refusal, plus the replies for messages the vehicle does not serve.
+
+use super::*;
+
+/// Acknowledgement helper.
+pub(super) fn ack(from: Peer, cmd: MavCmd, result: MavResult) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: cmd,
+        result,
+        progress: 0,
+        result_param2: 0,
+        target_system: from.sysid,
+        target_component: from.compid,
+    })
+}
+
+/// A command from either COMMAND_LONG or COMMAND_INT.
+#[derive(Debug, Clone, Copy)]
+pub struct Command {
+    pub command: MavCmd,
+    pub p: [f32; 7],
+    /// COMMAND_INT carries lat/lon as integers.
+    pub int_xy: Option<(i32, i32)>,
+}
+
+/// COMMAND_ACK for a command id the dialect does not know, assembled as raw
+/// bytes is not possible through the typed API; answer with the nearest
+/// typed form (command 0) and let the swarm patch the id on the wire.
+pub(super) fn raw_unsupported_ack(from: Peer, id: u16) -> MavMessage {
+    MavMessage::COMMAND_ACK(COMMAND_ACK_DATA {
+        command: MavCmd::DEFAULT,
+        result: MavResult::MAV_RESULT_UNSUPPORTED,
+        progress: 0,
+        // The raw id travels here until the swarm writes it into the frame.
+        result_param2: id as i32 | RAW_ACK_MARK,
+        target_system: from.sysid,
+        target_component: from.compid,
+    })
+}
+
+/// Marks an ack whose command id must be patched into the frame.
+pub const RAW_ACK_MARK: i32 = 0x4000_0000;
+
+/// MAVFTP: every request gets a NAK (no file system), so MAVProxy falls
+/// back to the parameter protocol at once instead of waiting ~12 s.
+pub(super) fn ftp_nak(from: Peer, f: &FILE_TRANSFER_PROTOCOL_DATA) -> MavMessage {
+    let req = &f.payload;
+    let mut p = [0u8; 251];
+    let seq = u16::from_le_bytes([req[0], req[1]]).wrapping_add(1);
+    p[0..2].copy_from_slice(&seq.to_le_bytes());
+    p[2] = req[2]; // session
+    p[3] = 129; // NAK
+    p[4] = 1; // size of data
+    p[5] = req[3]; // the request's opcode
+    p[12] = 10; // FileNotFound
+    MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+        target_network: 0,
+        target_system: from.sysid,
+        target_component: from.compid,
+        payload: p,
+    })
+}
+
+impl Vehicle {
+    pub fn handle_command(&mut self, ctx: &Ctx<'_>, from: Peer, c: Command) {
+        self.stats.commands += 1;
+        let r = self.run_command(ctx, from, c);
+        if r != MavResult::MAV_RESULT_ACCEPTED {
+            self.stats.commands_refused += 1;
+        }
+        self.send(Some(from), ack(from, c.command, r));
+    }
+
+    pub fn run_command(&mut self, ctx: &Ctx<'_>, from: Peer, c: Command) -> MavResult {
+        use MavCmd::*;
+        use MavResult::*;
+        let p = c.p;
+        match c.command {
+            MAV_CMD_COMPONENT_ARM_DISARM => {
+                if !p[0].is_finite() {
+                    return MAV_RESULT_DENIED;
+                }
+                let force = p[1] == 21196.0;
+                if p[0] >= 0.5 {
+                    if self.armed {
+                        return MAV_RESULT_ACCEPTED;
+                    }
+                    if !self.cfg.flavour.armable(self.mode) && !force {
+                        self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Arm: mode not armable");
+                        return MAV_RESULT_DENIED;
+                    }
+                    self.armed = true;
+                    self.target = self.hold_here();
+                    self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+                } else {
+                    if self.in_air() && !force {
+                        self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Disarm: in the air");
+                        return MAV_RESULT_DENIED;
+                    }
+                    self.armed = false;
+                    self.alt = 0.0;
+                    self.alt_target = 0.0;
+                    self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_NAV_TAKEOFF => {
+                if !self.armed {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.cfg.flavour == Flavour::ArduPilot && self.mode != Mode::Guided {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Takeoff: switch to GUIDED",
+                    );
+                    return MAV_RESULT_DENIED;
+                }
+                // ArduPilot takes the altitude from param7; PX4 (and MAVSDK
+                // with NaN params) from MIS_TAKEOFF_ALT.
+                let alt = if p[6].is_finite() && p[6] > 0.0 {
+                    p[6] as f64
+                } else if p[6].is_nan() || self.cfg.flavour == Flavour::Px4 {
+                    self.takeoff_alt()
+                } else {
+                    return MAV_RESULT_DENIED;
+                };
+                if alt > 1000.0 {
+                    return MAV_RESULT_DENIED;
+                }
+                self.alt_target = alt;
+                self.target = self.hold_here();
+                if self.cfg.flavour == Flavour::Px4 {
+                    self.mode = Mode::Takeoff;
+                }
+                self.statustext(
+                    MavSeverity::MAV_SEVERITY_INFO,
+                    &format!("Takeoff to {alt:.1} m"),
+                );
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_NAV_LAND => {
+                if !self.armed {
+                    return MAV_RESULT_DENIED;
+                }
+                self.set_mode(ctx, Mode::Land)
+            }
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => {
+                if !self.armed {
+                    return MAV_RESULT_DENIED;
+                }
+                self.set_mode(ctx, Mode::Rtl)
+            }
+            MAV_CMD_DO_SET_MODE => {
+                if !(p[1].is_finite() && p[1] >= 0.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                let sub = if p[2].is_finite() {
+                    Some(p[2] as u32)
+                } else {
+                    None
+                };
+                match self.cfg.flavour.decode_mode(p[1] as u32, sub) {
+                    Some(m) => self.set_mode(ctx, m),
+                    None => {
+                        self.statustext(
+                            MavSeverity::MAV_SEVERITY_WARNING,
+                            &format!("Unknown mode {}", p[1]),
+                        );
+                        MAV_RESULT_DENIED
+                    }
+                }
+            }
+            MAV_CMD_MISSION_START => {
+                if !self.armed {
+                    return MAV_RESULT_DENIED;
+                }
+                let first = if p[0].is_finite() && p[0] >= 0.0 {
+                    p[0] as u16
+                } else {
+                    0
+                };
+                if first as usize >= self.missions.items.len().max(1) {
+                    return MAV_RESULT_DENIED;
+                }
+                if !self.start_mission(ctx, first) {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.mode != Mode::Auto {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        &format!("Mode {}", self.cfg.flavour.mode_name(Mode::Auto)),
+                    );
+                }
+                self.mode = Mode::Auto;
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_DO_SET_MISSION_CURRENT => {
+                if !(p[0].is_finite() && p[0] >= 0.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                if self.missions.set_current(p[0] as u16) {
+                    self.drain_missions(ctx);
+                    MAV_RESULT_ACCEPTED
+                } else {
+                    MAV_RESULT_DENIED
+                }
+            }
+            MAV_CMD_DO_CHANGE_SPEED => {
+                let s = p[1];
+                if !(s.is_finite() && s > 0.0 && s <= 20.0) {
+                    return MAV_RESULT_DENIED;
+                }
+                self.speed_override = Some(s as f64);
+                if let Target::Path { .. } = self.target {
+                    if self.mode == Mode::Auto {
+                        self.start_mission(ctx, self.missions.current);
+                    }
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => {
+                if !(p[0].is_finite() && p[1].is_finite()) {
+                    return MAV_RESULT_DENIED;
+                }
+                let id = p[0] as u32;
+                if self.message(id, ctx.sim_us).is_none() {
+                    return MAV_RESULT_DENIED;
+                }
+                let us = p[1];
+                if us < 0.0 {
+                    self.streams.remove(&id);
+                } else {
+                    let interval_us = if us == 0.0 {
+                        match self.cfg.rates.get(&id) {
+                            Some(&hz) if hz > 0.0 => (1e6 / hz) as u64,
+                            _ => {
+                                self.streams.remove(&id);
+                                return MAV_RESULT_ACCEPTED;
+                            }
+                        }
+                    } else {
+                        // At most 50 Hz per stream: the link is shared by the swarm.
+                        (us as u64).max(20_000)
+                    };
+                    self.streams.insert(
+                        id,
+                        Stream {
+                            interval_us,
+                            next_us: ctx.link_us,
+                        },
+                    );
+                }
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_GET_MESSAGE_INTERVAL => {
+                if !p[0].is_finite() {
+                    return MAV_RESULT_DENIED;
+                }
+                let id = p[0] as u32;
+                let interval_us = match self.streams.get(&id) {
+                    Some(s) => s.interval_us as i32,
+                    None if self.message(id, ctx.sim_us).is_some() => -1,
+                    None => 0,
+                };
+                self.send(
+                    Some(from),
+                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                        interval_us,
+                        message_id: id as u16,
+                    }),
+                );
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_REQUEST_MESSAGE => {
+                if !p[0].is_finite() || p[0] < 0.0 {
+                    return MAV_RESULT_DENIED;
+                }
+                match self.message(p[0] as u32, ctx.sim_us) {
+                    Some(m) => {
+                        self.send(Some(from), m);
+                        MAV_RESULT_ACCEPTED
+                    }
+                    None => MAV_RESULT_DENIED,
+                }
+            }
+            MAV_CMD_GET_HOME_POSITION => {
+                let m = self.home_position();
+                self.send(Some(from), m);
+                MAV_RESULT_ACCEPTED
+            }
+            MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
+                let m = self.autopilot_version();
+                self.send(Some(from), m);
+                MAV_RESULT_ACCEPTED
+            }
+            _ => MAV_RESULT_UNSUPPORTED,
+        }
+    }
+}

@@ -1,0 +1,545 @@
+//! One simulated vehicle as the MAVLink network sees it: a sans-IO state
+//! machine (quinn-proto style). Inputs are `handle_message(ctx, from, msg)`,
+//! `handle_timeout(ctx)` and `step(ctx, accel)`; outputs are
+//! `poll_transmit()`. Time is always an argument: `link_us` (the link clock,
+//! wall time in the service, for protocol timeouts and telemetry rates) and
+//! `sim_us` (the simulation clock, for `time_boot_ms`, formation time and
+//! flight). The agent lives outside: the swarm asks the vehicle for its slot
+//! and hands back the commanded acceleration.
+
+// Deprecated messages and frames (MISSION_ITEM, MISSION_REQUEST, SET_MODE,
+// GET_HOME_POSITION, the *_INT frames) are what real clients still send;
+// serving them is the point, so the lint is off here.
+#![allow(deprecated)]
+
+mod commands;
+mod failsafe;
+pub mod flavour;
+mod flight;
+pub mod geo;
+mod modes;
+pub mod path;
+mod telemetry;
+
+use std::collections::{BTreeMap, VecDeque};
+use std::sync::Arc;
+
+use ::mavlink::dialects::common::*;
+
+use crate::core::formation::{Formation, FormationSet};
+use crate::core::sim::{self, Vec2, VehicleState};
+
+use crate::mav::mission::{self, Micros, Missions, Peer};
+use crate::mav::params::{self, Encoding, Params};
+use commands::{ftp_nak, raw_unsupported_ack};
+pub use commands::{Command, RAW_ACK_MARK};
+pub use flavour::{Flavour, Mode};
+use flight::landed;
+use geo::Geo;
+pub use path::{plan_path, PathPlan, Target};
+
+/// A waypoint is reached when the vehicle is this close to its slot after
+/// the slot passed the waypoint, m.
+pub const ACCEPT_RADIUS: f64 = 2.0;
+
+/// Component id of every simulated autopilot.
+pub const COMPID: u8 = 1;
+
+/// Messages a vehicle can stream, with their default rates (Hz).
+pub const STREAMS: &[(u32, &str)] = &[
+    (0, "HEARTBEAT"),
+    (1, "SYS_STATUS"),
+    (2, "SYSTEM_TIME"),
+    (30, "ATTITUDE"),
+    (32, "LOCAL_POSITION_NED"),
+    (33, "GLOBAL_POSITION_INT"),
+    (42, "MISSION_CURRENT"),
+    (85, "POSITION_TARGET_LOCAL_NED"),
+    (242, "HOME_POSITION"),
+    (245, "EXTENDED_SYS_STATE"),
+];
+
+/// Per-vehicle settings from the service configuration.
+#[derive(Debug, Clone)]
+pub struct VehicleConfig {
+    pub flavour: Flavour,
+    /// Swarm home (local NED origin): lat, lon in degrees, alt AMSL in m.
+    pub home: [f64; 3],
+    /// This vehicle's start point, north/east of home, m.
+    pub spawn: Vec2,
+    pub takeoff_alt: f64,
+    /// Mission speed when no DO_CHANGE_SPEED is given, m/s.
+    pub mission_speed: f64,
+    /// Stream rates by message id, Hz (0 = off).
+    pub rates: BTreeMap<u32, f64>,
+    /// Formation flown in the formation mode while FORM_ID is -1.
+    pub formation: String,
+    pub dt: f64,
+    pub a_max: f64,
+    /// No in-process agent: the vehicle flies external acceleration
+    /// setpoints (PX4 OFFBOARD, ArduPilot GUIDED) and its own position
+    /// controller otherwise (gateway mode).
+    pub external: bool,
+    /// Unix time of simulation time 0, µs (0 = unknown). The service reads
+    /// the wall clock once at start; SYSTEM_TIME then reports this plus
+    /// simulation time, so at any speed-up it stays one consistent clock
+    /// that agents can agree on (formation start times, rejoin).
+    pub boot_unix_us: u64,
+}
+
+/// The type_mask of an acceleration-only setpoint as PX4 offboard and
+/// ArduPilot guided take it: position, velocity, z acceleration and yaw
+/// ignored; x/y acceleration used.
+pub fn accel_only_typemask() -> PositionTargetTypemask {
+    use PositionTargetTypemask as T;
+    T::POSITION_TARGET_TYPEMASK_X_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+        | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
+}
+
+/// An external acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED).
+#[derive(Debug, Clone, Copy)]
+pub struct Setpoint {
+    pub accel: Vec2,
+    /// Simulation time it arrived: the failsafe runs on the vehicle's own
+    /// clock, as an autopilot's does, so it means the same at any speed-up.
+    pub at_us: u64,
+}
+
+/// Inputs shared by every vehicle at one instant.
+pub struct Ctx<'a> {
+    pub link_us: Micros,
+    pub sim_us: u64,
+    /// The vehicle clock as an autopilot's runs: simulation time carried on
+    /// between steps by link time (SYSTEM_TIME and TIMESYNC report it, so
+    /// agents reading it agree on "now" to better than a step; state
+    /// messages keep the stamp of their sample, `sim_us`).
+    pub clock_us: u64,
+    /// Simulation time of the last ground-station HEARTBEAT, if any.
+    pub gcs_heartbeat_us: Option<u64>,
+    pub library: &'a FormationSet,
+    /// Formations being flown, by name, with their epoch: a vehicle that
+    /// enters the formation mode joins in phase.
+    pub running: &'a BTreeMap<String, u64>,
+}
+
+/// One stream's schedule.
+#[derive(Debug, Clone, Copy)]
+struct Stream {
+    interval_us: u64,
+    next_us: u64,
+}
+
+/// Counters the service reports.
+#[derive(Debug, Default, Clone, Copy)]
+pub struct VehicleStats {
+    pub messages_in: u64,
+    pub messages_out: u64,
+    pub commands: u64,
+    pub commands_refused: u64,
+    pub setpoints: u64,
+    /// Setpoints ignored: wrong type_mask or frame, non-finite, wrong mode.
+    pub setpoints_refused: u64,
+    pub setpoint_timeouts: u64,
+}
+
+pub struct Vehicle {
+    pub sysid: u8,
+    /// Slot index by default (vehicle i of the swarm flies slot i).
+    pub index: usize,
+    pub cfg: VehicleConfig,
+    geo: Geo,
+    /// Horizontal state, local NED (x north, y east), m and m/s.
+    pub state: VehicleState,
+    /// Height above home, m (up), and its rate.
+    pub alt: f64,
+    pub climb: f64,
+    /// Height the vertical loop holds.
+    alt_target: f64,
+    pub armed: bool,
+    pub mode: Mode,
+    pub target: Target,
+    /// Last commanded acceleration (for POSITION_TARGET_LOCAL_NED).
+    pub accel: Vec2,
+    /// The newest external setpoint.
+    pub setpoint: Option<Setpoint>,
+    pub params: Params,
+    pub missions: Missions,
+    /// Mission speed set by DO_CHANGE_SPEED (command), m/s.
+    speed_override: Option<f64>,
+    /// Next MISSION_ITEM_REACHED to report on the current path.
+    reached_next: usize,
+    streams: BTreeMap<u32, Stream>,
+    /// Messages waiting, with the peer they answer (None = broadcast).
+    out: Vec<(Option<Peer>, MavMessage)>,
+    pub stats: VehicleStats,
+    /// Last seen link time (the heartbeat keeper uses it).
+    last_hb_us: Option<Micros>,
+    /// LOCAL_POSITION_NED stamps recently streamed, with the link time they
+    /// went out: a setpoint echoing a stamp (as `swarmgate agent`'s do)
+    /// measures the loop from telemetry out to setpoint in.
+    lpn_sent: VecDeque<(u32, Micros)>,
+    /// Those loop times, µs (the first 100,000).
+    pub setpoint_latency_us: Vec<u32>,
+    /// Parameters or mission changed since the last `take_saved`.
+    dirty: bool,
+    /// The GCS failsafe has fired and the link is still down.
+    pub gcs_failsafe: bool,
+    /// The geofence is breached (which limit).
+    pub fence_breach: Option<&'static str>,
+}
+
+/// What of a vehicle survives a restart of `swarmgate sitl --state DIR`:
+/// what a GCS set over MAVLink (parameters, the mission and its current item).
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct VehicleSaved {
+    pub sysid: u8,
+    pub params: Vec<(String, f64)>,
+    /// Each item as its MAVLink 2 frame in hex.
+    pub mission: Vec<String>,
+    pub current: u16,
+}
+
+impl Vehicle {
+    pub fn new(sysid: u8, index: usize, cfg: VehicleConfig) -> Vehicle {
+        let encoding = match cfg.flavour {
+            Flavour::ArduPilot => Encoding::CCast,
+            Flavour::Px4 => Encoding::Bytewise,
+        };
+        let params = Params::new(
+            params::defaults(sysid, index, cfg.takeoff_alt, cfg.mission_speed),
+            encoding,
+        );
+        let mut streams = BTreeMap::new();
+        // Each vehicle's streams run at their own phase (a deterministic
+        // spread by system id), so a swarm does not send every heartbeat
+        // in the same instant: bursts of hundreds of datagrams overflow a
+        // GCS's receive buffer.
+        let phase = (sysid as u64 * 7919) % 1000;
+        for (&id, &hz) in &cfg.rates {
+            if hz > 0.0 {
+                let interval_us = (1e6 / hz) as u64;
+                streams.insert(
+                    id,
+                    Stream {
+                        interval_us,
+                        next_us: interval_us * phase / 1000,
+                    },
+                );
+            }
+        }
+        let geo = Geo::new(cfg.home);
+        let spawn = cfg.spawn;
+        Vehicle {
+            sysid,
+            index,
+            geo,
+            state: VehicleState::at_rest(spawn),
+            alt: 0.0,
+            climb: 0.0,
+            alt_target: 0.0,
+            armed: false,
+            mode: cfg.flavour.initial_mode(),
+            target: Target::Hold(spawn),
+            accel: Vec2::zeros(),
+            setpoint: None,
+            params,
+            missions: Missions::default(),
+            speed_override: None,
+            reached_next: 0,
+            streams,
+            out: Vec::new(),
+            stats: VehicleStats::default(),
+            // Counted from start: the phased heartbeat stream goes first.
+            last_hb_us: Some(0),
+            lpn_sent: VecDeque::new(),
+            setpoint_latency_us: Vec::new(),
+            dirty: false,
+            gcs_failsafe: false,
+            fence_breach: None,
+            cfg,
+        }
+    }
+
+    /// The state to keep, when parameters or the mission changed since the
+    /// last call.
+    pub fn take_saved(&mut self) -> Option<VehicleSaved> {
+        if !std::mem::take(&mut self.dirty) {
+            return None;
+        }
+        Some(VehicleSaved {
+            sysid: self.sysid,
+            params: self.params.saved(),
+            mission: mission::items_to_hex(self.sysid, COMPID, &self.missions.items),
+            current: self.missions.current,
+        })
+    }
+
+    /// Restores a state file's parameters and mission (all or nothing).
+    pub fn restore(&mut self, s: &VehicleSaved) -> Result<(), String> {
+        if s.sysid != self.sysid {
+            return Err(format!(
+                "state is for system {}, not {}",
+                s.sysid, self.sysid
+            ));
+        }
+        let items = mission::items_from_hex(&s.mission)?;
+        if !items.is_empty() && s.current as usize >= items.len() {
+            return Err(format!(
+                "current item {} of {} items",
+                s.current,
+                items.len()
+            ));
+        }
+        self.params.restore(&s.params)?;
+        self.missions.items = items;
+        self.missions.current = s.current;
+        self.missions.plan_id = self.missions.plan_id.wrapping_add(1);
+        Ok(())
+    }
+
+    pub fn in_air(&self) -> bool {
+        !landed(self)
+    }
+
+    /// Whether the agent should fly this vehicle now.
+    pub fn agent_active(&self) -> bool {
+        self.armed && self.alt > 0.3
+    }
+
+    /// Next message to send, with the peer it answers (None = everyone).
+    pub fn poll_transmit(&mut self) -> Option<(Option<Peer>, MavMessage)> {
+        if self.out.is_empty() {
+            return None;
+        }
+        self.stats.messages_out += 1;
+        Some(self.out.remove(0))
+    }
+
+    /// Earliest link time at which `handle_timeout` has work.
+    pub fn poll_timeout(&self) -> Option<Micros> {
+        let s = self.streams.values().map(|s| s.next_us).min();
+        match (s, self.missions.poll_timeout()) {
+            (Some(a), Some(b)) => Some(a.min(b)),
+            (a, b) => a.or(b),
+        }
+    }
+
+    fn send(&mut self, to: Option<Peer>, m: MavMessage) {
+        self.out.push((to, m));
+    }
+
+    /// A STATUSTEXT from outside the machine (the swarm's guard).
+    pub fn notice(&mut self, sev: MavSeverity, text: &str) {
+        self.statustext(sev, text);
+    }
+
+    fn statustext(&mut self, sev: MavSeverity, text: &str) {
+        // Also the vehicle's log line (inside its span: the sysid is there).
+        tracing::info!(severity = ?sev, "{text}");
+        let mut t = text.to_string();
+        t.truncate(50);
+        self.send(
+            None,
+            MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                severity: sev,
+                text: t.as_str().into(),
+                id: 0,
+                chunk_seq: 0,
+            }),
+        );
+    }
+
+    pub fn speed(&self) -> f64 {
+        self.speed_override
+            .unwrap_or_else(|| self.params.value("MPC_XY_CRUISE"))
+    }
+
+    // ---------------------------------------------------------------- time
+
+    /// Streams due at `link_us`, and mission retries.
+    pub fn handle_timeout(&mut self, ctx: &Ctx<'_>) {
+        let now = ctx.link_us;
+        self.missions.handle_timeout(now);
+        self.drain_missions(ctx);
+        let due: Vec<u32> = self
+            .streams
+            .iter()
+            .filter(|(_, s)| s.next_us <= now)
+            .map(|(&id, _)| id)
+            .collect();
+        for id in due {
+            if let Some(s) = self.streams.get_mut(&id) {
+                // Catch up without bursts after a stall.
+                s.next_us = (s.next_us + s.interval_us).max(now + 1);
+                if s.next_us + s.interval_us < now {
+                    s.next_us = now + s.interval_us;
+                }
+            }
+            let t = if id == 2 { ctx.clock_us } else { ctx.sim_us };
+            if let Some(m) = self.message(id, t) {
+                if id == 0 {
+                    self.last_hb_us = Some(now);
+                }
+                if let MavMessage::LOCAL_POSITION_NED(p) = &m {
+                    if self.lpn_sent.len() >= 16 {
+                        self.lpn_sent.pop_front();
+                    }
+                    self.lpn_sent.push_back((p.time_boot_ms, now));
+                }
+                self.send(None, m);
+            }
+        }
+    }
+
+    /// A heartbeat now if none went out within `max_gap_us` of link time
+    /// (ground stations drop vehicles after a few silent seconds, whatever
+    /// the configured rate).
+    pub fn keep_alive(&mut self, ctx: &Ctx<'_>, max_gap_us: u64) {
+        let due = self
+            .last_hb_us
+            .is_none_or(|t| ctx.link_us >= t + max_gap_us);
+        if due {
+            self.last_hb_us = Some(ctx.link_us);
+            let hb = self.heartbeat();
+            self.send(None, hb);
+        }
+    }
+
+    // --------------------------------------------------- external control
+
+    // ------------------------------------------------------------- modes
+
+    // ----------------------------------------------------------- messages
+
+    /// Feeds one message addressed to this vehicle (or broadcast).
+    pub fn handle_message(&mut self, ctx: &Ctx<'_>, from: Peer, msg: &MavMessage) {
+        self.stats.messages_in += 1;
+        if self.missions.handle(ctx.link_us, from, msg) {
+            self.drain_missions(ctx);
+            return;
+        }
+        if let Some(replies) = self.params.handle(from, msg) {
+            self.dirty |= matches!(msg, MavMessage::PARAM_SET(_));
+            self.out.extend(replies);
+            return;
+        }
+        match msg {
+            MavMessage::COMMAND_LONG(c) => {
+                let cmd = Command {
+                    command: c.command,
+                    p: [
+                        c.param1, c.param2, c.param3, c.param4, c.param5, c.param6, c.param7,
+                    ],
+                    int_xy: None,
+                };
+                self.handle_command(ctx, from, cmd);
+            }
+            MavMessage::COMMAND_INT(c) => {
+                let cmd = Command {
+                    command: c.command,
+                    p: [
+                        c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
+                    ],
+                    int_xy: Some((c.x, c.y)),
+                };
+                self.handle_command(ctx, from, cmd);
+            }
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint(ctx, m),
+            // TIMESYNC as PX4 and ArduPilot answer it: our clock (simulation
+            // time, ns) in tc1, the request's ts1 echoed.
+            MavMessage::TIMESYNC(t) if t.tc1 == 0 => self.send(
+                Some(from),
+                MavMessage::TIMESYNC(TIMESYNC_DATA {
+                    tc1: (ctx.clock_us * 1000) as i64,
+                    ts1: t.ts1,
+                    target_system: from.sysid,
+                    target_component: from.compid,
+                }),
+            ),
+            MavMessage::SET_MODE(m) => {
+                if let Some(mode) = self.cfg.flavour.decode_mode(m.custom_mode, None) {
+                    self.set_mode(ctx, mode);
+                }
+            }
+            MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
+                let nak = ftp_nak(from, f);
+                self.send(Some(from), nak);
+            }
+            _ => {}
+        }
+    }
+
+    /// A frame addressed to this vehicle whose payload the dialect could
+    /// not decode (an enum value it does not know). Commands are answered
+    /// UNSUPPORTED and mission items refuse their upload, as the protocols
+    /// require; anything else is only counted.
+    pub fn handle_undecodable(
+        &mut self,
+        _ctx: &Ctx<'_>,
+        from: Peer,
+        msgid: u32,
+        payload: &[u8],
+        enum_type: &str,
+    ) {
+        self.stats.messages_in += 1;
+        match msgid {
+            75 | 76 => {
+                // Echo the raw command id: the ack's field is an enum too,
+                // so send it as a raw frame built by the swarm instead.
+                let id = crate::mav::codec::raw_u16(payload, 28);
+                self.stats.commands += 1;
+                self.stats.commands_refused += 1;
+                self.out.push((Some(from), raw_unsupported_ack(from, id)));
+            }
+            39 | 73 => self.missions.handle_undecodable_item(from, enum_type),
+            _ => {}
+        }
+        while let Some((p, m)) = self.missions.poll_transmit() {
+            self.out.push((Some(p), m));
+        }
+    }
+
+    fn drain_missions(&mut self, ctx: &Ctx<'_>) {
+        while let Some((p, m)) = self.missions.poll_transmit() {
+            self.out.push((Some(p), m));
+        }
+        while let Some(e) = self.missions.poll_event() {
+            self.dirty = true;
+            match e {
+                mission::Event::Stored(n) => {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        &format!("Mission: {n} items stored"),
+                    );
+                    if self.mode == Mode::Auto {
+                        // A new plan in AUTO restarts it from the top.
+                        self.start_mission(ctx, 0);
+                    }
+                }
+                mission::Event::Cleared => {
+                    if self.mode == Mode::Auto {
+                        self.target = self.hold_here();
+                    }
+                }
+                mission::Event::CurrentChanged(seq) => {
+                    if self.mode == Mode::Auto {
+                        self.start_mission(ctx, seq);
+                    }
+                    let m = self.mission_current();
+                    self.send(None, m);
+                }
+            }
+        }
+    }
+
+    // ----------------------------------------------------------- commands
+
+    // ---------------------------------------------------------- telemetry
+}

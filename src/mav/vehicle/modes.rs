@@ -1,0 +1,198 @@
+//! Mode changes and what each mode flies: hold, formation slot, mission
+//! path, return to launch, land.
+
+use super::*;
+
+impl Vehicle {
+    /// Switches mode; returns the MAV_RESULT.
+    pub fn set_mode(&mut self, ctx: &Ctx<'_>, m: Mode) -> MavResult {
+        match m {
+            Mode::Formation => {
+                let Some((f, slot)) = self.formation(ctx) else {
+                    return MavResult::MAV_RESULT_DENIED;
+                };
+                if !self.in_air() {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Formation: take off first",
+                    );
+                    return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+                }
+                let epoch_us = ctx.running.get(&f.name).copied().unwrap_or(ctx.sim_us);
+                let origin = Vec2::new(
+                    self.params.value("FORM_ORIG_N"),
+                    self.params.value("FORM_ORIG_E"),
+                );
+                self.target = Target::Formation {
+                    f,
+                    slot,
+                    origin,
+                    epoch_us,
+                };
+            }
+            Mode::Auto => {
+                if !self.armed {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+                if !self.start_mission(ctx, self.missions.current) {
+                    return MavResult::MAV_RESULT_DENIED;
+                }
+            }
+            Mode::Rtl => {
+                let home = self.cfg.spawn;
+                self.target = Target::path(
+                    vec![self.state.pos, home],
+                    vec![],
+                    self.speed(),
+                    ctx.sim_us,
+                    None,
+                );
+                self.reached_next = 0;
+                if self.in_air() {
+                    let rtl = self.params.value("RTL_ALT") / 100.0;
+                    if rtl > 0.0 {
+                        self.alt_target = self.alt_target.max(rtl);
+                    }
+                }
+            }
+            Mode::Land => {
+                self.target = self.hold_here();
+                self.alt_target = 0.0;
+            }
+            Mode::Offboard => {
+                // PX4 refuses OFFBOARD unless setpoints are already streaming.
+                if !self.setpoint_fresh(ctx.sim_us) {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_WARNING,
+                        "Offboard: no setpoint stream",
+                    );
+                    return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
+                }
+                self.target = self.hold_here();
+            }
+            Mode::Guided | Mode::Loiter | Mode::Stabilize | Mode::Takeoff => {
+                self.target = self.hold_here();
+            }
+        }
+        if self.mode != m {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Mode {}", self.cfg.flavour.mode_name(m)),
+            );
+        }
+        self.mode = m;
+        MavResult::MAV_RESULT_ACCEPTED
+    }
+
+    /// The formation and slot this vehicle would fly now.
+    pub(super) fn formation(&mut self, ctx: &Ctx<'_>) -> Option<(Arc<Formation>, usize)> {
+        let id = self.params.value("FORM_ID");
+        let f = if id < 0.0 {
+            ctx.library.get(&self.cfg.formation).cloned()
+        } else {
+            ctx.library.formations.get(id as usize).cloned()
+        };
+        let Some(f) = f else {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_ERROR,
+                &format!("Formation: no FORM_ID {id}"),
+            );
+            return None;
+        };
+        let slot = self.params.value("FORM_SLOT") as usize;
+        if slot >= f.vehicles {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_ERROR,
+                &format!("Formation: {} has {} slots", f.name, f.vehicles),
+            );
+            return None;
+        }
+        Some((f, slot))
+    }
+
+    /// Starts the stored mission at item `from`: the slot moves along the
+    /// waypoints at the mission speed. With FORM_CENTRE = 1 the waypoints
+    /// are the formation centre's path and the slot keeps its place in the
+    /// FORM_ID shape around it.
+    pub(super) fn start_mission(&mut self, ctx: &Ctx<'_>, from: u16) -> bool {
+        // ArduPilot treats item 0 as home (MAVProxy's `wp load` sends it so).
+        let skip_home = self.cfg.flavour == Flavour::ArduPilot;
+        let Some(PathPlan {
+            points,
+            items,
+            speed,
+            alt,
+            reached_now,
+        }) = plan_path(
+            &self.missions.items,
+            from,
+            skip_home,
+            self.speed(),
+            |it| self.item_local(it),
+            |it| self.item_alt(it),
+        )
+        else {
+            self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Mission: no waypoints");
+            return false;
+        };
+        // A formation-centre mission: the waypoints are the centre's path
+        // and the slot keeps its place in the FORM_ID shape around it.
+        let shape = if self.params.value("FORM_CENTRE") >= 1.0 {
+            let Some(fs) = self.formation(ctx) else {
+                return false;
+            };
+            Some(fs)
+        } else {
+            None
+        };
+        if let Some(a) = alt {
+            if a.is_finite() && a > 0.5 {
+                self.alt_target = a;
+            }
+        }
+        if !self.in_air() || self.alt_target < 0.5 {
+            self.alt_target = self.alt_target.max(self.takeoff_alt());
+        }
+        self.speed_override = Some(speed);
+        for seq in reached_now {
+            self.send(
+                None,
+                MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
+            );
+        }
+        self.reached_next = 0;
+        // The slot starts at the first waypoint and moves along the path at
+        // the mission speed; the agent closes the gap.
+        // Vehicles first gather at their start slots for FORM_ASSEMBLE
+        // seconds, then every slot sets off at the same instant.
+        let wait_us = (self.params.value("FORM_ASSEMBLE").max(0.0) * 1e6) as u64;
+        self.target = Target::path(points, items, speed, ctx.sim_us + wait_us, shape);
+        self.missions.current = from;
+        true
+    }
+
+    pub(super) fn takeoff_alt(&self) -> f64 {
+        self.params.value("MIS_TAKEOFF_ALT")
+    }
+
+    pub(super) fn item_local(&self, it: &MISSION_ITEM_INT_DATA) -> Vec2 {
+        if mission::is_global(it.frame) {
+            if it.x == 0 && it.y == 0 {
+                return self.state.pos; // "here"
+            }
+            self.geo.to_local(it.x as f64 * 1e-7, it.y as f64 * 1e-7)
+        } else {
+            Vec2::new(it.x as f64 * 1e-4, it.y as f64 * 1e-4)
+        }
+    }
+
+    pub(super) fn item_alt(&self, it: &MISSION_ITEM_INT_DATA) -> f64 {
+        match it.frame {
+            MavFrame::MAV_FRAME_GLOBAL | MavFrame::MAV_FRAME_GLOBAL_INT => {
+                it.z as f64 - self.cfg.home[2]
+            }
+            MavFrame::MAV_FRAME_LOCAL_NED => -(it.z as f64),
+            _ => it.z as f64,
+        }
+    }
+}

@@ -1,0 +1,234 @@
+//! What the slot follows (`Target`) and the geometry of mission paths.
+
+use super::*;
+
+/// What the vehicle's slot follows.
+#[derive(Debug, Clone)]
+pub enum Target {
+    /// Stay at a point (on the ground, GUIDED/LOITER hold, LAND).
+    Hold(Vec2),
+    /// A library formation slot: `origin + f.position(slot, t - epoch)`.
+    Formation {
+        f: Arc<Formation>,
+        slot: usize,
+        origin: Vec2,
+        epoch_us: u64,
+    },
+    /// Along a polyline at a constant speed from `epoch` (missions, RTL).
+    Path {
+        points: Vec<Vec2>,
+        /// Cumulative length at each point.
+        cum: Vec<f64>,
+        /// Mission item index of each point (for MISSION_ITEM_REACHED).
+        items: Vec<u16>,
+        speed: f64,
+        epoch_us: u64,
+        /// A formation-centre mission: the slot is the path point plus this
+        /// slot's offset from the shape's centre at the same formation time.
+        shape: Option<(Arc<Formation>, usize)>,
+    },
+}
+
+impl Target {
+    pub fn path(
+        points: Vec<Vec2>,
+        items: Vec<u16>,
+        speed: f64,
+        epoch_us: u64,
+        shape: Option<(Arc<Formation>, usize)>,
+    ) -> Target {
+        let mut cum = Vec::with_capacity(points.len());
+        let mut s = 0.0;
+        for (k, p) in points.iter().enumerate() {
+            if k > 0 {
+                s += (p - points[k - 1]).norm();
+            }
+            cum.push(s);
+        }
+        Target::Path {
+            points,
+            cum,
+            items,
+            speed,
+            epoch_us,
+            shape,
+        }
+    }
+
+    /// The same target on a clock `d_us` ahead (the gateway moves a
+    /// target from the vehicle's boot clock to Unix time).
+    pub fn shift(&mut self, d_us: i64) {
+        match self {
+            Target::Hold(_) => {}
+            Target::Formation { epoch_us, .. } | Target::Path { epoch_us, .. } => {
+                *epoch_us = epoch_us.saturating_add_signed(d_us);
+            }
+        }
+    }
+
+    /// Slot position at simulation time `t_us`.
+    pub fn at(&self, t_us: u64) -> Vec2 {
+        match self {
+            Target::Hold(p) => *p,
+            Target::Formation {
+                f,
+                slot,
+                origin,
+                epoch_us,
+            } => {
+                let t = t_us.saturating_sub(*epoch_us) as f64 * 1e-6;
+                origin + f.position(*slot, t)
+            }
+            Target::Path {
+                points,
+                cum,
+                speed,
+                epoch_us,
+                shape,
+                ..
+            } => {
+                let t = t_us.saturating_sub(*epoch_us) as f64 * 1e-6;
+                let s = t * speed;
+                let k = cum.partition_point(|&c| c <= s);
+                let on_path = if k == 0 {
+                    points[0]
+                } else if k >= points.len() {
+                    points[points.len() - 1]
+                } else {
+                    let seg = cum[k] - cum[k - 1];
+                    let a = if seg > 0.0 {
+                        (s - cum[k - 1]) / seg
+                    } else {
+                        1.0
+                    };
+                    points[k - 1] * (1.0 - a) + points[k] * a
+                };
+                match shape {
+                    Some((f, slot)) => on_path + f.position(*slot, t) - f.centre(t),
+                    None => on_path,
+                }
+            }
+        }
+    }
+
+    /// Where this target's formation frame is at `t_us`: the translation
+    /// that puts the slot back where the agent was trained (formations
+    /// around the origin). Physics and reward are translation invariant,
+    /// so the agent sees positions relative to this point.
+    pub fn frame_origin(&self, t_us: u64) -> Vec2 {
+        match self {
+            Target::Hold(p) => *p,
+            Target::Formation { origin, .. } => *origin,
+            Target::Path { shape, .. } => {
+                let p = self.at(t_us);
+                match shape {
+                    // The centre's point on the path (the slot minus its offset).
+                    Some((f, slot)) => {
+                        let t = match self {
+                            Target::Path { epoch_us, .. } => {
+                                t_us.saturating_sub(*epoch_us) as f64 * 1e-6
+                            }
+                            _ => 0.0,
+                        };
+                        p - (f.position(*slot, t) - f.centre(t))
+                    }
+                    None => p,
+                }
+            }
+        }
+    }
+
+    /// Path progress: index of the last point passed and whether the end is reached.
+    pub(super) fn progress(&self, t_us: u64) -> Option<(usize, bool)> {
+        match self {
+            Target::Path {
+                cum,
+                speed,
+                epoch_us,
+                ..
+            } => {
+                let s = t_us.saturating_sub(*epoch_us) as f64 * 1e-6 * speed;
+                let k = cum.partition_point(|&c| c <= s);
+                Some((k.saturating_sub(1), k >= cum.len()))
+            }
+            _ => None,
+        }
+    }
+}
+
+/// A stored mission as the path a slot follows.
+pub struct PathPlan {
+    pub points: Vec<Vec2>,
+    /// Mission item index of each point.
+    pub items: Vec<u16>,
+    /// The first DO_CHANGE_SPEED before the first waypoint, else the default.
+    pub speed: f64,
+    /// Altitude of the take-off or first waypoint, m above home.
+    pub alt: Option<f64>,
+    /// Items before the first waypoint (take-off, speed): reached at the start.
+    pub reached_now: Vec<u16>,
+}
+
+/// The path of a mission from item `from`; None when it has no waypoint.
+/// Shared by the vehicles (AUTO) and the gateway's agent component.
+pub fn plan_path(
+    mission: &[MISSION_ITEM_INT_DATA],
+    from: u16,
+    skip_home: bool,
+    default_speed: f64,
+    to_local: impl Fn(&MISSION_ITEM_INT_DATA) -> Vec2,
+    to_alt: impl Fn(&MISSION_ITEM_INT_DATA) -> f64,
+) -> Option<PathPlan> {
+    let mut points = vec![];
+    let mut items = vec![];
+    let mut reached_now = vec![];
+    let mut speed = default_speed;
+    let mut alt = None;
+    for (k, it) in mission.iter().enumerate() {
+        if (k as u16) < from || (skip_home && k == 0) {
+            continue;
+        }
+        match it.command {
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED => {
+                if it.param2 > 0.0 && points.is_empty() {
+                    speed = it.param2 as f64;
+                }
+                if points.is_empty() {
+                    reached_now.push(k as u16);
+                }
+            }
+            MavCmd::MAV_CMD_NAV_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_LOITER_UNLIM
+            | MavCmd::MAV_CMD_NAV_LOITER_TIME
+            // Loiters and splines are flown as waypoints: the slot passes
+            // through their position (no circling, no curve fitting).
+            | MavCmd::MAV_CMD_NAV_LOITER_TURNS
+            | MavCmd::MAV_CMD_NAV_LOITER_TO_ALT
+            | MavCmd::MAV_CMD_NAV_SPLINE_WAYPOINT
+            | MavCmd::MAV_CMD_NAV_LAND => {
+                points.push(to_local(it));
+                items.push(k as u16);
+                if alt.is_none() && it.command != MavCmd::MAV_CMD_NAV_LAND {
+                    alt = Some(to_alt(it));
+                }
+            }
+            MavCmd::MAV_CMD_NAV_TAKEOFF => {
+                alt = Some(to_alt(it));
+                if points.is_empty() {
+                    reached_now.push(k as u16);
+                }
+            }
+            _ => {}
+        }
+    }
+    if points.is_empty() {
+        return None;
+    }
+    Some(PathPlan {
+        points,
+        items,
+        speed,
+        alt,
+        reached_now,
+    })
+}

@@ -1,0 +1,223 @@
+//! The messages a vehicle streams or sends on request.
+
+use super::*;
+
+impl Vehicle {
+    /// The message `id` as this vehicle would send it now, if it can.
+    pub fn message(&self, id: u32, sim_us: u64) -> Option<MavMessage> {
+        let ms = (sim_us / 1000) as u32;
+        let (lat, lon) = self.geo.to_global(self.state.pos);
+        let v = self.state.vel;
+        Some(match id {
+            0 => self.heartbeat(),
+            1 => self.sys_status(),
+            2 => MavMessage::SYSTEM_TIME(SYSTEM_TIME_DATA {
+                time_unix_usec: if self.cfg.boot_unix_us > 0 {
+                    self.cfg.boot_unix_us + sim_us
+                } else {
+                    0
+                },
+                time_boot_ms: ms,
+            }),
+            30 => {
+                let yaw = if v.norm() > 0.2 { v.y.atan2(v.x) } else { 0.0 };
+                MavMessage::ATTITUDE(ATTITUDE_DATA {
+                    time_boot_ms: ms,
+                    roll: (self.accel.y / 9.81).atan() as f32,
+                    pitch: (-self.accel.x / 9.81).atan() as f32,
+                    yaw: yaw as f32,
+                    ..Default::default()
+                })
+            }
+            32 => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+                time_boot_ms: ms,
+                x: self.state.pos.x as f32,
+                y: self.state.pos.y as f32,
+                z: -self.alt as f32,
+                vx: v.x as f32,
+                vy: v.y as f32,
+                vz: -self.climb as f32,
+            }),
+            33 => {
+                let hdg = if v.norm() > 0.2 {
+                    ((v.y.atan2(v.x).to_degrees() + 360.0) % 360.0 * 100.0) as u16
+                } else {
+                    u16::MAX
+                };
+                MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
+                    time_boot_ms: ms,
+                    lat: (lat * 1e7).round() as i32,
+                    lon: (lon * 1e7).round() as i32,
+                    alt: ((self.cfg.home[2] + self.alt) * 1000.0).round() as i32,
+                    relative_alt: (self.alt * 1000.0).round() as i32,
+                    vx: (v.x * 100.0).round() as i16,
+                    vy: (v.y * 100.0).round() as i16,
+                    vz: (-self.climb * 100.0).round() as i16,
+                    hdg,
+                })
+            }
+            42 => self.mission_current(),
+            85 => {
+                let slot = self.target.at(sim_us);
+                MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
+                    time_boot_ms: ms,
+                    x: slot.x as f32,
+                    y: slot.y as f32,
+                    z: -self.alt_target as f32,
+                    afx: self.accel.x as f32,
+                    afy: self.accel.y as f32,
+                    // Position and acceleration are meaningful; velocity and yaw are not set.
+                    type_mask: PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_AZ_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                        | PositionTargetTypemask::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+                    coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+                    ..Default::default()
+                })
+            }
+            148 => self.autopilot_version(),
+            242 => self.home_position(),
+            245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
+                vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
+                landed_state: if !self.in_air() {
+                    MavLandedState::MAV_LANDED_STATE_ON_GROUND
+                } else if self.climb > 0.1 && self.alt < self.alt_target - 0.5 {
+                    MavLandedState::MAV_LANDED_STATE_TAKEOFF
+                } else if self.mode == Mode::Land {
+                    MavLandedState::MAV_LANDED_STATE_LANDING
+                } else {
+                    MavLandedState::MAV_LANDED_STATE_IN_AIR
+                },
+            }),
+            _ => return None,
+        })
+    }
+
+    pub fn heartbeat(&self) -> MavMessage {
+        let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
+            | MavModeFlag::MAV_MODE_FLAG_GUIDED_ENABLED;
+        if self.armed {
+            base |= MavModeFlag::MAV_MODE_FLAG_SAFETY_ARMED;
+        }
+        if matches!(
+            self.mode,
+            Mode::Auto | Mode::Rtl | Mode::Land | Mode::Formation
+        ) {
+            base |= MavModeFlag::MAV_MODE_FLAG_AUTO_ENABLED;
+        }
+        MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+            custom_mode: self.cfg.flavour.encode_mode(self.mode),
+            mavtype: MavType::MAV_TYPE_QUADROTOR,
+            autopilot: self.cfg.flavour.autopilot(),
+            base_mode: base,
+            system_status: if self.armed {
+                MavState::MAV_STATE_ACTIVE
+            } else {
+                MavState::MAV_STATE_STANDBY
+            },
+            mavlink_version: 3,
+        })
+    }
+
+    pub(super) fn sys_status(&self) -> MavMessage {
+        use MavSysStatusSensor as S;
+        let sensors = S::MAV_SYS_STATUS_SENSOR_3D_GYRO
+            | S::MAV_SYS_STATUS_SENSOR_3D_ACCEL
+            | S::MAV_SYS_STATUS_SENSOR_3D_MAG
+            | S::MAV_SYS_STATUS_SENSOR_ABSOLUTE_PRESSURE
+            | S::MAV_SYS_STATUS_SENSOR_GPS
+            | S::MAV_SYS_STATUS_SENSOR_ANGULAR_RATE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_ATTITUDE_STABILIZATION
+            | S::MAV_SYS_STATUS_SENSOR_Z_ALTITUDE_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL
+            | S::MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS
+            | S::MAV_SYS_STATUS_AHRS
+            | S::MAV_SYS_STATUS_PREARM_CHECK
+            | S::MAV_SYS_STATUS_GEOFENCE;
+        // The geofence is present always, enabled with FENCE_ENABLE, and
+        // healthy unless breached (MAVProxy reports a breach when it is
+        // not healthy, so it stays healthy while disabled).
+        let mut enabled = sensors;
+        if self.params.value("FENCE_ENABLE") < 1.0 {
+            enabled.remove(S::MAV_SYS_STATUS_GEOFENCE);
+        }
+        let mut health = sensors;
+        if self.fence_breach.is_some() {
+            health.remove(S::MAV_SYS_STATUS_GEOFENCE);
+        }
+        MavMessage::SYS_STATUS(SYS_STATUS_DATA {
+            onboard_control_sensors_present: sensors,
+            onboard_control_sensors_enabled: enabled,
+            onboard_control_sensors_health: health,
+            load: 100,
+            voltage_battery: 12_600,
+            current_battery: -1,
+            battery_remaining: -1,
+            ..Default::default()
+        })
+    }
+
+    pub(super) fn mission_current(&self) -> MavMessage {
+        let n = self.missions.items.len() as u16;
+        let state = if n == 0 {
+            MissionState::MISSION_STATE_NO_MISSION
+        } else if self.mode == Mode::Auto {
+            MissionState::MISSION_STATE_ACTIVE
+        } else {
+            MissionState::MISSION_STATE_NOT_STARTED
+        };
+        MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
+            seq: self.missions.current,
+            total: n,
+            mission_state: state,
+            mission_mode: u8::from(self.mode == Mode::Auto),
+            mission_id: self.missions.plan_id,
+            fence_id: 0,
+            rally_points_id: 0,
+        })
+    }
+
+    pub(super) fn home_position(&self) -> MavMessage {
+        let (lat, lon) = self.geo.to_global(self.cfg.spawn);
+        MavMessage::HOME_POSITION(HOME_POSITION_DATA {
+            latitude: (lat * 1e7).round() as i32,
+            longitude: (lon * 1e7).round() as i32,
+            altitude: (self.cfg.home[2] * 1000.0).round() as i32,
+            x: self.cfg.spawn.x as f32,
+            y: self.cfg.spawn.y as f32,
+            z: 0.0,
+            q: [1.0, 0.0, 0.0, 0.0],
+            ..Default::default()
+        })
+    }
+
+    pub(super) fn autopilot_version(&self) -> MavMessage {
+        use MavProtocolCapability as C;
+        let mut caps = C::MAV_PROTOCOL_CAPABILITY_MISSION_INT
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+            | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
+            | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED;
+        caps |= match self.params.encoding {
+            Encoding::Bytewise => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
+            Encoding::CCast => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
+        };
+        let ver = env!("CARGO_PKG_VERSION")
+            .split('.')
+            .map(|s| s.parse::<u32>().unwrap_or(0))
+            .collect::<Vec<_>>();
+        // major.minor.patch, FIRMWARE_VERSION_TYPE_OFFICIAL (255) in the low byte.
+        let sw = (ver[0] << 24) | (ver[1] << 16) | (ver[2] << 8) | 255;
+        MavMessage::AUTOPILOT_VERSION(AUTOPILOT_VERSION_DATA {
+            capabilities: caps,
+            uid: 0x5357_4700_0000_0000 | self.sysid as u64,
+            flight_sw_version: sw,
+            middleware_sw_version: sw,
+            ..Default::default()
+        })
+    }
+}

@@ -1,0 +1,213 @@
+//! Every file the project reads or writes goes through here, so the layers
+//! below stay free of I/O: they take text or bytes and return values or
+//! errors that name the file. Writes are atomic (one writer for state
+//! files, models and outputs alike).
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use crate::config::eval::Config;
+use crate::config::sitl::SitlConfig;
+use crate::core::diag::SourceErrors;
+use crate::core::formation::{Formation, FormationSet, SetName};
+use crate::learn::model::{Model, ModelError};
+use crate::mav::url::{EndpointUrl, UrlError};
+
+/// What loading a user file can go wrong with, by exit code: a file's
+/// content (2), a path that is neither file nor folder (2), a model (2).
+#[derive(Debug, thiserror::Error)]
+pub enum LoadError {
+    #[error("{0}")]
+    Source(#[from] SourceErrors),
+    #[error("{0}")]
+    Usage(String),
+    #[error("{0}")]
+    Model(#[from] ModelError),
+}
+
+/// Writes `bytes` to `path` so that a crash at any point leaves either the
+/// old file or the new one: a temporary file beside it, flushed to disk,
+/// renamed over it, and the directory synced.
+pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
+    let mut tmp_name = path.file_name().unwrap_or_default().to_os_string();
+    tmp_name.push(".tmp");
+    let tmp = path.with_file_name(tmp_name);
+    {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+    }
+    std::fs::rename(&tmp, path)?;
+    if let Some(dir) = path.parent() {
+        let dir = if dir.as_os_str().is_empty() {
+            Path::new(".")
+        } else {
+            dir
+        };
+        if let Ok(d) = std::fs::File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+/// Reads a user file: (its name as errors print it, its text).
+pub fn read_text(path: &Path) -> Result<(String, String), SourceErrors> {
+    let origin = path.display().to_string();
+    match std::fs::read_to_string(path) {
+        Ok(text) => Ok((origin, text)),
+        Err(e) => Err(SourceErrors::whole_file(
+            origin,
+            format!("cannot read: {e}"),
+        )),
+    }
+}
+
+/// The `*.toml` files of a directory, sorted; none is an error.
+pub fn toml_files(dir: &Path) -> Result<Vec<PathBuf>, SourceErrors> {
+    let origin = dir.display().to_string();
+    let rd = std::fs::read_dir(dir)
+        .map_err(|e| SourceErrors::whole_file(&origin, format!("cannot read directory: {e}")))?;
+    let mut files: Vec<PathBuf> = rd
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        return Err(SourceErrors::whole_file(
+            origin,
+            "no formation (*.toml) files in this directory",
+        ));
+    }
+    Ok(files)
+}
+
+/// One formation file; its name is the file stem.
+pub fn load_formation(path: &Path) -> Result<Formation, SourceErrors> {
+    let (origin, text) = read_text(path)?;
+    let stem = path
+        .file_stem()
+        .and_then(|s| s.to_str())
+        .unwrap_or("formation");
+    Formation::from_toml_str(&origin, stem, &text)
+}
+
+/// Formation files, every error of every file at once.
+pub fn load_formation_files(files: &[PathBuf]) -> Result<FormationSet, SourceErrors> {
+    FormationSet::from_results(files.iter().map(|f| load_formation(f)))
+}
+
+/// Every `*.toml` file of a directory, sorted by file name.
+pub fn load_formation_dir(dir: &Path) -> Result<FormationSet, SourceErrors> {
+    load_formation_files(&toml_files(dir)?)
+}
+
+/// A formation set by name: `train` or `test` (from `library`, else the
+/// compiled-in library), or a directory or file of formations.
+pub fn formation_set(library: Option<&Path>, set: &str) -> Result<FormationSet, LoadError> {
+    if let Ok(name) = set.parse::<SetName>() {
+        return Ok(match library {
+            Some(dir) => load_formation_dir(&dir.join(name.dir()))?,
+            None => FormationSet::embedded(name)?,
+        });
+    }
+    let p = Path::new(set);
+    if p.is_dir() {
+        Ok(load_formation_dir(p)?)
+    } else if p.is_file() {
+        Ok(load_formation_files(&[p.to_path_buf()])?)
+    } else {
+        Err(LoadError::Usage(format!(
+            "--set `{set}`: use train, test, a directory or a formation file"
+        )))
+    }
+}
+
+/// The formation library the SITL flies: the training set, then the test
+/// set (FORM_ID indexes this order, as `formations list --set all` prints
+/// it). `library` may also be a plain folder of formation files.
+pub fn sitl_library(library: Option<&Path>) -> Result<FormationSet, LoadError> {
+    if let Some(dir) = library {
+        if !dir.join("train").is_dir() && !dir.join("test").is_dir() {
+            return Ok(load_formation_dir(dir)?);
+        }
+    }
+    let train = formation_set(library, "train")?;
+    let test = formation_set(library, "test")?;
+    let mut all = train.formations.clone();
+    all.extend(test.formations.iter().cloned());
+    Ok(FormationSet { formations: all })
+}
+
+/// An endpoint URL with its `key_file` read: the one way flags and config
+/// files turn endpoint text into something an endpoint task can open.
+pub fn endpoint(text: &str) -> Result<EndpointUrl, UrlError> {
+    let mut url: EndpointUrl = text.parse()?;
+    url.resolve_key(|p| std::fs::read_to_string(p).map_err(|e| e.to_string()))?;
+    Ok(url)
+}
+
+pub fn load_eval_config(path: &Path) -> Result<Config, SourceErrors> {
+    let (origin, text) = read_text(path)?;
+    Config::from_toml_str(&origin, &text)
+}
+
+pub fn load_sitl_config(path: &Path) -> Result<SitlConfig, SourceErrors> {
+    let (origin, text) = read_text(path)?;
+    SitlConfig::from_toml_str(&origin, &text)
+}
+
+pub fn load_model(path: &Path) -> Result<Model, ModelError> {
+    let p = path.display().to_string();
+    let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
+        path: p.clone(),
+        source,
+    })?;
+    Model::from_bytes(&p, &bytes)
+}
+
+/// Writes a model atomically: a crash never leaves half a model.
+pub fn save_model(model: &Model, path: &Path) -> anyhow::Result<()> {
+    write_atomic(path, &model.to_bytes()?)?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn write_atomic_replaces_whole_files_and_leaves_no_temporary() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("state.json");
+        write_atomic(&p, b"old").unwrap();
+        write_atomic(&p, b"new contents").unwrap();
+        assert_eq!(std::fs::read(&p).unwrap(), b"new contents");
+        let names: Vec<_> = std::fs::read_dir(d.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        assert_eq!(names, vec![std::ffi::OsString::from("state.json")]);
+    }
+
+    #[test]
+    fn model_round_trips_through_the_atomic_writer() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("m.safetensors");
+        let m = crate::learn::shipped_model(crate::core::sensors::SensorKind::Landmarks).unwrap();
+        save_model(&m, &p).unwrap();
+        let back = load_model(&p).unwrap();
+        assert!(
+            back == m,
+            "the model read back differs from the one written"
+        );
+    }
+
+    #[test]
+    fn a_missing_file_names_itself() {
+        let e = load_sitl_config(Path::new("/nonexistent/sitl.toml")).unwrap_err();
+        assert_eq!(e.0[0].file, "/nonexistent/sitl.toml");
+        let e = load_formation_dir(Path::new("/nonexistent")).unwrap_err();
+        assert!(e.to_string().contains("cannot read directory"), "{e}");
+    }
+}
