@@ -18,9 +18,9 @@ variant=${DEMO_VARIANT:-gateway}
 files=(-f docker/compose.yml)
 [ "$variant" = inprocess ] && files+=(-f docker/compose.inprocess.yml)
 compose() { docker-compose -p "$project" "${files[@]}" "$@"; }
-venv=${SWARMGATE_VENV:-/tmp/swarmgate-test-venv}
-py=${PYTHON:-$venv/bin/python}
-[ -x "$py" ] || py=python3
+# The host-side check needs pymavlink: the project's pinned virtualenv,
+# made here if this script runs on its own on a fresh machine.
+py=${PYTHON:-$(scripts/py-venv.sh)}
 
 # 1. The base image, unless it is there (pulled or made earlier).
 if ! docker image inspect debian:bookworm-slim >/dev/null 2>&1; then

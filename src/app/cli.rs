@@ -799,10 +799,7 @@ fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     // A preset is a name or a JSON file holding a Preset (for experiments:
     // `swarmgate train --preset my.json`; model files record it either way).
     let preset = if a.preset.ends_with(".json") {
-        let text = std::fs::read_to_string(&a.preset)
-            .map_err(|e| CliError::Usage(format!("--preset {}: {e}", a.preset)))?;
-        serde_json::from_str::<Preset>(&text)
-            .map_err(|e| CliError::Usage(format!("--preset {}: {e}", a.preset)))?
+        files::load_preset(Path::new(&a.preset))?
     } else {
         Preset::by_name(&a.preset).ok_or_else(|| {
             CliError::Usage(format!(

@@ -77,6 +77,9 @@ pub struct TrainSummary {
     pub model: String,
     pub csv: String,
     pub png: String,
+    /// The kernel instruction set the run used (`avx512f`, `avx2+fma` or
+    /// `baseline`): the bit-for-bit promise holds per instruction set.
+    pub kernels: String,
 }
 
 /// Savitzky-Golay smoothing (cubic, window up to 101 episodes, odd, clipped to the series).
@@ -276,6 +279,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     )?;
     let tail = (sm.len() / 10).max(1);
     let summary = TrainSummary {
+        kernels: crate::learn::kernels::isa().to_string(),
         preset: o.preset.name.clone(),
         sensor: o.sensor.to_string(),
         episodes: o.episodes,

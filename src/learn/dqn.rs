@@ -41,7 +41,7 @@ pub enum Head {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Init {
     /// Keras "uniform": U(-scale, scale), zero biases (the paper).
     Uniform { scale: f32 },
@@ -50,7 +50,7 @@ pub enum Init {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum Loss {
     /// 0.5 (y - Q)^2 (the paper's eq. 5).
     Mse,
@@ -60,6 +60,7 @@ pub enum Loss {
 }
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct Epsilon {
     pub start: f32,
     pub end: f32,
@@ -79,6 +80,7 @@ impl Epsilon {
 
 /// Every hyper-parameter of a learner; presets are values of this type.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
 pub struct DqnConfig {
     pub hidden: Vec<usize>,
     pub head: Head,

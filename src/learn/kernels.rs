@@ -12,6 +12,13 @@
 //! time, so the binary runs on any x86-64 (or other) machine and uses the
 //! wide units where they exist. Tests check every available one against a
 //! naive f64 reference.
+//!
+//! Determinism is promised per instruction set: each kernel is a fixed
+//! sequence of operations, so the same inputs give the same bits on every
+//! machine that runs the same kernel. The three kernels do not agree bit for
+//! bit with each other (AVX2 and AVX-512 fuse multiply and add, and sum in
+//! a different order), so a training run reproduces exactly only on a
+//! machine whose `isa()` is the same; its JSON summary records it.
 
 use std::sync::OnceLock;
 
@@ -366,21 +373,46 @@ mod tests {
         c
     }
 
+    fn available() -> Vec<(&'static str, AccFn)> {
+        let mut v: Vec<(&str, AccFn)> = vec![("baseline", acc_base)];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
+                v.push(("avx2", acc_avx2));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                v.push(("avx512", acc_avx512));
+            }
+        }
+        v
+    }
+
+    #[test]
+    fn each_kernel_gives_the_same_bits_every_time_whatever_c_held() {
+        // The determinism promise: per instruction set, output bits depend
+        // only on the inputs (not on call history or what C held before).
+        let val = |i: usize| ((i * 104_729 % 1009) as f32 - 504.0) / 97.0;
+        let (m, k, n) = (16, 128, 64);
+        let a: Vec<f32> = (0..m * k).map(val).collect();
+        let b: Vec<f32> = (0..k * n).map(|i| val(i + 11)).collect();
+        for (name, acc) in available() {
+            let mut first = vec![0.0f32; m * n];
+            unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut first, false) };
+            for fill in [0.0f32, -3.5, f32::MAX] {
+                let mut c = vec![fill; m * n];
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, false) };
+                let same = c
+                    .iter()
+                    .zip(&first)
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same, "{name}: overwrite depends on what C held ({fill})");
+            }
+        }
+    }
+
     #[test]
     fn kernels_match_naive_for_every_shape_and_isa() {
-        let fns: Vec<(&str, AccFn)> = {
-            let mut v: Vec<(&str, AccFn)> = vec![("baseline", acc_base)];
-            #[cfg(target_arch = "x86_64")]
-            {
-                if std::is_x86_feature_detected!("avx2") && std::is_x86_feature_detected!("fma") {
-                    v.push(("avx2", acc_avx2));
-                }
-                if std::is_x86_feature_detected!("avx512f") {
-                    v.push(("avx512", acc_avx512));
-                }
-            }
-            v
-        };
+        let fns = available();
         let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
         for (name, acc) in fns {
             for &(m, k, n) in &[

@@ -3,7 +3,7 @@
 use serde::{Deserialize, Serialize};
 
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-#[serde(tag = "kind", rename_all = "lowercase")]
+#[serde(tag = "kind", rename_all = "lowercase", deny_unknown_fields)]
 pub enum OptimConfig {
     /// Keras RMSprop: a = rho a + (1 - rho) g^2;  w -= lr g / (sqrt(a) + eps).
     Rmsprop { lr: f32, rho: f32, eps: f32 },

@@ -178,7 +178,12 @@ impl Signing {
         let mut ts = [0u8; 8];
         ts[..6].copy_from_slice(&body[n - 12..n - 6]);
         let ts = u64::from_le_bytes(ts);
-        if signature(&self.key, body) != sig {
+        // Constant time: how long a refusal takes must not tell an attacker
+        // how many leading bytes of a forged signature were right.
+        if !bool::from(subtle::ConstantTimeEq::ct_eq(
+            &signature(&self.key, body)[..],
+            sig,
+        )) {
             self.stats.rejected_bad_signature += 1;
             return Err(Reject::BadSignature);
         }

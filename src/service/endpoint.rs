@@ -580,6 +580,10 @@ async fn tcp_writer(mut wr: tokio::net::tcp::OwnedWriteHalf, mut rx: mpsc::Recei
     }
 }
 
+/// Back-off after a failed `accept`, doubling from the first to the last.
+const ACCEPT_BACKOFF_MIN: Duration = Duration::from_millis(10);
+const ACCEPT_BACKOFF_MAX: Duration = Duration::from_secs(1);
+
 async fn tcpin_loop(
     ep: EpId,
     l: TcpListener,
@@ -592,11 +596,33 @@ async fn tcpin_loop(
     let (gone_tx, mut gone_rx) = mpsc::channel::<SocketAddr>(64);
     // Packets a slow connection's full queue lost (logged at exit).
     let mut conn_queue_drops = 0u64;
+    let mut accept_backoff = Duration::ZERO;
+    let mut accept_resume = tokio::time::Instant::now();
+    let mut accept_errors = 0u64;
     loop {
         tokio::select! {
             _ = shutdown.recv() => break,
-            a = l.accept() => {
-                let Ok((s, addr)) = a else { continue };
+            a = async {
+                tokio::time::sleep_until(accept_resume).await;
+                l.accept().await
+            } => {
+                let (s, addr) = match a {
+                    Ok(c) => {
+                        accept_backoff = Duration::ZERO;
+                        c
+                    }
+                    Err(e) => {
+                        // Out of descriptors or memory: accepting again at
+                        // once would spin a core; wait 10 ms, doubling to 1 s.
+                        accept_errors += 1;
+                        if accept_backoff.is_zero() {
+                            tracing::warn!(endpoint = ep, error = %e, "tcpin accept failed; backing off");
+                        }
+                        accept_backoff = (accept_backoff * 2).clamp(ACCEPT_BACKOFF_MIN, ACCEPT_BACKOFF_MAX);
+                        accept_resume = tokio::time::Instant::now() + accept_backoff;
+                        continue;
+                    }
+                };
                 let _ = s.set_nodelay(true);
                 let (rd, wr) = s.into_split();
                 let (tx, rx) = mpsc::channel(CONN_QUEUE);
@@ -634,6 +660,7 @@ async fn tcpin_loop(
     tracing::info!(
         endpoint = ep,
         conn_queue_drops,
+        accept_errors,
         connections = conns.len(),
         "endpoint closed"
     );

@@ -51,6 +51,66 @@ pub fn write_atomic(path: &Path, bytes: &[u8]) -> std::io::Result<()> {
     Ok(())
 }
 
+/// Atomic writes off the async threads: a thread of its own takes (path,
+/// bytes) and writes each with [`write_atomic`], coalescing writes to one
+/// path that queued up meanwhile (the newest wins). `finish` writes what is
+/// still queued and returns how many writes failed.
+pub struct BackgroundWriter {
+    tx: Option<std::sync::mpsc::Sender<(PathBuf, Vec<u8>)>>,
+    thread: Option<std::thread::JoinHandle<u64>>,
+}
+
+impl BackgroundWriter {
+    pub fn start(name: &str) -> std::io::Result<BackgroundWriter> {
+        let (tx, rx) = std::sync::mpsc::channel::<(PathBuf, Vec<u8>)>();
+        let thread = std::thread::Builder::new()
+            .name(format!("writer-{name}"))
+            .spawn(move || {
+                let mut failed = 0u64;
+                while let Ok(first) = rx.recv() {
+                    let mut due = std::collections::BTreeMap::new();
+                    due.insert(first.0, first.1);
+                    while let Ok((p, b)) = rx.try_recv() {
+                        due.insert(p, b);
+                    }
+                    for (path, bytes) in due {
+                        if let Err(e) = write_atomic(&path, &bytes) {
+                            failed += 1;
+                            tracing::error!(file = %path.display(), "cannot write: {e}");
+                        }
+                    }
+                }
+                failed
+            })?;
+        Ok(BackgroundWriter {
+            tx: Some(tx),
+            thread: Some(thread),
+        })
+    }
+
+    /// Queues a write; returns at once.
+    pub fn write(&self, path: PathBuf, bytes: Vec<u8>) {
+        if let Some(tx) = &self.tx {
+            let _ = tx.send((path, bytes));
+        }
+    }
+
+    /// Writes everything queued, then stops the thread (blocks until done).
+    pub fn finish(mut self) -> u64 {
+        self.tx.take();
+        self.thread.take().and_then(|t| t.join().ok()).unwrap_or(1)
+    }
+}
+
+impl Drop for BackgroundWriter {
+    fn drop(&mut self) {
+        self.tx.take();
+        if let Some(t) = self.thread.take() {
+            let _ = t.join();
+        }
+    }
+}
+
 /// Reads a user file: (its name as errors print it, its text).
 pub fn read_text(path: &Path) -> Result<(String, String), SourceErrors> {
     let origin = path.display().to_string();
@@ -157,6 +217,11 @@ pub fn load_sitl_config(path: &Path) -> Result<SitlConfig, SourceErrors> {
     SitlConfig::from_toml_str(&origin, &text)
 }
 
+pub fn load_preset(path: &Path) -> Result<crate::learn::Preset, SourceErrors> {
+    let (origin, text) = read_text(path)?;
+    crate::learn::Preset::from_json_str(&origin, &text)
+}
+
 pub fn load_model(path: &Path) -> Result<Model, ModelError> {
     let p = path.display().to_string();
     let bytes = std::fs::read(path).map_err(|source| ModelError::Io {
@@ -188,6 +253,28 @@ mod tests {
             .map(|e| e.unwrap().file_name())
             .collect();
         assert_eq!(names, vec![std::ffi::OsString::from("state.json")]);
+    }
+
+    #[test]
+    fn background_writer_writes_everything_queued_before_finish_returns() {
+        let d = tempfile::tempdir().unwrap();
+        let w = BackgroundWriter::start("test").unwrap();
+        for k in 0..200 {
+            w.write(
+                d.path().join(format!("f{}", k % 7)),
+                format!("{k}").into_bytes(),
+            );
+        }
+        assert_eq!(w.finish(), 0);
+        for j in 0..7 {
+            // The newest write to each path wins.
+            let last = (0..200).filter(|k| k % 7 == j).max().unwrap();
+            let got = std::fs::read_to_string(d.path().join(format!("f{j}"))).unwrap();
+            assert_eq!(got, last.to_string());
+        }
+        let w = BackgroundWriter::start("test").unwrap();
+        w.write(d.path().join("no-such-dir").join("x"), b"x".to_vec());
+        assert_eq!(w.finish(), 1, "a failed write is counted");
     }
 
     #[test]

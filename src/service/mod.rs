@@ -219,9 +219,15 @@ pub async fn run(
     let mut usr1 =
         tokio::signal::unix::signal(tokio::signal::unix::SignalKind::user_defined1()).ok();
 
+    // State files are written on change by a thread of their own: fsync
+    // must not stall the hub.
+    let writer = match &o.state_dir {
+        Some(_) => Some(files::BackgroundWriter::start("vehicle-state")?),
+        None => None,
+    };
     loop {
-        if let Some(dir) = &o.state_dir {
-            save_vehicles(dir, &mut swarm);
+        if let (Some(dir), Some(w)) = (&o.state_dir, &writer) {
+            save_vehicles(dir, &mut swarm, w);
         }
         let now = us(Instant::now());
         // 1. Simulation steps due: exact steps of one control period.
@@ -312,7 +318,17 @@ pub async fn run(
             } => log_stats(&o.endpoints, &hub.eps, &swarm),
         }
     }
-    // Drain: stop the endpoint tasks, flush the log.
+    // Drain: the last state changes to disk, stop the endpoint tasks, flush
+    // the log.
+    if let (Some(dir), Some(w)) = (&o.state_dir, writer) {
+        save_vehicles(dir, &mut swarm, &w);
+        let failed = tokio::task::spawn_blocking(move || w.finish())
+            .await
+            .unwrap_or(1);
+        if failed > 0 {
+            tracing::error!(failed, "vehicle state writes failed");
+        }
+    }
     let _ = stop_tx.send(());
     drop(ep_tx);
     for t in tasks {
@@ -378,14 +394,14 @@ pub fn restore_vehicles(dir: &Path, swarm: &mut Swarm) -> anyhow::Result<()> {
     Ok(())
 }
 
-fn save_vehicles(dir: &Path, swarm: &mut Swarm) {
+/// Queues the state of every vehicle that changed since the last call
+/// (`take_saved` is `None` otherwise), so nothing is written on a quiet pass.
+fn save_vehicles(dir: &Path, swarm: &mut Swarm, writer: &files::BackgroundWriter) {
     for v in swarm.vehicles.iter_mut() {
         if let Some(s) = v.take_saved() {
             let path = vehicle_state_file(dir, s.sysid);
             let json = serde_json::to_string_pretty(&s).unwrap_or_default();
-            if let Err(e) = files::write_atomic(&path, json.as_bytes()) {
-                tracing::error!(sysid = s.sysid, file = %path.display(), "cannot save the vehicle state: {e}");
-            }
+            writer.write(path, json.into_bytes());
         }
     }
 }

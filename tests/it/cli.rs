@@ -410,3 +410,42 @@ fn bad_models_are_refused_before_anything_runs() {
         .fails_with(2)
         .stderr_has("--preset");
 }
+
+#[test]
+fn regression_bad_preset_file_exits_2_naming_file_line_and_key_and_never_panics() {
+    // A preset file once accepted unknown keys and `batch: 0`, and
+    // `replay_capacity: 0` panicked in the replay buffer (exit 101).
+    let d = tempfile::tempdir().unwrap();
+    let good = run(&["train", "--help"]).ok();
+    assert!(good.stdout().contains("--preset"));
+    let p = write(
+        d.path(),
+        "p.json",
+        "{\n  \"name\": \"x\",\n  \"dqn\": {\n    \"hidden\": [8],\n    \"head\": \"multi\",\n    \"init\": {\"kind\": \"fanin\"},\n    \"optim\": {\"kind\": \"rmsprop\", \"lr\": 0.001, \"rho\": 0.9, \"eps\": 1e-8},\n    \"loss\": {\"kind\": \"mse\"},\n    \"gamma\": 0.9,\n    \"batch\": 0,\n    \"replay_capacity\": 0,\n    \"learn_start\": 10,\n    \"epsilon\": {\"start\": 1.0, \"end\": 0.1, \"decay_episodes\": 10},\n    \"target_sync\": 100,\n    \"double\": false,\n    \"updates_per_transition\": 1.0,\n    \"n_step\": 1\n  },\n  \"frame\": \"relative\",\n  \"preview\": []\n}\n",
+    );
+    let out = d.path().join("m.safetensors");
+    let r = run(&[
+        "train",
+        "--preset",
+        p.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .fails_with(2);
+    r.stderr_has("p.json:10: key `dqn.batch`")
+        .stderr_has("p.json:11: key `dqn.replay_capacity`");
+    assert!(!out.exists());
+    let q = write(
+        d.path(),
+        "q.json",
+        &std::fs::read_to_string(&p)
+            .unwrap()
+            .replace("\"batch\": 0", "\"batch\": 4, \"colour\": 1"),
+    );
+    run(&["train", "--preset", q.to_str().unwrap(), "--episodes", "1"])
+        .fails_with(2)
+        .stderr_has("q.json:10: key `dqn.colour`")
+        .stderr_has("unknown field `colour`");
+}

@@ -1,0 +1,332 @@
+//! Learner presets: `paper` (the paper exactly), `tuned`, or a JSON file of
+//! the same shape for experiments. A preset file is a user file like any
+//! other: unknown keys and bad values are refused with file, line and key.
+
+use serde::{Deserialize, Serialize};
+
+use super::dqn::{DqnConfig, Epsilon, Head, Init, Loss};
+use super::optim::OptimConfig;
+use crate::core::diag::{SourceError, SourceErrors};
+use crate::core::sensors::{Frame, ObsSpec, SensorKind};
+
+/// A named learner configuration: hyper-parameters plus state layout.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Preset {
+    pub name: String,
+    pub dqn: DqnConfig,
+    pub frame: Frame,
+    pub preview: Vec<usize>,
+    #[serde(default)]
+    pub slot_velocity: bool,
+    #[serde(default)]
+    pub fine_scale: Option<f64>,
+    #[serde(default)]
+    pub squash: bool,
+}
+
+impl Preset {
+    /// The paper, exactly: absolute state, single-output network, RMSProp.
+    pub fn paper() -> Preset {
+        Preset {
+            name: "paper".into(),
+            dqn: DqnConfig::paper(),
+            frame: Frame::Absolute,
+            preview: vec![],
+            slot_velocity: false,
+            fine_scale: None,
+            squash: false,
+        }
+    }
+
+    /// What learns better and faster here; every change is listed in the README.
+    pub fn tuned() -> Preset {
+        let mut d = DqnConfig::paper();
+        d.head = Head::Multi;
+        d.init = Init::FanIn;
+        d.optim = OptimConfig::Adam {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            lr_decay: 0.999_998,
+            lr_min: 5e-5,
+        };
+        d.loss = Loss::Huber { delta: 1.0 };
+        d.gamma = 0.98;
+        d.batch = 64;
+        d.target_sync = Some(1000);
+        d.double = true;
+        d.n_step = 3;
+        d.epsilon = Epsilon {
+            start: 1.0,
+            end: 0.05,
+            decay_episodes: 150,
+        };
+        d.updates_per_transition = 0.25;
+        // The greedy policy swings between checkpoints 25 episodes apart;
+        // validating and shipping a slow average of the weights (a window
+        // of about 5000 updates) steadies it.
+        d.polyak = Some(2e-4);
+        Preset {
+            name: "tuned".into(),
+            dqn: d,
+            frame: Frame::Relative,
+            // Up to 4 s of the vehicle's own future slot: long enough to
+            // start braking before a corner at 4.75 m/s (the acute star).
+            preview: vec![2, 5, 10, 15, 20, 30, 40],
+            slot_velocity: true,
+            fine_scale: Some(1.0),
+            squash: true,
+        }
+    }
+
+    pub fn by_name(name: &str) -> Option<Preset> {
+        match name {
+            "paper" => Some(Preset::paper()),
+            "tuned" => Some(Preset::tuned()),
+            _ => None,
+        }
+    }
+
+    pub fn obs_spec(&self, sensor: SensorKind, base: &ObsSpec) -> ObsSpec {
+        ObsSpec {
+            sensor,
+            frame: self.frame,
+            preview: self.preview.clone(),
+            slot_velocity: self.slot_velocity,
+            fine_scale: self.fine_scale,
+            squash: self.squash,
+            ..base.clone()
+        }
+    }
+}
+
+impl Preset {
+    /// A preset file's text: every problem at once, each naming the key
+    /// (a dotted path such as `dqn.batch`) and its line.
+    pub fn from_json_str(origin: &str, text: &str) -> Result<Preset, SourceErrors> {
+        let de = &mut serde_json::Deserializer::from_str(text);
+        let p: Preset = serde_path_to_error::deserialize(de).map_err(|e| {
+            let key = e.path().to_string();
+            let inner = e.into_inner();
+            SourceErrors::from(SourceError {
+                file: origin.to_string(),
+                line: inner.line(),
+                key: if key == "." { String::new() } else { key },
+                message: strip_position(&inner.to_string()),
+            })
+        })?;
+        let errs: Vec<SourceError> = p
+            .problems()
+            .into_iter()
+            .map(|(key, message)| SourceError {
+                file: origin.to_string(),
+                line: json_line_of(text, &key),
+                key,
+                message,
+            })
+            .collect();
+        if errs.is_empty() {
+            Ok(p)
+        } else {
+            Err(SourceErrors(errs))
+        }
+    }
+
+    /// Values a learner cannot run with, as (key, why).
+    pub fn problems(&self) -> Vec<(String, String)> {
+        let d = &self.dqn;
+        let mut out = vec![];
+        let mut bad = |ok: bool, key: &str, why: &str| {
+            if !ok {
+                out.push((key.to_string(), why.to_string()));
+            }
+        };
+        bad(!self.name.trim().is_empty(), "name", "must not be empty");
+        bad(
+            !d.hidden.is_empty() && d.hidden.iter().all(|&h| h > 0),
+            "dqn.hidden",
+            "needs at least one layer, each of at least one unit",
+        );
+        bad(d.batch >= 1, "dqn.batch", "must be at least 1");
+        bad(
+            d.replay_capacity >= d.batch.max(1),
+            "dqn.replay_capacity",
+            "must hold at least one batch",
+        );
+        bad(
+            d.gamma.is_finite() && (0.0..=1.0).contains(&d.gamma),
+            "dqn.gamma",
+            "must be in [0, 1]",
+        );
+        bad(d.n_step >= 1, "dqn.n_step", "must be at least 1");
+        bad(
+            d.updates_per_transition.is_finite() && d.updates_per_transition > 0.0,
+            "dqn.updates_per_transition",
+            "must be a positive number",
+        );
+        bad(
+            d.target_sync != Some(0),
+            "dqn.target_sync",
+            "must be at least 1 (or null for no target network)",
+        );
+        bad(
+            d.polyak
+                .is_none_or(|p| p.is_finite() && p > 0.0 && p <= 1.0),
+            "dqn.polyak",
+            "must be in (0, 1] (or null)",
+        );
+        let e = d.epsilon;
+        for (v, k) in [(e.start, "dqn.epsilon.start"), (e.end, "dqn.epsilon.end")] {
+            bad(
+                v.is_finite() && (0.0..=1.0).contains(&v),
+                k,
+                "must be in [0, 1]",
+            );
+        }
+        match d.init {
+            Init::Uniform { scale } => bad(
+                scale.is_finite() && scale > 0.0,
+                "dqn.init.scale",
+                "must be a positive number",
+            ),
+            Init::FanIn => {}
+        }
+        if let Loss::Huber { delta } = d.loss {
+            bad(
+                delta.is_finite() && delta > 0.0,
+                "dqn.loss.delta",
+                "must be a positive number",
+            );
+        }
+        let pos = |x: f32| x.is_finite() && x > 0.0;
+        match d.optim {
+            OptimConfig::Rmsprop { lr, rho, eps } => {
+                bad(pos(lr), "dqn.optim.lr", "must be a positive number");
+                bad(
+                    rho.is_finite() && (0.0..1.0).contains(&rho),
+                    "dqn.optim.rho",
+                    "must be in [0, 1)",
+                );
+                bad(pos(eps), "dqn.optim.eps", "must be a positive number");
+            }
+            OptimConfig::Adam {
+                lr,
+                beta1,
+                beta2,
+                eps,
+                lr_decay,
+                lr_min,
+            } => {
+                bad(pos(lr), "dqn.optim.lr", "must be a positive number");
+                for (b, k) in [(beta1, "dqn.optim.beta1"), (beta2, "dqn.optim.beta2")] {
+                    bad(
+                        b.is_finite() && (0.0..1.0).contains(&b),
+                        k,
+                        "must be in [0, 1)",
+                    );
+                }
+                bad(pos(eps), "dqn.optim.eps", "must be a positive number");
+                bad(
+                    lr_decay.is_finite() && lr_decay > 0.0 && lr_decay <= 1.0,
+                    "dqn.optim.lr_decay",
+                    "must be in (0, 1]",
+                );
+                bad(
+                    lr_min.is_finite() && lr_min >= 0.0,
+                    "dqn.optim.lr_min",
+                    "must be zero or more",
+                );
+            }
+        }
+        bad(
+            self.preview.iter().all(|&k| k >= 1),
+            "preview",
+            "steps ahead must be at least 1",
+        );
+        bad(
+            self.fine_scale.is_none_or(|s| s.is_finite() && s > 0.0),
+            "fine_scale",
+            "must be a positive number (or null)",
+        );
+        out
+    }
+}
+
+/// serde_json appends " at line L column C"; the line is reported apart.
+fn strip_position(msg: &str) -> String {
+    match msg.rfind(" at line ") {
+        Some(k) => msg[..k].to_string(),
+        None => msg.to_string(),
+    }
+}
+
+/// The line of a dotted key in JSON text: each segment's `"name"` looked
+/// for after the previous one's (good enough for a preset file; 0 if absent).
+fn json_line_of(text: &str, key: &str) -> usize {
+    let mut at = 0;
+    for seg in key.split('.') {
+        match text[at..].find(&format!("\"{seg}\"")) {
+            Some(k) => at += k,
+            None => return 0,
+        }
+    }
+    text[..at].matches('\n').count() + 1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn json(p: &Preset) -> String {
+        serde_json::to_string_pretty(p).unwrap()
+    }
+
+    #[test]
+    fn shipped_presets_pass_their_own_checks_and_round_trip() {
+        for p in [Preset::paper(), Preset::tuned()] {
+            assert_eq!(p.problems(), vec![]);
+            assert_eq!(Preset::from_json_str("p.json", &json(&p)).unwrap(), p);
+        }
+    }
+
+    #[test]
+    fn regression_preset_unknown_key_is_refused_with_its_path_and_line() {
+        let text = json(&Preset::tuned()).replacen("\"batch\"", "\"batchh\"", 1);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        assert_eq!(e.0.len(), 1);
+        assert_eq!(e.0[0].key, "dqn.batchh");
+        assert!(e.0[0].message.contains("unknown field `batchh`"), "{e}");
+        assert_eq!(e.0[0].line, json_line_of(&text, "dqn.batchh"));
+        assert!(e.0[0].line > 1);
+        let text = json(&Preset::tuned()).replacen("\"squash\"", "\"squish\"", 1);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        assert_eq!(e.0[0].key, "squish");
+    }
+
+    #[test]
+    fn regression_preset_zero_batch_and_zero_replay_are_refused_together() {
+        let mut p = Preset::tuned();
+        p.dqn.batch = 0;
+        p.dqn.replay_capacity = 0;
+        p.dqn.gamma = 1.5;
+        let text = json(&p);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        let keys: Vec<&str> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(keys, vec!["dqn.batch", "dqn.replay_capacity", "dqn.gamma"]);
+        for x in &e.0 {
+            assert_eq!(x.file, "p.json");
+            assert_eq!(x.line, json_line_of(&text, &x.key));
+            assert!(x.line > 0, "{x}");
+        }
+    }
+
+    #[test]
+    fn a_wrong_type_names_its_key() {
+        let text = json(&Preset::tuned()).replacen("\"gamma\": 0.98", "\"gamma\": \"high\"", 1);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        assert_eq!(e.0[0].key, "dqn.gamma");
+        assert!(e.0[0].line > 1);
+    }
+}
