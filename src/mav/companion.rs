@@ -33,7 +33,7 @@ use crate::core::sim::{Vec2, VehicleState};
 use crate::learn::model::Model;
 use crate::learn::AgentPolicy;
 use crate::mav::mission::{self, Missions, Peer};
-use crate::mav::params::{self, Encoding, Params};
+use crate::mav::params::{self, Encoding, Params, P};
 use crate::mav::vehicle::geo::Geo;
 use crate::mav::vehicle::{plan_path, Flavour, PathPlan, Target};
 
@@ -353,7 +353,7 @@ impl AgentLink {
             Some(0)
         };
         let wait = if from.is_some() {
-            (self.params.value("FORM_ASSEMBLE").max(0.0) * 1e6) as u64
+            (self.params.value(P::FORM_ASSEMBLE).max(0.0) * 1e6) as u64
         } else {
             0
         };
@@ -368,7 +368,7 @@ impl AgentLink {
     /// Builds the target of a start (new, or restored from the state file).
     fn start_at(&mut self, st: Started) -> Result<(), String> {
         let shape = || -> Result<(Arc<Formation>, usize), String> {
-            let id = self.params.value("FORM_ID");
+            let id = self.params.value(P::FORM_ID);
             let f = if id < 0.0 {
                 self.default_formation.clone()
             } else {
@@ -378,7 +378,7 @@ impl AgentLink {
                     .cloned()
                     .ok_or(format!("no FORM_ID {id} in the library"))?
             };
-            let slot = self.params.value("FORM_SLOT") as usize;
+            let slot = self.params.value(P::FORM_SLOT) as usize;
             if slot >= f.vehicles {
                 return Err(format!(
                     "{} has {} slots, FORM_SLOT is {slot}",
@@ -394,8 +394,8 @@ impl AgentLink {
                     f,
                     slot,
                     origin: Vec2::new(
-                        self.params.value("FORM_ORIG_N"),
-                        self.params.value("FORM_ORIG_E"),
+                        self.params.value(P::FORM_ORIG_N),
+                        self.params.value(P::FORM_ORIG_E),
                     ),
                     epoch_us: st.epoch_us,
                 }
@@ -431,14 +431,14 @@ impl AgentLink {
                     &self.missions.items,
                     from,
                     self.flavour == Some(Flavour::ArduPilot),
-                    self.params.value("MPC_XY_CRUISE"),
+                    self.params.value(P::MPC_XY_CRUISE),
                     to_local,
                     |it| it.z as f64,
                 )
                 else {
                     return Err("the stored mission has no waypoint".into());
                 };
-                let shape = if self.params.value("FORM_CENTRE") >= 1.0 {
+                let shape = if self.params.value(P::FORM_CENTRE) >= 1.0 {
                     Some(shape()?)
                 } else {
                     None
@@ -975,7 +975,7 @@ mod tests {
     #[test]
     fn saved_state_round_trips_and_bad_state_is_refused() {
         let mut l = link(false);
-        l.params.set_internal("FORM_CENTRE", 1.0);
+        l.params.set_internal(P::FORM_CENTRE, 1.0);
         l.missions.items = vec![MISSION_ITEM_INT_DATA {
             seq: 0,
             command: MavCmd::MAV_CMD_NAV_WAYPOINT,

@@ -21,6 +21,53 @@ pub enum Encoding {
     Bytewise,
 }
 
+/// Typed handles of the parameters every vehicle has: a misspelt name is a
+/// compile error instead of a NaN that silently turns comparisons false.
+macro_rules! param_ids {
+    ($($n:ident),* $(,)?) => {
+        #[allow(non_camel_case_types)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord)]
+        pub enum P {
+            $($n),*
+        }
+        impl P {
+            pub const ALL: &'static [P] = &[$(P::$n),*];
+            /// The MAVLink name.
+            pub fn name(self) -> &'static str {
+                match self {
+                    $(P::$n => stringify!($n)),*
+                }
+            }
+        }
+    };
+}
+
+param_ids!(
+    SYSID_THISMAV,
+    FORM_ID,
+    FORM_SLOT,
+    FORM_ORIG_N,
+    FORM_ORIG_E,
+    FORM_ASSEMBLE,
+    FORM_CENTRE,
+    WPNAV_SPEED,
+    MPC_XY_CRUISE,
+    PILOT_TKOFF_ALT,
+    MIS_TAKEOFF_ALT,
+    WPNAV_SPEED_UP,
+    WPNAV_SPEED_DN,
+    RTL_ALT,
+    COM_OF_LOSS_T,
+    GUID_TIMEOUT,
+    COM_RC_IN_MODE,
+    FS_GCS_ENABLE,
+    FS_GCS_TIMEOUT,
+    FENCE_ENABLE,
+    FENCE_RADIUS,
+    FENCE_ALT_MAX,
+    FENCE_ACTION,
+);
+
 #[derive(Debug, Clone)]
 pub struct Param {
     pub name: &'static str,
@@ -44,19 +91,14 @@ pub enum SetError {
 #[derive(Debug, Clone)]
 pub struct Params {
     table: Vec<Param>,
+    /// Table index of each typed handle (`P as usize`), found once.
+    slots: Vec<Option<usize>>,
     pub encoding: Encoding,
 }
 
-fn p(
-    name: &'static str,
-    kind: MavParamType,
-    value: f64,
-    min: f64,
-    max: f64,
-    doc: &'static str,
-) -> Param {
+fn p(id: P, kind: MavParamType, value: f64, min: f64, max: f64, doc: &'static str) -> Param {
     Param {
-        name,
+        name: id.name(),
         kind,
         value,
         min,
@@ -75,30 +117,30 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
     let mut v = vec![
         Param {
             read_only: true,
-            ..p("SYSID_THISMAV", i32t, sysid as f64, 1.0, 254.0, "this vehicle's MAVLink system id (read-only)")
+            ..p(P::SYSID_THISMAV, i32t, sysid as f64, 1.0, 254.0, "this vehicle's MAVLink system id (read-only)")
         },
-        p("FORM_ID", i32t, -1.0, -1.0, 1000.0, "library formation flown in the formation mode: index in `swarmgate formations list` order (-1 = the configured one)"),
-        p("FORM_SLOT", i32t, slot as f64, 0.0, 253.0, "this vehicle's slot in the formation"),
-        p("FORM_ORIG_N", f, 0.0, -1e5, 1e5, "formation origin north of home, m"),
-        p("FORM_ORIG_E", f, 0.0, -1e5, 1e5, "formation origin east of home, m"),
-        p("FORM_ASSEMBLE", f, 10.0, 0.0, 600.0, "after MISSION_START, slots wait this long at their first waypoint before moving, s (the same for every vehicle, so they still set off together)"),
-        p("FORM_CENTRE", i32t, 0.0, 0.0, 1.0, "1: the uploaded mission is the formation centre's path, flown with the FORM_ID shape"),
-        p("WPNAV_SPEED", f, speed * 100.0, 10.0, 2000.0, "mission speed, cm/s (ArduPilot name; DO_CHANGE_SPEED overrides)"),
-        p("MPC_XY_CRUISE", f, speed, 0.1, 20.0, "mission speed, m/s (PX4 name; kept equal to WPNAV_SPEED/100)"),
-        p("PILOT_TKOFF_ALT", f, takeoff_alt * 100.0, 50.0, 10000.0, "take-off altitude when the command gives none, cm (ArduPilot name)"),
-        p("MIS_TAKEOFF_ALT", f, takeoff_alt, 0.5, 100.0, "take-off altitude when the command gives none, m (PX4 name; kept equal to PILOT_TKOFF_ALT/100)"),
-        p("WPNAV_SPEED_UP", f, 250.0, 10.0, 1000.0, "climb rate, cm/s"),
-        p("WPNAV_SPEED_DN", f, 150.0, 10.0, 500.0, "descent rate, cm/s"),
-        p("RTL_ALT", f, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current)"),
-        p("COM_OF_LOSS_T", f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
-        p("GUID_TIMEOUT", f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
-        p("COM_RC_IN_MODE", i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
-        p("FS_GCS_ENABLE", i32t, 0.0, 0.0, 3.0, "GCS heartbeat-loss failsafe: 0 off, 1 RTL, 2 LAND, 3 hold (LOITER); armed only once a GCS heartbeat was heard"),
-        p("FS_GCS_TIMEOUT", f, 5.0, 1.0, 120.0, "seconds without a GCS heartbeat before the GCS failsafe"),
-        p("FENCE_ENABLE", i32t, 0.0, 0.0, 1.0, "geofence: 1 = a circle of FENCE_RADIUS around home and a ceiling of FENCE_ALT_MAX"),
-        p("FENCE_RADIUS", f, 300.0, 10.0, 10000.0, "geofence circle radius around home, m"),
-        p("FENCE_ALT_MAX", f, 100.0, 5.0, 1000.0, "geofence ceiling above home, m"),
-        p("FENCE_ACTION", i32t, 1.0, 0.0, 3.0, "on a fence breach: 0 report only, 1 RTL, 2 LAND, 3 hold (LOITER); reported by STATUSTEXT and SYS_STATUS geofence health"),
+        p(P::FORM_ID, i32t, -1.0, -1.0, 1000.0, "library formation flown in the formation mode: index in `swarmgate formations list` order (-1 = the configured one)"),
+        p(P::FORM_SLOT, i32t, slot as f64, 0.0, 253.0, "this vehicle's slot in the formation"),
+        p(P::FORM_ORIG_N, f, 0.0, -1e5, 1e5, "formation origin north of home, m"),
+        p(P::FORM_ORIG_E, f, 0.0, -1e5, 1e5, "formation origin east of home, m"),
+        p(P::FORM_ASSEMBLE, f, 10.0, 0.0, 600.0, "after MISSION_START, slots wait this long at their first waypoint before moving, s (the same for every vehicle, so they still set off together)"),
+        p(P::FORM_CENTRE, i32t, 0.0, 0.0, 1.0, "1: the uploaded mission is the formation centre's path, flown with the FORM_ID shape"),
+        p(P::WPNAV_SPEED, f, speed * 100.0, 10.0, 2000.0, "mission speed, cm/s (ArduPilot name; DO_CHANGE_SPEED overrides)"),
+        p(P::MPC_XY_CRUISE, f, speed, 0.1, 20.0, "mission speed, m/s (PX4 name; kept equal to WPNAV_SPEED/100)"),
+        p(P::PILOT_TKOFF_ALT, f, takeoff_alt * 100.0, 50.0, 10000.0, "take-off altitude when the command gives none, cm (ArduPilot name)"),
+        p(P::MIS_TAKEOFF_ALT, f, takeoff_alt, 0.5, 100.0, "take-off altitude when the command gives none, m (PX4 name; kept equal to PILOT_TKOFF_ALT/100)"),
+        p(P::WPNAV_SPEED_UP, f, 250.0, 10.0, 1000.0, "climb rate, cm/s"),
+        p(P::WPNAV_SPEED_DN, f, 150.0, 10.0, 500.0, "descent rate, cm/s"),
+        p(P::RTL_ALT, f, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current)"),
+        p(P::COM_OF_LOSS_T, f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
+        p(P::GUID_TIMEOUT, f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
+        p(P::COM_RC_IN_MODE, i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
+        p(P::FS_GCS_ENABLE, i32t, 0.0, 0.0, 3.0, "GCS heartbeat-loss failsafe: 0 off, 1 RTL, 2 LAND, 3 hold (LOITER); armed only once a GCS heartbeat was heard"),
+        p(P::FS_GCS_TIMEOUT, f, 5.0, 1.0, 120.0, "seconds without a GCS heartbeat before the GCS failsafe"),
+        p(P::FENCE_ENABLE, i32t, 0.0, 0.0, 1.0, "geofence: 1 = a circle of FENCE_RADIUS around home and a ceiling of FENCE_ALT_MAX"),
+        p(P::FENCE_RADIUS, f, 300.0, 10.0, 10000.0, "geofence circle radius around home, m"),
+        p(P::FENCE_ALT_MAX, f, 100.0, 5.0, 1000.0, "geofence ceiling above home, m"),
+        p(P::FENCE_ACTION, i32t, 1.0, 0.0, 3.0, "on a fence breach: 0 report only, 1 RTL, 2 LAND, 3 hold (LOITER); reported by STATUSTEXT and SYS_STATUS geofence health"),
     ];
     v.sort_by_key(|p| p.name);
     v
@@ -106,7 +148,15 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
 
 impl Params {
     pub fn new(table: Vec<Param>, encoding: Encoding) -> Params {
-        Params { table, encoding }
+        let slots = P::ALL
+            .iter()
+            .map(|id| table.iter().position(|p| p.name == id.name()))
+            .collect();
+        Params {
+            table,
+            slots,
+            encoding,
+        }
     }
     pub fn len(&self) -> usize {
         self.table.len()
@@ -120,15 +170,17 @@ impl Params {
     pub fn index_of(&self, name: &str) -> Option<usize> {
         self.table.iter().position(|p| p.name == name)
     }
-    pub fn value(&self, name: &str) -> f64 {
-        self.index_of(name)
+    /// A parameter's value. Every table made by [`defaults`] has every
+    /// handle (tested); a table without one reads NaN.
+    pub fn value(&self, id: P) -> f64 {
+        self.slots[id as usize]
             .map(|i| self.table[i].value)
             .unwrap_or(f64::NAN)
     }
     /// Sets from inside the vehicle (no range check; used to keep twin
     /// parameters in step).
-    pub fn set_internal(&mut self, name: &str, v: f64) {
-        if let Some(i) = self.index_of(name) {
+    pub fn set_internal(&mut self, id: P, v: f64) {
+        if let Some(i) = self.slots[id as usize] {
             self.table[i].value = v;
         }
     }
@@ -175,10 +227,10 @@ impl Params {
         self.table[i].value = v;
         // Twin names for the two flavours stay equal.
         match name {
-            "WPNAV_SPEED" => self.set_internal("MPC_XY_CRUISE", v / 100.0),
-            "MPC_XY_CRUISE" => self.set_internal("WPNAV_SPEED", v * 100.0),
-            "PILOT_TKOFF_ALT" => self.set_internal("MIS_TAKEOFF_ALT", v / 100.0),
-            "MIS_TAKEOFF_ALT" => self.set_internal("PILOT_TKOFF_ALT", v * 100.0),
+            "WPNAV_SPEED" => self.set_internal(P::MPC_XY_CRUISE, v / 100.0),
+            "MPC_XY_CRUISE" => self.set_internal(P::WPNAV_SPEED, v * 100.0),
+            "PILOT_TKOFF_ALT" => self.set_internal(P::MIS_TAKEOFF_ALT, v / 100.0),
+            "MIS_TAKEOFF_ALT" => self.set_internal(P::PILOT_TKOFF_ALT, v * 100.0),
             _ => {}
         }
         Ok(i)
@@ -303,6 +355,21 @@ fn param_error(
 mod tests {
     use super::*;
 
+    #[test]
+    fn every_typed_handle_is_in_the_table_exactly_once() {
+        let table = Params::new(defaults(3, 2, 5.0, 4.0), Encoding::CCast);
+        assert_eq!(P::ALL.len(), table.len(), "a parameter without a handle");
+        for &id in P::ALL {
+            assert!(!table.value(id).is_nan(), "{} missing", id.name());
+            assert_eq!(
+                table.get(table.index_of(id.name()).unwrap()).unwrap().name,
+                id.name()
+            );
+        }
+        assert_eq!(table.value(P::SYSID_THISMAV), 3.0);
+        assert_eq!(table.value(P::FORM_SLOT), 2.0);
+    }
+
     fn params(e: Encoding) -> Params {
         Params::new(defaults(3, 2, 10.0, 3.0), e)
     }
@@ -314,7 +381,7 @@ mod tests {
             p.set("MPC_XY_CRUISE", 6.5),
             Ok(p.index_of("MPC_XY_CRUISE").unwrap())
         );
-        assert_eq!(p.value("WPNAV_SPEED"), 650.0);
+        assert_eq!(p.value(P::WPNAV_SPEED), 650.0);
         assert_eq!(p.set("NO_SUCH", 1.0), Err((None, SetError::Unknown)));
         let i = p.index_of("FORM_ORIG_N").unwrap();
         assert_eq!(
@@ -325,13 +392,13 @@ mod tests {
             p.set("FORM_ORIG_N", f32::INFINITY),
             Err((Some(i), SetError::NotFinite))
         );
-        assert_eq!(p.value("FORM_ORIG_N"), 0.0);
+        assert_eq!(p.value(P::FORM_ORIG_N), 0.0);
         let s = p.index_of("SYSID_THISMAV").unwrap();
         assert_eq!(
             p.set("SYSID_THISMAV", 9.0),
             Err((Some(s), SetError::ReadOnly))
         );
-        assert_eq!(p.value("SYSID_THISMAV"), 3.0);
+        assert_eq!(p.value(P::SYSID_THISMAV), 3.0);
         assert!(p.set("FORM_SLOT", 1e9).is_err());
     }
 
@@ -347,14 +414,14 @@ mod tests {
         }
         let mut q = params(Encoding::CCast);
         q.restore(&saved).unwrap();
-        assert_eq!(q.value("FORM_ORIG_N"), 7.0);
+        assert_eq!(q.value(P::FORM_ORIG_N), 7.0);
         // One bad value: nothing changes.
         let bad = vec![
             ("FORM_ORIG_E".to_string(), 3.0),
             ("FORM_SLOT".to_string(), 1e9),
         ];
         assert!(p.restore(&bad).unwrap_err().contains("FORM_SLOT"));
-        assert_eq!(p.value("FORM_ORIG_E"), 0.0);
+        assert_eq!(p.value(P::FORM_ORIG_E), 0.0);
         assert!(p
             .restore(&[("NOPE".into(), 1.0)])
             .unwrap_err()
@@ -368,10 +435,10 @@ mod tests {
         let i = px4.index_of("FORM_SLOT").unwrap();
         assert_eq!(px4.wire_value(i).to_bits(), 2);
         px4.set("FORM_SLOT", f32::from_bits(4)).unwrap();
-        assert_eq!(px4.value("FORM_SLOT"), 4.0);
+        assert_eq!(px4.value(P::FORM_SLOT), 4.0);
         let mut ap = params(Encoding::CCast);
         assert_eq!(ap.wire_value(i), 2.0);
         ap.set("FORM_SLOT", 4.0).unwrap();
-        assert_eq!(ap.value("FORM_SLOT"), 4.0);
+        assert_eq!(ap.value(P::FORM_SLOT), 4.0);
     }
 }

@@ -5,6 +5,7 @@
 
 use ::mavlink::dialects::common::{MavCmd, MavResult};
 
+use crate::mav::params::P;
 use crate::mav::swarm::Swarm;
 use crate::mav::vehicle::{Command, Mode};
 
@@ -61,7 +62,7 @@ impl DemoPilot {
                             [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                         ),
                     );
-                    let alt = swarm.vehicles[i].params.value("MIS_TAKEOFF_ALT") as f32;
+                    let alt = swarm.vehicles[i].params.value(P::MIS_TAKEOFF_ALT) as f32;
                     let t = swarm.local_command(
                         link_us,
                         i,
@@ -76,7 +77,7 @@ impl DemoPilot {
                 }
                 Stage::Climbing => {
                     let v = &swarm.vehicles[i];
-                    if v.alt >= 0.9 * v.params.value("MIS_TAKEOFF_ALT") {
+                    if v.alt >= 0.9 * v.params.value(P::MIS_TAKEOFF_ALT) {
                         // All vehicles that reach altitude in the same step
                         // start together; later ones join the running
                         // formation in phase.

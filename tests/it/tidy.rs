@@ -53,10 +53,6 @@ const LONG_FNS: &[(&str, &str)] = &[
         "every metadata key and tensor of a model file checked in one place",
     ),
     (
-        "src/mav/vehicle/commands.rs::run_command",
-        "one match over every MAV_CMD the vehicle serves",
-    ),
-    (
         "src/service/mod.rs::run",
         "the hub's select loop: endpoints, timers, steps, persistence and shutdown",
     ),

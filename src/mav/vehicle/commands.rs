@@ -77,68 +77,8 @@ impl Vehicle {
         use MavResult::*;
         let p = c.p;
         match c.command {
-            MAV_CMD_COMPONENT_ARM_DISARM => {
-                if !p[0].is_finite() {
-                    return MAV_RESULT_DENIED;
-                }
-                let force = p[1] == 21196.0;
-                if p[0] >= 0.5 {
-                    if self.armed {
-                        return MAV_RESULT_ACCEPTED;
-                    }
-                    if !self.cfg.flavour.armable(self.mode) && !force {
-                        self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Arm: mode not armable");
-                        return MAV_RESULT_DENIED;
-                    }
-                    self.armed = true;
-                    self.target = self.hold_here();
-                    self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
-                } else {
-                    if self.in_air() && !force {
-                        self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Disarm: in the air");
-                        return MAV_RESULT_DENIED;
-                    }
-                    self.armed = false;
-                    self.alt = 0.0;
-                    self.alt_target = 0.0;
-                    self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
-                }
-                MAV_RESULT_ACCEPTED
-            }
-            MAV_CMD_NAV_TAKEOFF => {
-                if !self.armed {
-                    return MAV_RESULT_DENIED;
-                }
-                if self.cfg.flavour == Flavour::ArduPilot && self.mode != Mode::Guided {
-                    self.statustext(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        "Takeoff: switch to GUIDED",
-                    );
-                    return MAV_RESULT_DENIED;
-                }
-                // ArduPilot takes the altitude from param7; PX4 (and MAVSDK
-                // with NaN params) from MIS_TAKEOFF_ALT.
-                let alt = if p[6].is_finite() && p[6] > 0.0 {
-                    p[6] as f64
-                } else if p[6].is_nan() || self.cfg.flavour == Flavour::Px4 {
-                    self.takeoff_alt()
-                } else {
-                    return MAV_RESULT_DENIED;
-                };
-                if alt > 1000.0 {
-                    return MAV_RESULT_DENIED;
-                }
-                self.alt_target = alt;
-                self.target = self.hold_here();
-                if self.cfg.flavour == Flavour::Px4 {
-                    self.mode = Mode::Takeoff;
-                }
-                self.statustext(
-                    MavSeverity::MAV_SEVERITY_INFO,
-                    &format!("Takeoff to {alt:.1} m"),
-                );
-                MAV_RESULT_ACCEPTED
-            }
+            MAV_CMD_COMPONENT_ARM_DISARM => self.cmd_arm_disarm(p),
+            MAV_CMD_NAV_TAKEOFF => self.cmd_takeoff(p),
             MAV_CMD_NAV_LAND => {
                 if !self.armed {
                     return MAV_RESULT_DENIED;
@@ -151,50 +91,8 @@ impl Vehicle {
                 }
                 self.set_mode(ctx, Mode::Rtl)
             }
-            MAV_CMD_DO_SET_MODE => {
-                if !(p[1].is_finite() && p[1] >= 0.0) {
-                    return MAV_RESULT_DENIED;
-                }
-                let sub = if p[2].is_finite() {
-                    Some(p[2] as u32)
-                } else {
-                    None
-                };
-                match self.cfg.flavour.decode_mode(p[1] as u32, sub) {
-                    Some(m) => self.set_mode(ctx, m),
-                    None => {
-                        self.statustext(
-                            MavSeverity::MAV_SEVERITY_WARNING,
-                            &format!("Unknown mode {}", p[1]),
-                        );
-                        MAV_RESULT_DENIED
-                    }
-                }
-            }
-            MAV_CMD_MISSION_START => {
-                if !self.armed {
-                    return MAV_RESULT_DENIED;
-                }
-                let first = if p[0].is_finite() && p[0] >= 0.0 {
-                    p[0] as u16
-                } else {
-                    0
-                };
-                if first as usize >= self.missions.items.len().max(1) {
-                    return MAV_RESULT_DENIED;
-                }
-                if !self.start_mission(ctx, first) {
-                    return MAV_RESULT_DENIED;
-                }
-                if self.mode != Mode::Auto {
-                    self.statustext(
-                        MavSeverity::MAV_SEVERITY_INFO,
-                        &format!("Mode {}", self.cfg.flavour.mode_name(Mode::Auto)),
-                    );
-                }
-                self.mode = Mode::Auto;
-                MAV_RESULT_ACCEPTED
-            }
+            MAV_CMD_DO_SET_MODE => self.cmd_do_set_mode(ctx, p),
+            MAV_CMD_MISSION_START => self.cmd_mission_start(ctx, p),
             MAV_CMD_DO_SET_MISSION_CURRENT => {
                 if !(p[0].is_finite() && p[0] >= 0.0) {
                     return MAV_RESULT_DENIED;
@@ -219,59 +117,8 @@ impl Vehicle {
                 }
                 MAV_RESULT_ACCEPTED
             }
-            MAV_CMD_SET_MESSAGE_INTERVAL => {
-                if !(p[0].is_finite() && p[1].is_finite()) {
-                    return MAV_RESULT_DENIED;
-                }
-                let id = p[0] as u32;
-                if self.message(id, ctx.sim_us).is_none() {
-                    return MAV_RESULT_DENIED;
-                }
-                let us = p[1];
-                if us < 0.0 {
-                    self.streams.remove(&id);
-                } else {
-                    let interval_us = if us == 0.0 {
-                        match self.cfg.rates.get(&id) {
-                            Some(&hz) if hz > 0.0 => (1e6 / hz) as u64,
-                            _ => {
-                                self.streams.remove(&id);
-                                return MAV_RESULT_ACCEPTED;
-                            }
-                        }
-                    } else {
-                        // At most 50 Hz per stream: the link is shared by the swarm.
-                        (us as u64).max(20_000)
-                    };
-                    self.streams.insert(
-                        id,
-                        Stream {
-                            interval_us,
-                            next_us: ctx.link_us,
-                        },
-                    );
-                }
-                MAV_RESULT_ACCEPTED
-            }
-            MAV_CMD_GET_MESSAGE_INTERVAL => {
-                if !p[0].is_finite() {
-                    return MAV_RESULT_DENIED;
-                }
-                let id = p[0] as u32;
-                let interval_us = match self.streams.get(&id) {
-                    Some(s) => s.interval_us as i32,
-                    None if self.message(id, ctx.sim_us).is_some() => -1,
-                    None => 0,
-                };
-                self.send(
-                    Some(from),
-                    MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
-                        interval_us,
-                        message_id: id as u16,
-                    }),
-                );
-                MAV_RESULT_ACCEPTED
-            }
+            MAV_CMD_SET_MESSAGE_INTERVAL => self.cmd_set_message_interval(ctx, p),
+            MAV_CMD_GET_MESSAGE_INTERVAL => self.cmd_get_message_interval(ctx, from, p),
             MAV_CMD_REQUEST_MESSAGE => {
                 if !p[0].is_finite() || p[0] < 0.0 {
                     return MAV_RESULT_DENIED;
@@ -296,5 +143,183 @@ impl Vehicle {
             }
             _ => MAV_RESULT_UNSUPPORTED,
         }
+    }
+
+    /// Arms (ArduPilot: only in an armable mode unless forced) or disarms
+    /// (refused in the air unless forced).
+    fn cmd_arm_disarm(&mut self, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !p[0].is_finite() {
+            return MAV_RESULT_DENIED;
+        }
+        let force = p[1] == 21196.0;
+        if p[0] >= 0.5 {
+            if self.armed {
+                return MAV_RESULT_ACCEPTED;
+            }
+            if !self.cfg.flavour.armable(self.mode) && !force {
+                self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Arm: mode not armable");
+                return MAV_RESULT_DENIED;
+            }
+            self.armed = true;
+            self.target = self.hold_here();
+            self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+        } else {
+            if self.in_air() && !force {
+                self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Disarm: in the air");
+                return MAV_RESULT_DENIED;
+            }
+            self.armed = false;
+            self.alt = 0.0;
+            self.alt_target = 0.0;
+            self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Disarmed");
+        }
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// Climbs to param7 (ArduPilot: GUIDED only) or to MIS_TAKEOFF_ALT.
+    fn cmd_takeoff(&mut self, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !self.armed {
+            return MAV_RESULT_DENIED;
+        }
+        if self.cfg.flavour == Flavour::ArduPilot && self.mode != Mode::Guided {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Takeoff: switch to GUIDED",
+            );
+            return MAV_RESULT_DENIED;
+        }
+        // ArduPilot takes the altitude from param7; PX4 (and MAVSDK
+        // with NaN params) from MIS_TAKEOFF_ALT.
+        let alt = if p[6].is_finite() && p[6] > 0.0 {
+            p[6] as f64
+        } else if p[6].is_nan() || self.cfg.flavour == Flavour::Px4 {
+            self.takeoff_alt()
+        } else {
+            return MAV_RESULT_DENIED;
+        };
+        if alt > 1000.0 {
+            return MAV_RESULT_DENIED;
+        }
+        self.alt_target = alt;
+        self.target = self.hold_here();
+        if self.cfg.flavour == Flavour::Px4 {
+            self.mode = Mode::Takeoff;
+        }
+        self.statustext(
+            MavSeverity::MAV_SEVERITY_INFO,
+            &format!("Takeoff to {alt:.1} m"),
+        );
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// MAV_CMD_DO_SET_MODE in the flavour's base/custom mode numbers.
+    fn cmd_do_set_mode(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !(p[1].is_finite() && p[1] >= 0.0) {
+            return MAV_RESULT_DENIED;
+        }
+        let sub = if p[2].is_finite() {
+            Some(p[2] as u32)
+        } else {
+            None
+        };
+        match self.cfg.flavour.decode_mode(p[1] as u32, sub) {
+            Some(m) => self.set_mode(ctx, m),
+            None => {
+                self.statustext(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Unknown mode {}", p[1]),
+                );
+                MAV_RESULT_DENIED
+            }
+        }
+    }
+
+    /// Starts the stored mission at item param1 (armed only).
+    fn cmd_mission_start(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !self.armed {
+            return MAV_RESULT_DENIED;
+        }
+        let first = if p[0].is_finite() && p[0] >= 0.0 {
+            p[0] as u16
+        } else {
+            0
+        };
+        if first as usize >= self.missions.items.len().max(1) {
+            return MAV_RESULT_DENIED;
+        }
+        if !self.start_mission(ctx, first) {
+            return MAV_RESULT_DENIED;
+        }
+        if self.mode != Mode::Auto {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Mode {}", self.cfg.flavour.mode_name(Mode::Auto)),
+            );
+        }
+        self.mode = Mode::Auto;
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// Sets, restores (0) or stops (-1) one stream; at most 50 Hz.
+    fn cmd_set_message_interval(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !(p[0].is_finite() && p[1].is_finite()) {
+            return MAV_RESULT_DENIED;
+        }
+        let id = p[0] as u32;
+        if self.message(id, ctx.sim_us).is_none() {
+            return MAV_RESULT_DENIED;
+        }
+        let us = p[1];
+        if us < 0.0 {
+            self.streams.remove(&id);
+        } else {
+            let interval_us = if us == 0.0 {
+                match self.cfg.rates.get(&id) {
+                    Some(&hz) if hz > 0.0 => (1e6 / hz) as u64,
+                    _ => {
+                        self.streams.remove(&id);
+                        return MAV_RESULT_ACCEPTED;
+                    }
+                }
+            } else {
+                // At most 50 Hz per stream: the link is shared by the swarm.
+                (us as u64).max(20_000)
+            };
+            self.streams.insert(
+                id,
+                Stream {
+                    interval_us,
+                    next_us: ctx.link_us,
+                },
+            );
+        }
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// Answers MESSAGE_INTERVAL for one message id.
+    fn cmd_get_message_interval(&mut self, ctx: &Ctx<'_>, from: Peer, p: [f32; 7]) -> MavResult {
+        use MavResult::*;
+        if !p[0].is_finite() {
+            return MAV_RESULT_DENIED;
+        }
+        let id = p[0] as u32;
+        let interval_us = match self.streams.get(&id) {
+            Some(s) => s.interval_us as i32,
+            None if self.message(id, ctx.sim_us).is_some() => -1,
+            None => 0,
+        };
+        self.send(
+            Some(from),
+            MavMessage::MESSAGE_INTERVAL(MESSAGE_INTERVAL_DATA {
+                interval_us,
+                message_id: id as u16,
+            }),
+        );
+        MAV_RESULT_ACCEPTED
     }
 }

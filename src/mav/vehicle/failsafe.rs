@@ -19,15 +19,15 @@ impl Vehicle {
         let flying = self.armed && self.in_air();
         // GCS link: only once a GCS has been heard (a vehicle nobody
         // watches is not in failsafe), only while flying.
-        let timeout_us = (self.params.value("FS_GCS_TIMEOUT") * 1e6) as u64;
+        let timeout_us = (self.params.value(P::FS_GCS_TIMEOUT) * 1e6) as u64;
         let lost = ctx
             .gcs_heartbeat_us
             .is_some_and(|t| ctx.sim_us > t + timeout_us);
         if !lost {
             self.gcs_failsafe = false;
-        } else if flying && !self.gcs_failsafe && self.params.value("FS_GCS_ENABLE") >= 1.0 {
+        } else if flying && !self.gcs_failsafe && self.params.value(P::FS_GCS_ENABLE) >= 1.0 {
             self.gcs_failsafe = true;
-            let m = self.failsafe_mode(self.params.value("FS_GCS_ENABLE"));
+            let m = self.failsafe_mode(self.params.value(P::FS_GCS_ENABLE));
             let name = m.map(|m| self.cfg.flavour.mode_name(m)).unwrap_or("report");
             self.statustext(
                 MavSeverity::MAV_SEVERITY_CRITICAL,
@@ -41,13 +41,13 @@ impl Vehicle {
             }
         }
         // Geofence: a circle around home and a ceiling.
-        if self.params.value("FENCE_ENABLE") < 1.0 || !flying {
+        if self.params.value(P::FENCE_ENABLE) < 1.0 || !flying {
             self.fence_breach = None;
             return;
         }
-        let breach = if self.state.pos.norm() > self.params.value("FENCE_RADIUS") {
+        let breach = if self.state.pos.norm() > self.params.value(P::FENCE_RADIUS) {
             Some("circle")
-        } else if self.alt > self.params.value("FENCE_ALT_MAX") {
+        } else if self.alt > self.params.value(P::FENCE_ALT_MAX) {
             Some("altitude")
         } else {
             None
@@ -55,7 +55,7 @@ impl Vehicle {
         match (breach, self.fence_breach) {
             (Some(b), None) => {
                 self.fence_breach = Some(b);
-                let m = self.failsafe_mode(self.params.value("FENCE_ACTION"));
+                let m = self.failsafe_mode(self.params.value(P::FENCE_ACTION));
                 let name = m.map(|m| self.cfg.flavour.mode_name(m)).unwrap_or("report");
                 self.statustext(
                     MavSeverity::MAV_SEVERITY_CRITICAL,

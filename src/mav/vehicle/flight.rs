@@ -22,8 +22,8 @@ impl Vehicle {
             self.state.vel = Vec2::zeros();
         }
         // Vertical: first-order climb at the configured rates.
-        let up = self.params.value("WPNAV_SPEED_UP") / 100.0;
-        let dn = self.params.value("WPNAV_SPEED_DN") / 100.0;
+        let up = self.params.value(P::WPNAV_SPEED_UP) / 100.0;
+        let dn = self.params.value(P::WPNAV_SPEED_DN) / 100.0;
         let err = self.alt_target - self.alt;
         self.climb = (err / dt).clamp(-dn, up);
         self.alt = (self.alt + self.climb * dt).max(0.0);
@@ -98,8 +98,8 @@ impl Vehicle {
     /// ArduPilot GUID_TIMEOUT).
     pub(super) fn setpoint_timeout_us(&self) -> Micros {
         let s = match self.cfg.flavour {
-            Flavour::Px4 => self.params.value("COM_OF_LOSS_T"),
-            Flavour::ArduPilot => self.params.value("GUID_TIMEOUT"),
+            Flavour::Px4 => self.params.value(P::COM_OF_LOSS_T),
+            Flavour::ArduPilot => self.params.value(P::GUID_TIMEOUT),
         };
         (s.max(0.05) * 1e6) as Micros
     }

@@ -20,6 +20,8 @@ pub mod geo;
 mod modes;
 pub mod path;
 mod telemetry;
+#[cfg(test)]
+mod tests;
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -30,7 +32,7 @@ use crate::core::formation::{Formation, FormationSet};
 use crate::core::sim::{self, Vec2, VehicleState};
 
 use crate::mav::mission::{self, Micros, Missions, Peer};
-use crate::mav::params::{self, Encoding, Params};
+use crate::mav::params::{self, Encoding, Params, P};
 use commands::{ftp_nak, raw_unsupported_ack};
 pub use commands::{Command, RAW_ACK_MARK};
 pub use flavour::{Flavour, Mode};
@@ -358,7 +360,7 @@ impl Vehicle {
 
     pub fn speed(&self) -> f64 {
         self.speed_override
-            .unwrap_or_else(|| self.params.value("MPC_XY_CRUISE"))
+            .unwrap_or_else(|| self.params.value(P::MPC_XY_CRUISE))
     }
 
     // ---------------------------------------------------------------- time

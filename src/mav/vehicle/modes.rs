@@ -20,8 +20,8 @@ impl Vehicle {
                 }
                 let epoch_us = ctx.running.get(&f.name).copied().unwrap_or(ctx.sim_us);
                 let origin = Vec2::new(
-                    self.params.value("FORM_ORIG_N"),
-                    self.params.value("FORM_ORIG_E"),
+                    self.params.value(P::FORM_ORIG_N),
+                    self.params.value(P::FORM_ORIG_E),
                 );
                 self.target = Target::Formation {
                     f,
@@ -49,7 +49,7 @@ impl Vehicle {
                 );
                 self.reached_next = 0;
                 if self.in_air() {
-                    let rtl = self.params.value("RTL_ALT") / 100.0;
+                    let rtl = self.params.value(P::RTL_ALT) / 100.0;
                     if rtl > 0.0 {
                         self.alt_target = self.alt_target.max(rtl);
                     }
@@ -86,7 +86,7 @@ impl Vehicle {
 
     /// The formation and slot this vehicle would fly now.
     pub(super) fn formation(&mut self, ctx: &Ctx<'_>) -> Option<(Arc<Formation>, usize)> {
-        let id = self.params.value("FORM_ID");
+        let id = self.params.value(P::FORM_ID);
         let f = if id < 0.0 {
             ctx.library.get(&self.cfg.formation).cloned()
         } else {
@@ -99,7 +99,7 @@ impl Vehicle {
             );
             return None;
         };
-        let slot = self.params.value("FORM_SLOT") as usize;
+        let slot = self.params.value(P::FORM_SLOT) as usize;
         if slot >= f.vehicles {
             self.statustext(
                 MavSeverity::MAV_SEVERITY_ERROR,
@@ -137,7 +137,7 @@ impl Vehicle {
         };
         // A formation-centre mission: the waypoints are the centre's path
         // and the slot keeps its place in the FORM_ID shape around it.
-        let shape = if self.params.value("FORM_CENTRE") >= 1.0 {
+        let shape = if self.params.value(P::FORM_CENTRE) >= 1.0 {
             let Some(fs) = self.formation(ctx) else {
                 return false;
             };
@@ -165,14 +165,14 @@ impl Vehicle {
         // the mission speed; the agent closes the gap.
         // Vehicles first gather at their start slots for FORM_ASSEMBLE
         // seconds, then every slot sets off at the same instant.
-        let wait_us = (self.params.value("FORM_ASSEMBLE").max(0.0) * 1e6) as u64;
+        let wait_us = (self.params.value(P::FORM_ASSEMBLE).max(0.0) * 1e6) as u64;
         self.target = Target::path(points, items, speed, ctx.sim_us + wait_us, shape);
         self.missions.current = from;
         true
     }
 
     pub(super) fn takeoff_alt(&self) -> f64 {
-        self.params.value("MIS_TAKEOFF_ALT")
+        self.params.value(P::MIS_TAKEOFF_ALT)
     }
 
     pub(super) fn item_local(&self, it: &MISSION_ITEM_INT_DATA) -> Vec2 {

@@ -141,7 +141,7 @@ impl Vehicle {
         // healthy unless breached (MAVProxy reports a breach when it is
         // not healthy, so it stays healthy while disabled).
         let mut enabled = sensors;
-        if self.params.value("FENCE_ENABLE") < 1.0 {
+        if self.params.value(P::FENCE_ENABLE) < 1.0 {
             enabled.remove(S::MAV_SYS_STATUS_GEOFENCE);
         }
         let mut health = sensors;

@@ -1,0 +1,309 @@
+//! Unit tests of the vehicle's pieces (command results, modes, failsafes,
+//! flight) on one vehicle with injected time: no swarm, router or socket.
+
+use super::*;
+use crate::core::formation::SetName;
+
+const GCS: Peer = Peer {
+    sysid: 255,
+    compid: 190,
+};
+
+/// One vehicle and the clocks and library a swarm would hand it.
+struct Bench {
+    v: Vehicle,
+    lib: FormationSet,
+    running: BTreeMap<String, u64>,
+    sim_us: u64,
+    gcs_hb: Option<u64>,
+}
+
+impl Bench {
+    fn new(flavour: Flavour) -> Bench {
+        let cfg = VehicleConfig {
+            flavour,
+            home: [47.0, 8.0, 500.0],
+            spawn: Vec2::zeros(),
+            takeoff_alt: 5.0,
+            mission_speed: 3.0,
+            rates: BTreeMap::new(),
+            formation: "figure-eight-5".into(),
+            dt: 0.1,
+            a_max: 2.0,
+            external: false,
+            boot_unix_us: 0,
+        };
+        Bench {
+            v: Vehicle::new(1, 0, cfg),
+            lib: FormationSet::embedded(SetName::Test).unwrap(),
+            running: BTreeMap::new(),
+            sim_us: 0,
+            gcs_hb: None,
+        }
+    }
+
+    fn cmd(&mut self, command: MavCmd, p: [f32; 7]) -> MavResult {
+        let ctx = Ctx {
+            link_us: self.sim_us,
+            sim_us: self.sim_us,
+            clock_us: self.sim_us,
+            gcs_heartbeat_us: self.gcs_hb,
+            library: &self.lib,
+            running: &self.running,
+        };
+        self.v.run_command(
+            &ctx,
+            GCS,
+            Command {
+                command,
+                p,
+                int_xy: None,
+            },
+        )
+    }
+
+    fn mode(&mut self, m: Mode) -> MavResult {
+        let ctx = Ctx {
+            link_us: self.sim_us,
+            sim_us: self.sim_us,
+            clock_us: self.sim_us,
+            gcs_heartbeat_us: self.gcs_hb,
+            library: &self.lib,
+            running: &self.running,
+        };
+        self.v.set_mode(&ctx, m)
+    }
+
+    /// Flies `secs` of simulation time with the agent commanding `accel`.
+    fn fly(&mut self, secs: f64, accel: Vec2) {
+        for _ in 0..(secs / self.v.cfg.dt).round() as usize {
+            self.sim_us += (self.v.cfg.dt * 1e6) as u64;
+            let ctx = Ctx {
+                link_us: self.sim_us,
+                sim_us: self.sim_us,
+                clock_us: self.sim_us,
+                gcs_heartbeat_us: self.gcs_hb,
+                library: &self.lib,
+                running: &self.running,
+            };
+            self.v.step(&ctx, accel);
+        }
+    }
+
+    /// STATUSTEXTs sent since the last call.
+    fn texts(&mut self) -> Vec<String> {
+        let mut out = vec![];
+        while let Some((_, m)) = self.v.poll_transmit() {
+            if let MavMessage::STATUSTEXT(s) = m {
+                out.push(s.text.to_str().unwrap_or("").to_string());
+            }
+        }
+        out
+    }
+
+    fn airborne(&mut self, alt: f32) {
+        assert_eq!(self.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(arm(self), MavResult::MAV_RESULT_ACCEPTED);
+        let r = self.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., alt]);
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        self.fly(20.0, Vec2::zeros());
+        assert!((self.v.alt - alt as f64).abs() < 0.1, "alt {}", self.v.alt);
+        self.texts();
+    }
+}
+
+fn arm(b: &mut Bench) -> MavResult {
+    b.cmd(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1., 0., 0., 0., 0., 0., 0.],
+    )
+}
+
+#[test]
+fn takeoff_results_follow_the_flavour() {
+    use MavResult::*;
+    // Disarmed: refused on both.
+    for f in [Flavour::ArduPilot, Flavour::Px4] {
+        let mut b = Bench::new(f);
+        let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
+        assert_eq!(r, MAV_RESULT_DENIED, "{f:?}");
+    }
+    // ArduPilot takes off in GUIDED only.
+    let mut b = Bench::new(Flavour::ArduPilot);
+    assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
+    assert_eq!(r, MAV_RESULT_DENIED);
+    assert!(b.texts().iter().any(|t| t.contains("switch to GUIDED")));
+    // PX4 climbs to MIS_TAKEOFF_ALT when param7 is NaN (as MAVSDK sends it).
+    let mut b = Bench::new(Flavour::Px4);
+    assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [f32::NAN; 7]);
+    assert_eq!(r, MAV_RESULT_ACCEPTED);
+    assert_eq!(b.v.mode, Mode::Takeoff);
+    b.fly(10.0, Vec2::zeros());
+    assert!((b.v.alt - 5.0).abs() < 0.1, "{}", b.v.alt);
+    // Out of range.
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 5000.]);
+    assert_eq!(r, MAV_RESULT_DENIED);
+}
+
+#[test]
+fn arming_and_disarming_refusals() {
+    use MavResult::*;
+    let mut b = Bench::new(Flavour::ArduPilot);
+    assert_eq!(b.mode(Mode::Land), MAV_RESULT_ACCEPTED);
+    assert_eq!(arm(&mut b), MAV_RESULT_DENIED, "LAND is not armable");
+    // Forced (param2 = 21196) arms anyway.
+    let forced = b.cmd(
+        MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
+        [1., 21196., 0., 0., 0., 0., 0.],
+    );
+    assert_eq!(forced, MAV_RESULT_ACCEPTED);
+    let nan = b.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [f32::NAN; 7]);
+    assert_eq!(nan, MAV_RESULT_DENIED);
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.airborne(8.0);
+    let disarm = b.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.; 7]);
+    assert_eq!(disarm, MAV_RESULT_DENIED, "no disarm in the air");
+    assert!(b.v.armed);
+}
+
+#[test]
+fn unknown_commands_and_bad_arguments_get_their_result_codes() {
+    use MavResult::*;
+    let mut b = Bench::new(Flavour::Px4);
+    assert_eq!(
+        b.cmd(MavCmd::MAV_CMD_DO_FLIGHTTERMINATION, [1.; 7]),
+        MAV_RESULT_UNSUPPORTED
+    );
+    let speed = b.cmd(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1., 50., 0., 0., 0., 0., 0.],
+    );
+    assert_eq!(speed, MAV_RESULT_DENIED, "50 m/s is out of range");
+    let speed = b.cmd(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1., 4., 0., 0., 0., 0., 0.],
+    );
+    assert_eq!(speed, MAV_RESULT_ACCEPTED);
+    assert_eq!(b.v.speed(), 4.0);
+    let start = b.cmd(MavCmd::MAV_CMD_MISSION_START, [0.; 7]);
+    assert_eq!(start, MAV_RESULT_DENIED, "disarmed");
+    let interval = b.cmd(
+        MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
+        [9999., 1e5, 0., 0., 0., 0., 0.],
+    );
+    assert_eq!(interval, MAV_RESULT_DENIED, "no such message");
+    let mode = b.cmd(MavCmd::MAV_CMD_DO_SET_MODE, [1., 99., 0., 0., 0., 0., 0.]);
+    assert_eq!(mode, MAV_RESULT_DENIED);
+}
+
+#[test]
+fn formation_mode_needs_the_air_and_offboard_needs_setpoints() {
+    use MavResult::*;
+    let mut b = Bench::new(Flavour::Px4);
+    assert_eq!(b.mode(Mode::Formation), MAV_RESULT_TEMPORARILY_REJECTED);
+    assert_eq!(b.mode(Mode::Offboard), MAV_RESULT_TEMPORARILY_REJECTED);
+    assert!(b.texts().iter().any(|t| t.contains("no setpoint stream")));
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.airborne(6.0);
+    assert_eq!(b.mode(Mode::Formation), MAV_RESULT_ACCEPTED);
+    assert!(matches!(b.v.target, Target::Formation { .. }));
+    // A formation that is not in the library is refused, not flown.
+    b.v.params.set_internal(P::FORM_ID, 999.0);
+    assert_eq!(b.mode(Mode::Formation), MAV_RESULT_DENIED);
+}
+
+#[test]
+fn gcs_loss_failsafe_fires_once_on_the_vehicle_clock_and_clears() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.v.params.set_internal(P::FS_GCS_ENABLE, 1.0);
+    b.v.params.set_internal(P::FS_GCS_TIMEOUT, 5.0);
+    b.airborne(10.0);
+    // Away from home, so RTL has somewhere to go.
+    b.v.state.pos = Vec2::new(40.0, 0.0);
+    b.gcs_hb = Some(b.sim_us);
+    b.fly(4.9, Vec2::zeros());
+    assert!(!b.v.gcs_failsafe, "not before FS_GCS_TIMEOUT");
+    b.fly(0.3, Vec2::zeros());
+    assert!(b.v.gcs_failsafe);
+    assert_eq!(b.v.mode, Mode::Rtl, "FS_GCS_ENABLE 1 = RTL");
+    let texts = b.texts();
+    assert_eq!(
+        texts
+            .iter()
+            .filter(|t| t.starts_with("GCS failsafe"))
+            .count(),
+        1,
+        "{texts:?}"
+    );
+    b.fly(5.0, Vec2::zeros());
+    assert!(b.texts().iter().all(|t| !t.starts_with("GCS failsafe")));
+    // A heartbeat clears it.
+    b.gcs_hb = Some(b.sim_us);
+    b.fly(0.1, Vec2::zeros());
+    assert!(!b.v.gcs_failsafe);
+}
+
+#[test]
+fn gcs_loss_failsafe_never_fires_on_the_ground_or_when_off() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.v.params.set_internal(P::FS_GCS_ENABLE, 1.0);
+    b.gcs_hb = Some(0);
+    b.fly(30.0, Vec2::zeros());
+    assert!(!b.v.gcs_failsafe, "on the ground");
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.airborne(10.0);
+    b.gcs_hb = Some(b.sim_us);
+    b.fly(30.0, Vec2::zeros());
+    assert!(!b.v.gcs_failsafe, "FS_GCS_ENABLE = 0");
+    assert_eq!(b.v.mode, Mode::Guided);
+}
+
+#[test]
+fn fence_breach_picks_fence_action_and_reports_return() {
+    let mut b = Bench::new(Flavour::Px4);
+    b.v.params.set_internal(P::FENCE_ENABLE, 1.0);
+    b.v.params.set_internal(P::FENCE_ALT_MAX, 20.0);
+    b.v.params.set_internal(P::FENCE_ACTION, 2.0);
+    assert_eq!(b.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(arm(&mut b), MavResult::MAV_RESULT_ACCEPTED);
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 30.]);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    // 2.5 m/s up: past the 20 m ceiling after 8 s, on the step it happens.
+    let mut t_breach = None;
+    for k in 1..=100 {
+        b.fly(0.1, Vec2::zeros());
+        if b.v.fence_breach.is_some() {
+            t_breach = Some(k);
+            break;
+        }
+    }
+    assert_eq!(t_breach, Some(81), "alt {}", b.v.alt);
+    assert_eq!(b.v.fence_breach, Some("altitude"));
+    assert_eq!(b.v.mode, Mode::Land, "FENCE_ACTION 2 = LAND");
+    assert!(b
+        .texts()
+        .iter()
+        .any(|t| t.contains("Fence breach: altitude")));
+    b.fly(20.0, Vec2::zeros());
+    assert_eq!(b.v.fence_breach, None);
+    assert!(b.texts().iter().any(|t| t.contains("back inside")));
+}
+
+#[test]
+fn the_agent_flies_only_in_the_air_and_within_a_max() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.fly(2.0, Vec2::new(1.0, 0.0));
+    assert_eq!(b.v.state.pos, Vec2::zeros(), "nothing moves on the ground");
+    b.airborne(6.0);
+    let start = b.v.state.pos;
+    // 5 m/s^2 asked, a_max = 2 m/s^2 given: x = a t^2 / 2 from rest.
+    b.fly(2.0, Vec2::new(5.0, 0.0));
+    assert!(
+        (b.v.state.pos.x - start.x - 4.0).abs() < 1e-9,
+        "{}",
+        b.v.state.pos.x
+    );
+    assert!((b.v.accel.x - 2.0).abs() < 1e-12);
+}
