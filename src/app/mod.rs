@@ -3,5 +3,7 @@
 
 pub mod cli;
 pub mod eval;
+mod fly;
+mod lab;
 pub mod plot;
 pub mod train;

@@ -6,7 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
-use crate::core::diag::{Source, SourceErrors};
+use crate::core::diag::{Source, SourceError, SourceErrors};
 use crate::core::sensors::SensorKind;
 use crate::mav::url::EndpointUrl;
 use crate::mav::vehicle::{Flavour, STREAMS};
@@ -130,13 +130,176 @@ impl Default for SitlConfig {
     }
 }
 
+/// The `swarmgate sitl` flags that override the configuration, as typed
+/// on the command line (the second source a plan is compiled from).
+#[derive(Debug, Default, Clone)]
+pub struct SitlFlags {
+    pub vehicles: Option<usize>,
+    pub sysid_base: Option<u8>,
+    pub flavour: Option<String>,
+    pub sensor: Option<SensorKind>,
+    pub formation: Option<String>,
+    /// `LAT,LON,ALT`.
+    pub home: Option<String>,
+    pub speedup: Option<f64>,
+    pub lockstep: bool,
+    pub external: bool,
+    /// Replace the configured list when not empty.
+    pub endpoints: Vec<String>,
+    /// `NAME=HZ`, each over the configured rate.
+    pub rates: Vec<String>,
+    /// Model file path over `swarm.model`.
+    pub model: Option<String>,
+    /// Simulation seconds to run (flag only).
+    pub duration: Option<f64>,
+}
+
+/// A compiled SITL configuration and where each value came from, so checks
+/// made later (against the loaded library and model) name the flag or the
+/// file key of the value they refuse.
+#[derive(Debug, Clone)]
+pub struct SitlPlan {
+    pub config: SitlConfig,
+    origin: String,
+    text: String,
+    /// `table.key` -> the flag that set it.
+    set_by: BTreeMap<String, &'static str>,
+}
+
+/// An error about a flag's value (no file, no line).
+pub fn flag_error(flag: &str, message: String) -> SourceError {
+    SourceError {
+        file: "command line".into(),
+        line: 0,
+        key: flag.into(),
+        message,
+    }
+}
+
+impl SitlPlan {
+    /// An error about the value at `key` (`table.key`), placed at the flag
+    /// that set it or at its line in the file.
+    pub fn error(&self, key: &str, message: String) -> SourceError {
+        let flag = self.set_by.get(key).or_else(|| match key {
+            // One check covers both; blame the flag that moved either.
+            "swarm.vehicles" => self.set_by.get("swarm.sysid_base"),
+            _ => None,
+        });
+        if let Some(flag) = flag {
+            return flag_error(flag, message);
+        }
+        let src = Source::new(&self.origin, &self.text);
+        let (table, k) = key.split_once('.').unwrap_or(("", key));
+        src.error(src.span_of_key(table, k), key, message)
+    }
+
+    /// Applies the flags; errors in the flags' own text come back.
+    fn apply(&mut self, f: &SitlFlags) -> Vec<SourceError> {
+        let mut errs = vec![];
+        let c = &mut self.config;
+        let set = &mut self.set_by;
+        if let Some(v) = f.vehicles {
+            c.swarm.vehicles = v;
+            set.insert("swarm.vehicles".into(), "--vehicles");
+        }
+        if let Some(v) = f.sysid_base {
+            c.swarm.sysid_base = v;
+            set.insert("swarm.sysid_base".into(), "--sysid-base");
+        }
+        if let Some(v) = &f.flavour {
+            match v.parse() {
+                Ok(x) => c.swarm.flavour = x,
+                Err(e) => errs.push(flag_error("--flavour", e)),
+            }
+        }
+        if let Some(v) = f.sensor {
+            c.swarm.sensor = v;
+            set.insert("swarm.sensor".into(), "--sensor");
+        }
+        if let Some(v) = &f.formation {
+            c.swarm.formation = v.clone();
+            set.insert("swarm.formation".into(), "--formation");
+        }
+        if let Some(h) = &f.home {
+            let v: Vec<f64> = h.split(',').filter_map(|x| x.trim().parse().ok()).collect();
+            if v.len() == 3 {
+                c.swarm.home = [v[0], v[1], v[2]];
+                set.insert("swarm.home".into(), "--home");
+            } else {
+                errs.push(flag_error("--home", format!("`{h}`: expected LAT,LON,ALT")));
+            }
+        }
+        if let Some(v) = f.speedup {
+            c.clock.speedup = v;
+            set.insert("clock.speedup".into(), "--speedup");
+        }
+        if f.lockstep {
+            c.clock.lockstep = true;
+        }
+        if f.external {
+            c.swarm.control = Control::External;
+        }
+        if !f.endpoints.is_empty() {
+            c.link.endpoints = f.endpoints.clone();
+            set.insert("link.endpoints".into(), "--endpoint");
+        }
+        if let Some(m) = &f.model {
+            c.swarm.model = m.clone();
+            set.insert("swarm.model".into(), "--model");
+        }
+        for r in &f.rates {
+            let Some((name, hz)) = r.split_once('=') else {
+                errs.push(flag_error("--rate", format!("`{r}`: expected NAME=HZ")));
+                continue;
+            };
+            match hz.trim().parse::<f64>() {
+                Ok(hz) => {
+                    c.streams.insert(name.to_string(), hz);
+                    set.insert(format!("streams.{name}"), "--rate");
+                }
+                Err(_) => errs.push(flag_error(
+                    "--rate",
+                    format!("`{r}`: `{hz}` is not a number"),
+                )),
+            }
+        }
+        errs
+    }
+}
+
 impl SitlConfig {
     pub fn embedded() -> SitlConfig {
         SitlConfig::from_toml_str("<embedded>/config/sitl.toml", EMBEDDED_SITL_CONFIG)
             .expect("the shipped config is valid (tested)")
     }
 
+    /// A file alone (no flags).
     pub fn from_toml_str(origin: &str, text: &str) -> Result<SitlConfig, SourceErrors> {
+        SitlConfig::compile(origin, text, &SitlFlags::default()).map(|p| p.config)
+    }
+
+    /// The one way a SITL configuration is made: the file's text (the
+    /// embedded one when no file is named), the flags over it, then every
+    /// check at once. Each error names where its value came from: the flag
+    /// that set it, or the file, line and key.
+    pub fn compile(origin: &str, text: &str, flags: &SitlFlags) -> Result<SitlPlan, SourceErrors> {
+        let (plan, errs) = SitlConfig::compile_partial(origin, text, flags)?;
+        if errs.is_empty() {
+            Ok(plan)
+        } else {
+            Err(SourceErrors(errs))
+        }
+    }
+
+    /// [`compile`](Self::compile), but the plan comes back beside its
+    /// problems, so the caller can add the checks that need loaded files
+    /// (library, model, key files) and report everything at once. Only a
+    /// file that does not parse stops here.
+    pub fn compile_partial(
+        origin: &str,
+        text: &str,
+        flags: &SitlFlags,
+    ) -> Result<(SitlPlan, Vec<SourceError>), SourceErrors> {
         let src = Source::new(origin, text);
         let mut cfg: SitlConfig =
             toml::from_str(text).map_err(|e| SourceErrors::from(src.from_toml(&e)))?;
@@ -144,15 +307,35 @@ impl SitlConfig {
         let mut rates = default_rates();
         rates.extend(std::mem::take(&mut cfg.streams));
         cfg.streams = rates;
-        let mut errs = Vec::new();
-        let mut bad = |table: &str, key: &str, msg: String| {
-            errs.push(src.error(src.span_of_key(table, key), format!("{table}.{key}"), msg));
+        let mut plan = SitlPlan {
+            config: cfg,
+            origin: origin.to_string(),
+            text: text.to_string(),
+            set_by: BTreeMap::new(),
         };
-        let s = &cfg.swarm;
+        let mut errs = plan.apply(flags);
+        for (key, msg) in plan.config.problems() {
+            errs.push(plan.error(&key, msg));
+        }
+        if let Some(d) = flags.duration {
+            if !(d.is_finite() && d > 0.0) {
+                errs.push(flag_error(
+                    "--duration",
+                    format!("{d}: must be a positive time in s"),
+                ));
+            }
+        }
+        Ok((plan, errs))
+    }
+
+    /// What is wrong with the values, as (`table.key`, why), in file order.
+    fn problems(&self) -> Vec<(String, String)> {
+        let mut out = vec![];
+        let mut bad = |key: &str, msg: String| out.push((key.to_string(), msg));
+        let s = &self.swarm;
         if s.vehicles == 0 || s.sysid_base == 0 || s.sysid_base as usize + s.vehicles - 1 > 254 {
             bad(
-                "swarm",
-                "vehicles",
+                "swarm.vehicles",
                 format!(
                     "{} vehicles from system id {} do not fit in 1..=254",
                     s.vehicles, s.sysid_base
@@ -160,66 +343,48 @@ impl SitlConfig {
             );
         }
         if !(s.home[0].abs() <= 90.0 && s.home[1].abs() <= 180.0 && s.home[2].is_finite()) {
-            bad(
-                "swarm",
-                "home",
-                format!("not a lat, lon, alt: {:?}", s.home),
-            );
+            bad("swarm.home", format!("not a lat, lon, alt: {:?}", s.home));
         }
         for (k, v, lo, hi) in [
-            ("spacing", s.spacing, 0.0, 1000.0),
-            ("takeoff_alt", s.takeoff_alt, 0.5, 100.0),
-            ("mission_speed", s.mission_speed, 0.1, 20.0),
+            ("swarm.spacing", s.spacing, 0.0, 1000.0),
+            ("swarm.takeoff_alt", s.takeoff_alt, 0.5, 100.0),
+            ("swarm.mission_speed", s.mission_speed, 0.1, 20.0),
         ] {
             if !(v.is_finite() && v >= lo && v <= hi) {
-                bad("swarm", k, format!("must be in [{lo}, {hi}], got {v}"));
+                bad(k, format!("must be in [{lo}, {hi}], got {v}"));
             }
         }
-        if !(cfg.clock.speedup.is_finite()
-            && cfg.clock.speedup > 0.0
-            && cfg.clock.speedup <= 1000.0)
-        {
-            bad(
-                "clock",
-                "speedup",
-                format!("must be in (0, 1000], got {}", cfg.clock.speedup),
-            );
+        let sp = self.clock.speedup;
+        if !(sp.is_finite() && sp > 0.0 && sp <= 1000.0) {
+            bad("clock.speedup", format!("must be in (0, 1000], got {sp}"));
         }
-        for e in &cfg.link.endpoints {
+        for e in &self.link.endpoints {
             if let Err(x) = e.parse::<EndpointUrl>() {
-                bad("link", "endpoints", x.to_string());
+                bad("link.endpoints", x.to_string());
             }
         }
-        if !(cfg.link.keepalive.is_finite()
-            && cfg.link.keepalive > 0.0
-            && cfg.link.keepalive <= 5.0)
-        {
-            bad(
-                "link",
-                "keepalive",
-                format!("must be in (0, 5] s, got {}", cfg.link.keepalive),
-            );
+        let ka = self.link.keepalive;
+        if !(ka.is_finite() && ka > 0.0 && ka <= 5.0) {
+            bad("link.keepalive", format!("must be in (0, 5] s, got {ka}"));
         }
-        if !(cfg.link.stats_interval.is_finite() && cfg.link.stats_interval >= 0.0) {
-            bad("link", "stats_interval", "must be >= 0 s".into());
+        if !(self.link.stats_interval.is_finite() && self.link.stats_interval >= 0.0) {
+            bad("link.stats_interval", "must be >= 0 s".into());
         }
-        for (k, &v) in &cfg.streams {
+        for (k, &v) in &self.streams {
             if !STREAMS.iter().any(|(_, n)| n == k) {
                 let names: Vec<&str> = STREAMS.iter().map(|(_, n)| *n).collect();
                 bad(
-                    "streams",
-                    k,
+                    &format!("streams.{k}"),
                     format!("unknown stream `{k}` (known: {})", names.join(", ")),
                 );
             } else if !(v.is_finite() && (0.0..=50.0).contains(&v)) {
-                bad("streams", k, format!("rate must be in [0, 50] Hz, got {v}"));
+                bad(
+                    &format!("streams.{k}"),
+                    format!("rate must be in [0, 50] Hz, got {v}"),
+                );
             }
         }
-        if errs.is_empty() {
-            Ok(cfg)
-        } else {
-            Err(SourceErrors(errs))
-        }
+        out
     }
 
     /// Stream rates by message id.

@@ -449,3 +449,41 @@ fn regression_bad_preset_file_exits_2_naming_file_line_and_key_and_never_panics(
         .stderr_has("q.json:10: key `dqn.colour`")
         .stderr_has("unknown field `colour`");
 }
+
+#[test]
+fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
+    let d = tempfile::tempdir().unwrap();
+    let f = write(
+        d.path(),
+        "bad.toml",
+        "[swarm]\nvehicles = 3\nformation = \"no-such-shape\"\n[link]\nkeepalive = -1.0\n",
+    );
+    let r = run(&[
+        "sitl",
+        "--config",
+        f.to_str().unwrap(),
+        "--vehicles",
+        "300",
+        "--rate",
+        "WARP_DRIVE=5",
+        "--home",
+        "47,8",
+        "--speedup",
+        "0",
+        "--model",
+        d.path().join("none.safetensors").to_str().unwrap(),
+    ])
+    .fails_with(2);
+    // The file's own errors at their lines, the flags' errors by flag name,
+    // and the checks against loaded files (model, library) in one report.
+    r.stderr_has("bad.toml:5: key `link.keepalive`")
+        .stderr_has(
+            "bad.toml:3: key `swarm.formation`: formation `no-such-shape` is not in the library",
+        )
+        .stderr_has("command line: key `--vehicles`: 300 vehicles")
+        .stderr_has("command line: key `--rate`: unknown stream `WARP_DRIVE`")
+        .stderr_has("command line: key `--home`: `47,8`: expected LAT,LON,ALT")
+        .stderr_has("command line: key `--speedup`: must be in (0, 1000]")
+        .stderr_has("command line: key `--model`:")
+        .stderr_has("cannot read model");
+}

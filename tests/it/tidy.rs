@@ -17,10 +17,6 @@ const MAX_FN_LINES: usize = 120;
 /// Files allowed past MAX_FILE_LINES (unit tests aside), each with why.
 const LONG_FILES: &[(&str, &str)] = &[
     (
-        "src/app/cli.rs",
-        "clap definitions of seven commands and their resolution in one place; to be split when flags and files compile through one plan",
-    ),
-    (
         "src/mav/companion.rs",
         "one sans-IO machine (telemetry intake, mode sequence, setpoints, saved state); to be split by concern as the vehicle was",
     ),
@@ -32,10 +28,6 @@ const LONG_FILES: &[(&str, &str)] = &[
 
 /// Functions allowed past MAX_FN_LINES, each with why.
 const LONG_FNS: &[(&str, &str)] = &[
-    (
-        "src/app/cli.rs::sitl_options",
-        "flag overrides checked one by one; goes away when flags and files compile through one plan",
-    ),
     (
         "src/app/eval.rs::run",
         "the evaluation driver: jobs, worker threads, aggregation in one pass",
@@ -60,7 +52,10 @@ const LONG_FNS: &[(&str, &str)] = &[
         "benches/sitl_load.rs::realtime",
         "one benchmark scenario printed step by step",
     ),
-    ("benches/soak.rs::main", "one soak scenario printed minute by minute"),
+    (
+        "benches/soak.rs::main",
+        "one soak scenario printed minute by minute",
+    ),
 ];
 
 fn root() -> PathBuf {

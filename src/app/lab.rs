@@ -1,0 +1,286 @@
+//! The offline commands: `formations`, `eval` and `train`.
+
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+
+use crate::app::cli::*;
+use crate::app::eval::{self, ClassicalFactory, EvalPlan, PolicyFactory, RandomFactory};
+use crate::app::train::{train, AgentFactory, TrainOptions};
+use crate::config::eval::Config;
+use crate::core::diag::SourceErrors;
+use crate::core::formation::{Formation, FormationSet, SetName, SlotTrack};
+use crate::core::sensors::SensorKind;
+use crate::learn::Preset;
+use crate::service::files;
+
+pub(super) fn load_config(path: &Option<PathBuf>) -> Result<Config, CliError> {
+    Ok(match path {
+        Some(p) => files::load_eval_config(p)?,
+        None => Config::embedded(),
+    })
+}
+
+pub(super) fn formations(a: FormationsArgs) -> Result<(), CliError> {
+    match a.action {
+        FormationsAction::List { set, source } => {
+            let sets: Vec<(String, FormationSet)> = if set == "all" {
+                vec![
+                    ("train".into(), source.load("train")?),
+                    ("test".into(), source.load("test")?),
+                ]
+            } else {
+                vec![(set.clone(), source.load(&set)?)]
+            };
+            println!(
+                "{:<6} {:<22} {:>8} {:<11} {:<10} description",
+                "set", "name", "vehicles", "kind", "feasible"
+            );
+            for (name, s) in sets {
+                for f in &s.formations {
+                    let feas = match f.feasible {
+                        Some(true) => "yes",
+                        Some(false) => "no",
+                        None => "?",
+                    };
+                    println!(
+                        "{:<6} {:<22} {:>8} {:<11} {:<10} {}",
+                        name,
+                        f.name,
+                        f.vehicles,
+                        f.kind_name(),
+                        feas,
+                        f.description
+                    );
+                }
+            }
+            Ok(())
+        }
+        FormationsAction::Check { paths } => {
+            let mut errs = Vec::new();
+            let mut ok = 0usize;
+            let mut check_set = |r: Result<FormationSet, SourceErrors>| match r {
+                Ok(s) => ok += s.len(),
+                Err(e) => errs.extend(e.0),
+            };
+            if paths.is_empty() {
+                check_set(FormationSet::embedded(SetName::Train));
+                check_set(FormationSet::embedded(SetName::Test));
+            }
+            for p in &paths {
+                if p.is_dir() {
+                    check_set(files::load_formation_dir(p));
+                } else {
+                    check_set(files::load_formation(p).map(|f| FormationSet {
+                        formations: vec![Arc::new(f)],
+                    }));
+                }
+            }
+            if errs.is_empty() {
+                println!("{ok} formation(s) OK");
+                Ok(())
+            } else {
+                Err(CliError::Config(SourceErrors(errs)))
+            }
+        }
+        FormationsAction::Plot {
+            formation,
+            out,
+            duration,
+            source,
+        } => {
+            if !(duration.is_finite() && duration > 0.0 && duration <= 3600.0) {
+                return Err(CliError::Usage(format!(
+                    "--duration {duration}: give 0 < seconds <= 3600"
+                )));
+            }
+            let f: Arc<Formation> = if Path::new(&formation).is_file() {
+                Arc::new(files::load_formation(Path::new(&formation))?)
+            } else {
+                let train = source.load("train")?;
+                let test = source.load("test")?;
+                train
+                    .get(&formation)
+                    .or_else(|| test.get(&formation))
+                    .cloned()
+                    .ok_or_else(|| {
+                        CliError::Usage(format!(
+                            "no formation `{formation}`; available: {}",
+                            train
+                                .names()
+                                .into_iter()
+                                .chain(test.names())
+                                .collect::<Vec<_>>()
+                                .join(", ")
+                        ))
+                    })?
+            };
+            let out = out.unwrap_or_else(|| PathBuf::from(format!("{}.png", eval::slug(&f.name))));
+            let dt = 0.05;
+            let track = SlotTrack::new(&f, 0.0, dt, (duration / dt).round() as usize + 1);
+            let slots: Vec<_> = (0..track.slots).map(|i| track.path(i)).collect();
+            let title = format!("{} ({} vehicles, {:.0} s)", f.name, f.vehicles, duration);
+            crate::app::plot::trajectories(&out, &title, &slots, None)?;
+            println!("wrote {}", out.display());
+            Ok(())
+        }
+    }
+}
+
+pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
+    let mut config = load_config(&a.config)?;
+    if let Some(s) = a.seeds {
+        if s == 0 {
+            return Err(CliError::Usage("--seeds must be at least 1".into()));
+        }
+        config.eval.seeds = s;
+    }
+    if let Some(s) = a.seed {
+        config.eval.seed = s;
+    }
+    let mut set = a.source.load(&a.set)?;
+    if let Some(name) = &a.formation {
+        set = set.select(name).map_err(CliError::Usage)?;
+    }
+    let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
+    let mut oracle = false;
+    let mut sensors: Vec<SensorKind> = Vec::new();
+    for p in &a.policy {
+        match p.trim() {
+            "random" => policies.push(Arc::new(RandomFactory)),
+            "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
+            "oracle" => oracle = true,
+            "agent" => {
+                // The shipped model for the sensor (compiled in).
+                let sensor = a.sensor.unwrap_or(SensorKind::Localization);
+                let model = crate::learn::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?;
+                model.check_compatible("shipped model", sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                sensors.push(sensor);
+                policies.push(Arc::new(AgentFactory::from_model(format!("agent ({} {})", model.info.preset, sensor), &model)));
+            }
+            other if other.ends_with(".safetensors") => {
+                let model = files::load_model(Path::new(other)).map_err(|e| CliError::Usage(e.to_string()))?;
+                if let Some(s) = a.sensor {
+                    model.check_compatible(other, s, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                } else {
+                    model.check_compatible(other, model.info.obs.sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                }
+                let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+                sensors.push(model.info.obs.sensor);
+                policies.push(Arc::new(AgentFactory::from_model(format!("{} ({})", model.info.preset, stem), &model)));
+            }
+            other => {
+                return Err(CliError::Usage(format!(
+                    "--policy: unknown policy `{other}` (random, classical, oracle, or a .safetensors model)"
+                )))
+            }
+        }
+    }
+    sensors.dedup();
+    let sensor = match (a.sensor, sensors.as_slice()) {
+        (Some(s), _) => s,
+        (None, [one]) => *one,
+        (None, _) => SensorKind::Localization,
+    };
+    let spec = config.sensors.paper_spec(sensor);
+    let jobs = a.jobs.unwrap_or_else(|| {
+        std::thread::available_parallelism()
+            .map(|n| n.get())
+            .unwrap_or(1)
+    });
+    let plan = EvalPlan {
+        set_name: a.set.clone(),
+        set,
+        config,
+        spec,
+        policies,
+        oracle,
+        jobs,
+        progress: true,
+    };
+    let started = std::time::Instant::now();
+    let (report, traj) = eval::run(&plan);
+    print!("{}", eval::format_table(&report.rows));
+    let trajs = if a.no_plots { Vec::new() } else { traj };
+    let written = eval::write_outputs(&a.out, &report, &trajs, &plan.set, &plan.config.sim)?;
+    eprintln!(
+        "{} episodes in {:.1} s; wrote {} files to {}",
+        count_episodes(&report),
+        started.elapsed().as_secs_f64(),
+        written.len(),
+        a.out.display()
+    );
+    Ok(())
+}
+
+pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
+    // A preset is a name or a JSON file holding a Preset (for experiments:
+    // `swarmgate train --preset my.json`; model files record it either way).
+    let preset = if a.preset.ends_with(".json") {
+        files::load_preset(Path::new(&a.preset))?
+    } else {
+        Preset::by_name(&a.preset).ok_or_else(|| {
+            CliError::Usage(format!(
+                "--preset `{}`: use paper, tuned or a preset .json file",
+                a.preset
+            ))
+        })?
+    };
+    let config = load_config(&a.config)?;
+    let set = a.source.load(&a.set)?;
+    let episodes = a
+        .episodes
+        .unwrap_or(if preset.name == "paper" { 1500 } else { 900 });
+    if episodes == 0 {
+        return Err(CliError::Usage("--episodes must be at least 1".into()));
+    }
+    let validate_every = match (a.validate_every, preset.name.as_str()) {
+        (Some(0), _) => None,
+        (Some(n), _) => Some(n),
+        (None, "paper") => None,
+        (None, _) => Some(25),
+    };
+    let out = a.out.clone().unwrap_or_else(|| {
+        PathBuf::from(format!(
+            "train-out/{}-{}.safetensors",
+            preset.name, a.sensor
+        ))
+    });
+    let command = std::env::args().collect::<Vec<_>>().join(" ");
+    let opts = TrainOptions {
+        preset,
+        sensor: a.sensor,
+        episodes,
+        seed: a.seed,
+        model_out: out,
+        config,
+        set,
+        validate_every,
+        validation_seeds: a.validation_seeds.max(1),
+        checkpoints: a.checkpoints.clone(),
+        progress: true,
+        command,
+    };
+    let s = train(&opts)?;
+    println!(
+        "trained {} / {}: {} episodes, {} transitions, {} updates in {:.1} s ({:.0} env steps/s, {:.0} transitions/s)",
+        s.preset, s.sensor, s.episodes, s.transitions, s.updates, s.wall_time_s, s.env_steps_per_s, s.transitions_per_s
+    );
+    println!(
+        "final smoothed return {:.1}; episodes to 90%: {}; kept episode {}{}",
+        s.final_smoothed_return,
+        s.episodes_to_90pct
+            .map(|e| e.to_string())
+            .unwrap_or_else(|| "-".into()),
+        s.selected_episode,
+        s.selected_validation_return
+            .map(|v| format!(" (validation return {v:.1})"))
+            .unwrap_or_default()
+    );
+    println!("wrote {}, {}, {}", s.model, s.csv, s.png);
+    Ok(())
+}
+
+pub(super) fn count_episodes(r: &eval::Report) -> usize {
+    let non_oracle = r.rows.iter().filter(|x| x.setting.is_none()).count();
+    (non_oracle + r.oracle_grid.len()) * r.seeds
+}
