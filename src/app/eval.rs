@@ -226,6 +226,99 @@ struct Unit {
     oracle: Option<OracleSetting>,
 }
 
+/// Runs every (formation, unit, seed) job on `plan.jobs` threads; results
+/// are stored by job index, so the schedule never changes a figure.
+fn run_jobs(
+    plan: &EvalPlan,
+    prepared: &[PreparedFormation],
+    units: &[Unit],
+    jobs: &[(usize, usize, usize)],
+) -> Vec<Option<EpisodeStats>> {
+    let cfg = &plan.config;
+    let params = &cfg.sim;
+    let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(vec![None; jobs.len()]);
+    let next = AtomicUsize::new(0);
+    let bar = if plan.progress {
+        indicatif::ProgressBar::new(jobs.len() as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix("eval");
+    std::thread::scope(|sc| {
+        for _ in 0..plan.jobs.max(1) {
+            sc.spawn(|| loop {
+                let j = next.fetch_add(1, Ordering::Relaxed);
+                let Some(&(f, u, s)) = jobs.get(j) else { break };
+                let seed = rng::derive(cfg.eval.seed, "eval-episode", s as u64);
+                let fac = units[u].factory.as_ref();
+                // A model reads the state layout it was trained with.
+                let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
+                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, s == 0);
+                results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
+                bar.inc(1);
+            });
+        }
+    });
+    bar.finish_and_clear();
+    results.into_inner().unwrap_or_else(|e| e.into_inner())
+}
+
+/// One unit's row over its episodes of one formation (score filled in
+/// later), and the first episode's flown trajectory.
+fn unit_row(
+    pf: &PreparedFormation,
+    unit: &Unit,
+    eps: Vec<EpisodeStats>,
+    dt: f64,
+) -> (Row, Option<Vec<Vec<Vec2>>>) {
+    let seeds = eps.len();
+    let returns: Vec<f64> = eps.iter().map(|e| e.mean_return).collect();
+    let (m, sd) = mean_std(&returns);
+    let err = eps.iter().map(|e| e.tracking_error).sum::<f64>() / seeds as f64;
+    let times: Vec<f64> = eps
+        .iter()
+        .flat_map(|e| e.reach_times.iter().flatten().copied())
+        .collect();
+    let total: usize = eps.iter().map(|e| e.reach_times.len()).sum();
+    let label = unit.factory.label();
+    let flown = eps.into_iter().next().and_then(|e| e.flown);
+    let row = Row {
+        formation: pf.formation.name.clone(),
+        feasible: pf.formation.feasible,
+        policy: if unit.oracle.is_some() {
+            "oracle".into()
+        } else {
+            label
+        },
+        setting: unit.oracle.as_ref().map(|s| s.name.clone()),
+        horizon_s: unit.oracle.as_ref().map(|s| s.horizon_steps() as f64 * dt),
+        episodes: seeds,
+        mean_return: m,
+        std_return: sd,
+        score: None,
+        tracking_error_m: err,
+        time_to_reach_s: if times.is_empty() {
+            None
+        } else {
+            Some(times.iter().sum::<f64>() / times.len() as f64)
+        },
+        reached_fraction: times.len() as f64 / total.max(1) as f64,
+    };
+    (row, flown)
+}
+
+/// The label a unit's trajectories are filed under.
+fn row_label(unit: &Unit) -> String {
+    unit.factory.label()
+}
+
 /// Runs the plan; returns the report and the recorded first-episode
 /// trajectories per (formation, unit label).
 pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
@@ -258,38 +351,7 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
     let jobs: Vec<(usize, usize, usize)> = (0..prepared.len())
         .flat_map(|f| (0..units.len()).flat_map(move |u| (0..seeds).map(move |s| (f, u, s))))
         .collect();
-    let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(vec![None; jobs.len()]);
-    let next = AtomicUsize::new(0);
-    let bar = if plan.progress {
-        indicatif::ProgressBar::new(jobs.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix("eval");
-    std::thread::scope(|sc| {
-        for _ in 0..plan.jobs.max(1) {
-            sc.spawn(|| loop {
-                let j = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(f, u, s)) = jobs.get(j) else { break };
-                let seed = rng::derive(cfg.eval.seed, "eval-episode", s as u64);
-                let fac = units[u].factory.as_ref();
-                // A model reads the state layout it was trained with.
-                let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
-                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, s == 0);
-                results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
-                bar.inc(1);
-            });
-        }
-    });
-    bar.finish_and_clear();
-    let mut results = results.into_inner().unwrap_or_else(|e| e.into_inner());
+    let mut results = run_jobs(plan, &prepared, &units, &jobs);
 
     let mut rows = Vec::new();
     let mut grid_rows = Vec::new();
@@ -302,40 +364,11 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
             let eps: Vec<EpisodeStats> = (0..seeds)
                 .map(|s| results[base + s].take().expect("every job ran"))
                 .collect();
-            let returns: Vec<f64> = eps.iter().map(|e| e.mean_return).collect();
-            let (m, sd) = mean_std(&returns);
-            let err = eps.iter().map(|e| e.tracking_error).sum::<f64>() / seeds as f64;
-            let times: Vec<f64> = eps
-                .iter()
-                .flat_map(|e| e.reach_times.iter().flatten().copied())
-                .collect();
-            let total: usize = eps.iter().map(|e| e.reach_times.len()).sum();
-            let label = unit.factory.label();
-            if let Some(f) = eps.into_iter().next().and_then(|e| e.flown) {
-                trajectories.push((pf.formation.name.clone(), label.clone(), f));
+            let (row, flown) = unit_row(pf, unit, eps, dt);
+            if let Some(f) = flown {
+                trajectories.push((pf.formation.name.clone(), row_label(unit), f));
             }
-            per_unit.push(Row {
-                formation: pf.formation.name.clone(),
-                feasible: pf.formation.feasible,
-                policy: if unit.oracle.is_some() {
-                    "oracle".into()
-                } else {
-                    label
-                },
-                setting: unit.oracle.as_ref().map(|s| s.name.clone()),
-                horizon_s: unit.oracle.as_ref().map(|s| s.horizon_steps() as f64 * dt),
-                episodes: seeds,
-                mean_return: m,
-                std_return: sd,
-                score: None,
-                tracking_error_m: err,
-                time_to_reach_s: if times.is_empty() {
-                    None
-                } else {
-                    Some(times.iter().sum::<f64>() / times.len() as f64)
-                },
-                reached_fraction: times.len() as f64 / total.max(1) as f64,
-            });
+            per_unit.push(row);
         }
         let (grid, others): (Vec<Row>, Vec<Row>) =
             per_unit.into_iter().partition(|r| r.setting.is_some());

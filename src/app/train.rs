@@ -114,23 +114,9 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
     let dim = spec.dim();
     let started = Instant::now();
-    let bar = if o.progress {
-        indicatif::ProgressBar::new(o.episodes as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("train {} {}", o.preset.name, o.sensor));
+    let bar = progress_bar(o);
     let mut records = Vec::with_capacity(o.episodes);
     let (mut env_steps, mut transitions) = (0u64, 0u64);
-    let mut prev = vec![0f32; 0];
-    let mut actions = Vec::new();
     let mut best: Option<(f64, usize, crate::learn::dqn::QNet)> = None;
     let validation_prepared: Vec<_> = env.formations().to_vec();
     let n_step = o.preset.dqn.n_step.max(1);
@@ -138,62 +124,14 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     for ep in 0..o.episodes {
         let eps = o.preset.dqn.epsilon.at(ep);
         env.reset(rng::derive(o.seed, "train-episode", ep as u64));
-        let n = env.vehicles();
-        let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
-        let mut ret = 0.0;
-        let (mut loss_sum, mut loss_n) = (0.0, 0u64);
-        while !env.done() {
-            prev.clear();
-            prev.extend_from_slice(env.observations());
-            actions.clear();
-            for i in 0..n {
-                actions.push(dqn.act(&prev[i * dim..(i + 1) * dim], eps, &mut act_rng));
-            }
-            let (rewards, _) = env.step(&actions);
-            let rewards: Vec<f32> = rewards.iter().map(|r| *r as f32).collect();
-            ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
-            env_steps += 1;
-            for (i, (a, r)) in actions.iter().zip(&rewards).enumerate() {
-                pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
-                if pending[i].len() == n_step {
-                    let s2 = &env.observations()[i * dim..(i + 1) * dim];
-                    let (l, k) = flush_one(&mut dqn, &mut pending[i], gamma, s2);
-                    loss_sum += l;
-                    loss_n += k as u64;
-                    transitions += 1;
-                }
-            }
-        }
-        // The episode ends on a time limit: what is still pending is
-        // bootstrapped from the last state with a shorter return.
-        for (i, p) in pending.iter_mut().enumerate() {
-            while !p.is_empty() {
-                let s2 = &env.observations()[i * dim..(i + 1) * dim];
-                let (l, k) = flush_one(&mut dqn, p, gamma, s2);
-                loss_sum += l;
-                loss_n += k as u64;
-                transitions += 1;
-            }
-        }
+        let (ret, loss_sum, loss_n, steps, stored) =
+            train_episode(&mut env, &mut dqn, &mut act_rng, eps, n_step, gamma, dim);
+        env_steps += steps;
+        transitions += stored;
         let mut validation_return = None;
         if let Some(every) = o.validate_every {
             if dqn.learning() && ((ep + 1).is_multiple_of(every) || ep + 1 == o.episodes) {
-                let f = AgentFactory {
-                    label: "validation".into(),
-                    net: dqn.policy_net().clone(),
-                    obs: spec.clone(),
-                };
-                let mut total = 0.0;
-                let mut count = 0;
-                for pf in &validation_prepared {
-                    for s in 0..o.validation_seeds {
-                        let seed = rng::derive(o.seed, "validation-episode", s as u64);
-                        total += run_episode(pf, &params, &spec, seed, &f, &o.config.eval, false)
-                            .mean_return;
-                        count += 1;
-                    }
-                }
-                let v = total / count.max(1) as f64;
+                let v = validate(o, &spec, dqn.policy_net(), &validation_prepared);
                 validation_return = Some(v);
                 if let Some(dir) = &o.checkpoints {
                     std::fs::create_dir_all(dir)?;
@@ -255,28 +193,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         }
     }
     crate::service::files::save_model(&model, &o.model_out)?;
-    let csv_path = o.model_out.with_extension("csv");
-    let png_path = o.model_out.with_extension("png");
-    write_csv(&csv_path, &records)?;
-    let raw: Vec<f64> = records.iter().map(|r| r.episode_return).collect();
-    let sm = smooth(&raw);
-    let pts = |v: &[f64]| {
-        v.iter()
-            .enumerate()
-            .map(|(i, y)| ((i + 1) as f64, *y))
-            .collect::<Vec<_>>()
-    };
-    crate::app::plot::curve(
-        &png_path,
-        &format!(
-            "{} preset, {} sensor: clipped return per episode (epsilon-greedy)",
-            o.preset.name, o.sensor
-        ),
-        "episode",
-        "total clipped reward",
-        &pts(&raw),
-        &pts(&sm),
-    )?;
+    let (csv_path, png_path, sm) = write_curve(o, &records)?;
     let tail = (sm.len() / 10).max(1);
     let summary = TrainSummary {
         kernels: crate::learn::kernels::isa().to_string(),
@@ -299,11 +216,140 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         csv: csv_path.display().to_string(),
         png: png_path.display().to_string(),
     };
-    std::fs::write(
-        o.model_out.with_extension("json"),
-        serde_json::to_string_pretty(&summary)?,
+    crate::service::files::write_atomic(
+        &o.model_out.with_extension("json"),
+        serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
     Ok(summary)
+}
+
+/// One epsilon-greedy episode over every vehicle of `env` (already reset),
+/// storing n-step transitions and updating as it goes. Returns (mean
+/// return per vehicle, loss sum, losses, environment steps, transitions).
+fn train_episode(
+    env: &mut SwarmEnv,
+    dqn: &mut Dqn,
+    act_rng: &mut rand_chacha::ChaCha8Rng,
+    eps: f32,
+    n_step: usize,
+    gamma: f32,
+    dim: usize,
+) -> (f64, f64, u64, u64, u64) {
+    let mut prev: Vec<f32> = Vec::new();
+    let mut actions = Vec::new();
+    let (mut steps, mut stored) = (0u64, 0u64);
+    let n = env.vehicles();
+    let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
+    let mut ret = 0.0;
+    let (mut loss_sum, mut loss_n) = (0.0, 0u64);
+    while !env.done() {
+        prev.clear();
+        prev.extend_from_slice(env.observations());
+        actions.clear();
+        for i in 0..n {
+            actions.push(dqn.act(&prev[i * dim..(i + 1) * dim], eps, act_rng));
+        }
+        let (rewards, _) = env.step(&actions);
+        let rewards: Vec<f32> = rewards.iter().map(|r| *r as f32).collect();
+        ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
+        steps += 1;
+        for (i, (a, r)) in actions.iter().zip(&rewards).enumerate() {
+            pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
+            if pending[i].len() == n_step {
+                let s2 = &env.observations()[i * dim..(i + 1) * dim];
+                let (l, k) = flush_one(dqn, &mut pending[i], gamma, s2);
+                loss_sum += l;
+                loss_n += k as u64;
+                stored += 1;
+            }
+        }
+    }
+    // The episode ends on a time limit: what is still pending is
+    // bootstrapped from the last state with a shorter return.
+    for (i, p) in pending.iter_mut().enumerate() {
+        while !p.is_empty() {
+            let s2 = &env.observations()[i * dim..(i + 1) * dim];
+            let (l, k) = flush_one(dqn, p, gamma, s2);
+            loss_sum += l;
+            loss_n += k as u64;
+            stored += 1;
+        }
+    }
+    (ret, loss_sum, loss_n, steps, stored)
+}
+
+fn progress_bar(o: &TrainOptions) -> indicatif::ProgressBar {
+    let bar = if o.progress {
+        indicatif::ProgressBar::new(o.episodes as u64)
+    } else {
+        indicatif::ProgressBar::hidden()
+    };
+    bar.set_style(
+        indicatif::ProgressStyle::with_template(
+            "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
+        )
+        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
+        .progress_chars("=> "),
+    );
+    bar.set_prefix(format!("train {} {}", o.preset.name, o.sensor));
+    bar
+}
+
+/// The greedy policy's mean return over the validation episodes (every
+/// training formation, `validation_seeds` fixed seeds each).
+fn validate(
+    o: &TrainOptions,
+    spec: &ObsSpec,
+    net: &crate::learn::dqn::QNet,
+    formations: &[crate::core::env::PreparedFormation],
+) -> f64 {
+    let f = AgentFactory {
+        label: "validation".into(),
+        net: net.clone(),
+        obs: spec.clone(),
+    };
+    let mut total = 0.0;
+    let mut count = 0;
+    for pf in formations {
+        for s in 0..o.validation_seeds {
+            let seed = rng::derive(o.seed, "validation-episode", s as u64);
+            total +=
+                run_episode(pf, &o.config.sim, spec, seed, &f, &o.config.eval, false).mean_return;
+            count += 1;
+        }
+    }
+    total / count.max(1) as f64
+}
+
+/// The per-episode CSV and the learning-curve PNG beside the model; the
+/// smoothed returns come back for the summary.
+fn write_curve(
+    o: &TrainOptions,
+    records: &[EpisodeRecord],
+) -> anyhow::Result<(PathBuf, PathBuf, Vec<f64>)> {
+    let csv_path = o.model_out.with_extension("csv");
+    let png_path = o.model_out.with_extension("png");
+    write_csv(&csv_path, records)?;
+    let raw: Vec<f64> = records.iter().map(|r| r.episode_return).collect();
+    let sm = smooth(&raw);
+    let pts = |v: &[f64]| {
+        v.iter()
+            .enumerate()
+            .map(|(i, y)| ((i + 1) as f64, *y))
+            .collect::<Vec<_>>()
+    };
+    crate::app::plot::curve(
+        &png_path,
+        &format!(
+            "{} preset, {} sensor: clipped return per episode (epsilon-greedy)",
+            o.preset.name, o.sensor
+        ),
+        "episode",
+        "total clipped reward",
+        &pts(&raw),
+        &pts(&sm),
+    )?;
+    Ok((csv_path, png_path, sm))
 }
 
 /// A trained network with the metadata that makes it a model file.

@@ -185,6 +185,183 @@ pub struct Formation {
     kind: Kind,
 }
 
+/// The `[constants]` table; `t`, `i`, `n` and non-finite values refused.
+fn compile_constants(
+    raw: &RawFormation,
+    src: &Source<'_>,
+    errs: &mut Vec<SourceError>,
+) -> BTreeMap<String, f64> {
+    let mut constants = BTreeMap::new();
+    for (k, v) in &raw.constants {
+        let why = if ["t", "i", "n"].contains(&k.as_str()) {
+            "`t`, `i` and `n` are reserved"
+        } else if !v.get_ref().is_finite() {
+            "must be a finite number"
+        } else {
+            constants.insert(k.clone(), *v.get_ref());
+            continue;
+        };
+        errs.push(src.error(Some(v.span()), format!("constants.{k}"), why));
+    }
+    constants
+}
+
+/// One expression compiled, or its error pushed at its span.
+fn compile_expr(
+    e: &Spanned<String>,
+    key: String,
+    constants: &BTreeMap<String, f64>,
+    src: &Source<'_>,
+    errs: &mut Vec<SourceError>,
+) -> Option<Expr> {
+    match Expr::compile(e.get_ref(), constants) {
+        Ok(x) => Some(x),
+        Err(m) => {
+            errs.push(src.error(Some(e.span()), key, m));
+            None
+        }
+    }
+}
+
+/// The error for an expression that goes non-finite at slot `i`, time `t`.
+fn not_finite_error(
+    raw: &RawFormation,
+    src: &Source<'_>,
+    i: usize,
+    t: f64,
+    key: String,
+) -> SourceErrors {
+    let pick = |x: &Spanned<String>, y: &Spanned<String>| {
+        if key.ends_with('x') {
+            x.span()
+        } else {
+            y.span()
+        }
+    };
+    let sp = match (&raw.parametric, &raw.slot) {
+        (Some(p), _) => Some(pick(&p.x, &p.y)),
+        (_, Some(s)) => s.get(i).map(|s| pick(&s.x, &s.y)),
+        _ => None,
+    };
+    SourceErrors::from(src.error(
+        sp,
+        key.clone(),
+        format!("is not finite at t = {t:.2} s for slot i = {i}"),
+    ))
+}
+
+/// Per-slot expressions: one `[[slot]]` table per vehicle.
+fn compile_slots(
+    slots: &[RawExprPair],
+    n: usize,
+    constants: &BTreeMap<String, f64>,
+    src: &Source<'_>,
+    errs: &mut Vec<SourceError>,
+) -> Option<Kind> {
+    if slots.len() != n {
+        let sp = slots.first().map(|s| s.x.span());
+        errs.push(src.error(
+            sp,
+            "slot",
+            format!(
+                "{} [[slot]] tables for vehicles = {n}; give one per vehicle",
+                slots.len()
+            ),
+        ));
+    }
+    let mut out = Vec::new();
+    for (k, s) in slots.iter().enumerate() {
+        let x = compile_expr(&s.x, format!("slot[{k}].x"), constants, src, errs);
+        let y = compile_expr(&s.y, format!("slot[{k}].y"), constants, src, errs);
+        if let (Some(x), Some(y)) = (x, y) {
+            out.push((x, y));
+        }
+    }
+    (out.len() == slots.len() && slots.len() == n).then_some(Kind::PerSlot(out))
+}
+
+/// A keyframed formation's times and positions, every problem pushed to
+/// `errs`; the kind only when this part had none.
+fn compile_keyframes(
+    raw: &RawFormation,
+    kfs: &[RawKeyframe],
+    n: usize,
+    src: &Source<'_>,
+    errs: &mut Vec<SourceError>,
+) -> Option<Kind> {
+    let span = |s: &std::ops::Range<usize>| Some(s.clone());
+    let interp = match raw
+        .interpolation
+        .as_ref()
+        .map(|s| (s.get_ref().as_str(), s.span()))
+    {
+        None | Some(("linear", _)) => Interpolation::Linear,
+        Some(("smooth", _)) => Interpolation::Smooth,
+        Some((other, sp)) => {
+            errs.push(src.error(
+                Some(sp),
+                "interpolation",
+                format!("unknown interpolation `{other}` (use \"linear\" or \"smooth\")"),
+            ));
+            Interpolation::Linear
+        }
+    };
+    let before = errs.len();
+    if kfs.is_empty() {
+        errs.push(src.error(None, "keyframe", "at least one [[keyframe]] is needed"));
+    }
+    let mut times = Vec::new();
+    let mut slots = Vec::new();
+    for (k, kf) in kfs.iter().enumerate() {
+        let t = *kf.t.get_ref();
+        if !t.is_finite() {
+            errs.push(src.error(
+                span(&kf.t.span()),
+                format!("keyframe[{k}].t"),
+                "must be a finite time",
+            ));
+        } else if let Some(prev) = times.last() {
+            if t <= *prev {
+                errs.push(src.error(
+                    span(&kf.t.span()),
+                    format!("keyframe[{k}].t"),
+                    format!("keyframes out of order: t = {t} does not come after t = {prev}"),
+                ));
+            }
+        }
+        times.push(t);
+        let s = kf.slots.get_ref();
+        if s.len() != n {
+            errs.push(src.error(
+                span(&kf.slots.span()),
+                format!("keyframe[{k}].slots"),
+                format!("{} positions for vehicles = {n}", s.len()),
+            ));
+        }
+        if s.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
+            errs.push(src.error(
+                span(&kf.slots.span()),
+                format!("keyframe[{k}].slots"),
+                "positions must be finite",
+            ));
+        }
+        slots.push(s.iter().map(|p| Vec2::new(p[0], p[1])).collect());
+    }
+    if raw.repeat == Some(true) && kfs.len() < 2 {
+        errs.push(src.error(
+            None,
+            "repeat",
+            "a repeating keyframe formation needs two keyframes or more",
+        ));
+    }
+    (errs.len() == before).then(|| Kind::Keyframes {
+        times,
+        slots,
+        interp,
+        repeat: raw.repeat.unwrap_or(false),
+    })
+}
+
 impl Formation {
     /// Parses and validates one formation file's text. `origin` names the file
     /// in every error; `default_name` is used when the file has no `name`.
@@ -209,24 +386,7 @@ impl Formation {
         }
         let n = vehicles.clamp(1, MAX_SLOTS as i64) as usize;
 
-        let mut constants = BTreeMap::new();
-        for (k, v) in &raw.constants {
-            if ["t", "i", "n"].contains(&k.as_str()) {
-                errs.push(src.error(
-                    span(&v.span()),
-                    format!("constants.{k}"),
-                    "`t`, `i` and `n` are reserved",
-                ));
-            } else if !v.get_ref().is_finite() {
-                errs.push(src.error(
-                    span(&v.span()),
-                    format!("constants.{k}"),
-                    "must be a finite number",
-                ));
-            } else {
-                constants.insert(k.clone(), *v.get_ref());
-            }
-        }
+        let constants = compile_constants(&raw, &src, &mut errs);
 
         let check_duration = match &raw.check_duration {
             Some(d) if !(d.get_ref().is_finite() && *d.get_ref() > 0.0) => {
@@ -267,16 +427,9 @@ impl Formation {
             }
         }
 
-        let compile =
-            |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| -> Option<Expr> {
-                match Expr::compile(e.get_ref(), &constants) {
-                    Ok(x) => Some(x),
-                    Err(m) => {
-                        errs.push(src.error(span(&e.span()), key, m));
-                        None
-                    }
-                }
-            };
+        let compile = |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| {
+            compile_expr(e, key, &constants, &src, errs)
+        };
 
         let mut kind = None;
         if let Some(p) = &raw.parametric {
@@ -287,103 +440,13 @@ impl Formation {
             }
         }
         if let Some(slots) = &raw.slot {
-            if slots.len() != n {
-                let sp = slots.first().map(|s| s.x.span());
-                errs.push(src.error(
-                    sp,
-                    "slot",
-                    format!(
-                        "{} [[slot]] tables for vehicles = {n}; give one per vehicle",
-                        slots.len()
-                    ),
-                ));
-            }
-            let mut out = Vec::new();
-            for (k, s) in slots.iter().enumerate() {
-                let x = compile(&s.x, format!("slot[{k}].x"), &mut errs);
-                let y = compile(&s.y, format!("slot[{k}].y"), &mut errs);
-                if let (Some(x), Some(y)) = (x, y) {
-                    out.push((x, y));
-                }
-            }
-            if out.len() == slots.len() && slots.len() == n {
-                kind = Some(Kind::PerSlot(out));
+            if let Some(k) = compile_slots(slots, n, &constants, &src, &mut errs) {
+                kind = Some(k);
             }
         }
         if let Some(kfs) = &raw.keyframe {
-            let interp = match raw
-                .interpolation
-                .as_ref()
-                .map(|s| (s.get_ref().as_str(), s.span()))
-            {
-                None | Some(("linear", _)) => Interpolation::Linear,
-                Some(("smooth", _)) => Interpolation::Smooth,
-                Some((other, sp)) => {
-                    errs.push(src.error(
-                        Some(sp),
-                        "interpolation",
-                        format!("unknown interpolation `{other}` (use \"linear\" or \"smooth\")"),
-                    ));
-                    Interpolation::Linear
-                }
-            };
-            let before = errs.len();
-            if kfs.is_empty() {
-                errs.push(src.error(None, "keyframe", "at least one [[keyframe]] is needed"));
-            }
-            let mut times = Vec::new();
-            let mut slots = Vec::new();
-            for (k, kf) in kfs.iter().enumerate() {
-                let t = *kf.t.get_ref();
-                if !t.is_finite() {
-                    errs.push(src.error(
-                        span(&kf.t.span()),
-                        format!("keyframe[{k}].t"),
-                        "must be a finite time",
-                    ));
-                } else if let Some(prev) = times.last() {
-                    if t <= *prev {
-                        errs.push(src.error(
-                            span(&kf.t.span()),
-                            format!("keyframe[{k}].t"),
-                            format!(
-                                "keyframes out of order: t = {t} does not come after t = {prev}"
-                            ),
-                        ));
-                    }
-                }
-                times.push(t);
-                let s = kf.slots.get_ref();
-                if s.len() != n {
-                    errs.push(src.error(
-                        span(&kf.slots.span()),
-                        format!("keyframe[{k}].slots"),
-                        format!("{} positions for vehicles = {n}", s.len()),
-                    ));
-                }
-                if s.iter().any(|p| !p[0].is_finite() || !p[1].is_finite()) {
-                    errs.push(src.error(
-                        span(&kf.slots.span()),
-                        format!("keyframe[{k}].slots"),
-                        "positions must be finite",
-                    ));
-                }
-                slots.push(s.iter().map(|p| Vec2::new(p[0], p[1])).collect());
-            }
-            if raw.repeat == Some(true) && kfs.len() < 2 {
-                errs.push(src.error(
-                    None,
-                    "repeat",
-                    "a repeating keyframe formation needs two keyframes or more",
-                ));
-            }
-            if errs.len() == before {
-                kind = Some(Kind::Keyframes {
-                    times,
-                    slots,
-                    interp,
-                    repeat: raw.repeat.unwrap_or(false),
-                });
+            if let Some(k) = compile_keyframes(&raw, kfs, n, &src, &mut errs) {
+                kind = Some(k);
             }
         }
 
@@ -407,34 +470,14 @@ impl Formation {
         }
         let f = Formation {
             name,
-            description: raw.description,
+            description: raw.description.clone(),
             origin: origin.to_string(),
             vehicles: n,
             feasible: raw.feasible,
             kind: kind.expect("exactly one kind validated above"),
         };
-        f.check_finite(check_duration).map_err(|(i, t, key)| {
-            let sp = match (&raw.parametric, &raw.slot) {
-                (Some(p), _) => Some(if key.ends_with('x') {
-                    p.x.span()
-                } else {
-                    p.y.span()
-                }),
-                (_, Some(s)) => s.get(i).map(|s| {
-                    if key.ends_with('x') {
-                        s.x.span()
-                    } else {
-                        s.y.span()
-                    }
-                }),
-                _ => None,
-            };
-            SourceErrors::from(src.error(
-                sp,
-                key,
-                format!("is not finite at t = {t:.2} s for slot i = {i}"),
-            ))
-        })?;
+        f.check_finite(check_duration)
+            .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
         Ok(f)
     }
 

@@ -200,46 +200,7 @@ impl Model {
             Head::Multi => Action::COUNT,
         });
         let shape = Shape { sizes };
-        let mut params = vec![0.0f32; shape.param_count()];
-        for l in 0..shape.layers() {
-            let (w, b) = shape.offsets(l);
-            let out = shape.sizes[l + 1];
-            for (name, want, range) in [
-                (
-                    format!("layers.{l}.weight"),
-                    vec![out, shape.sizes[l]],
-                    w..b,
-                ),
-                (format!("layers.{l}.bias"), vec![out], b..b + out),
-            ] {
-                let t = st
-                    .tensor(&name)
-                    .map_err(|_| content(format!("tensor `{name}` missing")))?;
-                if t.dtype() != Dtype::F32 || t.shape() != want.as_slice() {
-                    return Err(content(format!(
-                        "tensor `{name}` is {:?} {:?}, expected F32 {:?} (a different layout?)",
-                        t.dtype(),
-                        t.shape(),
-                        want
-                    )));
-                }
-                let vals: Vec<f32> = t
-                    .data()
-                    .chunks_exact(4)
-                    .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-                    .collect();
-                let dst = &mut params[range];
-                if want.len() == 2 {
-                    // [out x in] in the file -> [in x out] in memory.
-                    let (o_n, i_n) = (want[0], want[1]);
-                    for (q, v) in vals.iter().enumerate() {
-                        dst[(q % i_n) * o_n + q / i_n] = *v;
-                    }
-                } else {
-                    dst.copy_from_slice(&vals);
-                }
-            }
-        }
+        let params = read_params(&st, &shape, &content)?;
         if params.iter().any(|v| !v.is_finite()) {
             return Err(content("weights contain NaN or infinity".into()));
         }
@@ -305,6 +266,56 @@ impl Model {
         }
         Ok(())
     }
+}
+
+/// The weights of every layer, checked against the layout `shape` expects
+/// and turned from PyTorch's [out x in] into the in-memory [in x out].
+fn read_params(
+    st: &SafeTensors<'_>,
+    shape: &Shape,
+    content: &dyn Fn(String) -> ModelError,
+) -> Result<Vec<f32>, ModelError> {
+    let mut params = vec![0.0f32; shape.param_count()];
+    for l in 0..shape.layers() {
+        let (w, b) = shape.offsets(l);
+        let out = shape.sizes[l + 1];
+        for (name, want, range) in [
+            (
+                format!("layers.{l}.weight"),
+                vec![out, shape.sizes[l]],
+                w..b,
+            ),
+            (format!("layers.{l}.bias"), vec![out], b..b + out),
+        ] {
+            let t = st
+                .tensor(&name)
+                .map_err(|_| content(format!("tensor `{name}` missing")))?;
+            if t.dtype() != Dtype::F32 || t.shape() != want.as_slice() {
+                return Err(content(format!(
+                    "tensor `{name}` is {:?} {:?}, expected F32 {:?} (a different layout?)",
+                    t.dtype(),
+                    t.shape(),
+                    want
+                )));
+            }
+            let vals: Vec<f32> = t
+                .data()
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect();
+            let dst = &mut params[range];
+            if want.len() == 2 {
+                // [out x in] in the file -> [in x out] in memory.
+                let (o_n, i_n) = (want[0], want[1]);
+                for (q, v) in vals.iter().enumerate() {
+                    dst[(q % i_n) * o_n + q / i_n] = *v;
+                }
+            } else {
+                dst.copy_from_slice(&vals);
+            }
+        }
+    }
+    Ok(params)
 }
 
 #[cfg(test)]

@@ -158,7 +158,7 @@ mod tests {
     }
 
     #[test]
-    fn rmsprop_average_never_goes_subnormal() {
+    fn regression_rmsprop_average_went_subnormal_and_stalled_updates() {
         let mut o = Optimizer::new(
             OptimConfig::Rmsprop {
                 lr: 5e-6,

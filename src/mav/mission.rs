@@ -658,7 +658,7 @@ mod tests {
     }
 
     #[test]
-    fn the_last_item_again_after_a_lost_ack_is_acked_again() {
+    fn regression_last_item_resent_after_a_lost_ack_was_not_acked_again() {
         let mut m = Missions::default();
         let items: Vec<_> = (0..2).map(|i| wp(i, 1 + i as i32)).collect();
         upload(&mut m, &items);

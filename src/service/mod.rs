@@ -160,40 +160,15 @@ pub async fn run(
     }
     let (stop_tx, _) = broadcast::channel::<()>(1);
     let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(8192);
-    let mut ep_tx: Vec<mpsc::Sender<Outbound>> = Vec::new();
-    let mut tasks = Vec::new();
-    let mut bound = Vec::new();
-    let lease = match &o.state_dir {
-        Some(dir) => endpoint::SigningLease::open(dir)?,
-        None => endpoint::SigningLease::memory(),
-    };
-    for (i, url) in o.endpoints.iter().enumerate() {
-        let (tx, rx) = mpsc::channel::<Outbound>(8192);
-        let (rtx, rrx) = oneshot::channel();
-        tasks.push(tokio::spawn(endpoint::run(
-            i as EpId,
-            url.clone(),
-            in_tx.clone(),
-            rx,
-            stop_tx.subscribe(),
-            rtx,
-            lease.clone(),
-        )));
-        let addr = rrx
-            .await
-            .context("endpoint task ended")?
-            .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
-        bound.push(addr);
-        ep_tx.push(tx);
-    }
+    let lease = (o.state_dir.as_deref().map(endpoint::SigningLease::open))
+        .transpose()?
+        .unwrap_or_else(endpoint::SigningLease::memory);
+    let (ep_tx, tasks, bound) = open_endpoints(&o.endpoints, &in_tx, &stop_tx, &lease).await?;
     drop(in_tx);
     if let Some(r) = ready {
         let _ = r.send(bound.clone());
     }
-    let mut tlog = match &o.tlog {
-        Some(p) => Some(tlog::Tlog::create(p)?),
-        None => None,
-    };
+    let mut tlog = o.tlog.as_deref().map(tlog::Tlog::create).transpose()?;
     let mut hub = Hub::new(o.endpoints.len());
     while let Ok(m) = in_rx.try_recv() {
         hub.inbound(m, &mut swarm, 0, &mut tlog, &o.endpoints)?;
@@ -202,17 +177,9 @@ pub async fn run(
 
     let start = Instant::now();
     let us = |t: Instant| t.duration_since(start).as_micros() as u64;
-    let speedup = o.config.clock.speedup;
-    let lockstep = o.config.clock.lockstep;
+    let mut pacing = Pacing::new(&o, swarm.step_us);
     let keepalive_us = (o.config.link.keepalive * 1e6) as u64;
-    let step_us = swarm.step_us;
-    let stats_every = o.config.link.stats_interval;
-    let mut next_stats = Duration::from_secs_f64(stats_every.max(0.001));
-    let mut next_demo_log = Duration::from_secs(5);
-    let end_steps = o
-        .duration
-        .map(|d| (d * 1e6 / step_us as f64).round() as u64);
-    let mut behind_warned = false;
+    let mut logs = PeriodicLogs::new(o.config.link.stats_interval);
     tokio::pin!(shutdown);
     // SIGUSR1 logs the counters on request (`kill -USR1 PID`).
     #[cfg(unix)]
@@ -221,37 +188,16 @@ pub async fn run(
 
     // State files are written on change by a thread of their own: fsync
     // must not stall the hub.
-    let writer = match &o.state_dir {
-        Some(_) => Some(files::BackgroundWriter::start("vehicle-state")?),
-        None => None,
-    };
+    let writer = (o.state_dir.as_ref())
+        .map(|_| files::BackgroundWriter::start("vehicle-state"))
+        .transpose()?;
     loop {
         if let (Some(dir), Some(w)) = (&o.state_dir, &writer) {
             save_vehicles(dir, &mut swarm, w);
         }
         let now = us(Instant::now());
         // 1. Simulation steps due: exact steps of one control period.
-        let due_steps = if lockstep {
-            swarm.stats.steps + 20
-        } else {
-            ((now as f64 * speedup) / step_us as f64) as u64
-        };
-        let mut n = 0;
-        while swarm.stats.steps < due_steps && n < 50 {
-            if let Some(d) = demo.as_mut() {
-                d.tick(&mut swarm, now);
-            }
-            swarm.step(now);
-            n += 1;
-        }
-        if !lockstep && due_steps > swarm.stats.steps + 10 && !behind_warned {
-            behind_warned = true;
-            tracing::warn!(
-                behind_steps = due_steps - swarm.stats.steps,
-                "simulation is falling behind wall time (too many vehicles for this CPU at this speed-up?)"
-            );
-        }
-        if end_steps.is_some_and(|e| swarm.stats.steps >= e) {
+        if pacing.step_due(&mut swarm, demo.as_mut(), now) {
             break;
         }
         // 2. Telemetry and protocol timers.
@@ -264,47 +210,25 @@ pub async fn run(
             hub.send(&out.links, &out.bytes, &ep_tx);
         }
         // 4. Logs.
-        let el = Instant::now().duration_since(start);
-        if stats_every > 0.0 && el >= next_stats {
-            next_stats += Duration::from_secs_f64(stats_every);
-            log_stats(&o.endpoints, &hub.eps, &swarm);
-        }
-        if o.demo && el >= next_demo_log {
-            next_demo_log += Duration::from_secs(5);
-            demo::log_progress(&swarm);
-        }
+        logs.due(Instant::now().duration_since(start), &o, &hub, &swarm);
         // 5. Wait for input or the next deadline.
-        let next_step_at = if lockstep {
-            now
-        } else {
-            (((swarm.stats.steps + 1) * step_us) as f64 / speedup) as u64
-        };
-        let deadline = swarm
-            .poll_timeout()
-            .unwrap_or(u64::MAX)
-            .min(next_step_at)
-            .min(now + 1_000_000)
-            // Timers closer together than 2 ms are served in one wake-up:
-            // 250 phased vehicles would otherwise wake the hub thousands
-            // of times a second (telemetry jitter of 2 ms is harmless).
-            .max(if lockstep { now } else { now + 2_000 });
+        let deadline = pacing.deadline(&swarm, now);
         let sleep = tokio::time::sleep_until(start + Duration::from_micros(deadline));
         tokio::select! {
             biased;
             _ = &mut shutdown => break,
             m = in_rx.recv() => {
                 let Some(m) = m else { break };
-                let mut batch = vec![m];
-                // Drain what else is waiting (bounded) before stepping again.
-                while batch.len() < 256 {
-                    match in_rx.try_recv() {
-                        Ok(m) => batch.push(m),
-                        Err(_) => break,
-                    }
-                }
+                // What else is waiting too (bounded), before stepping again.
+                let mut next = Some(m);
+                let mut taken = 0;
                 let now = us(Instant::now());
-                for m in batch {
+                while let Some(m) = next.take() {
                     hub.inbound(m, &mut swarm, now, &mut tlog, &o.endpoints)?;
+                    taken += 1;
+                    if taken < 256 {
+                        next = in_rx.try_recv().ok();
+                    }
                 }
             }
             _ = sleep => {}
@@ -338,7 +262,165 @@ pub async fn run(
         t.flush()?;
     }
     let wall = Instant::now().duration_since(start).as_secs_f64();
-    log_stats(&o.endpoints, &hub.eps, &swarm);
+    Ok(report(&o, &hub, &swarm, wall))
+}
+
+/// The run's figures at shutdown, logged and returned.
+fn report(o: &SitlOptions, hub: &Hub, swarm: &Swarm, wall: f64) -> RunReport {
+    log_stats(&o.endpoints, &hub.eps, swarm);
+    log_setpoint_latency(swarm);
+    RunReport {
+        sim_time: swarm.sim_us as f64 * 1e-6,
+        wall_time: wall,
+        steps: swarm.stats.steps,
+        vehicles: swarm.vehicles.len(),
+        endpoints: o
+            .endpoints
+            .iter()
+            .map(|u| u.to_string())
+            .zip(hub.eps.iter().copied())
+            .collect(),
+        slot_errors: swarm.slot_errors(),
+    }
+}
+
+/// The counters and the demo's progress, logged at their intervals.
+struct PeriodicLogs {
+    stats_every: f64,
+    next_stats: Duration,
+    next_demo: Duration,
+}
+
+impl PeriodicLogs {
+    fn new(stats_every: f64) -> PeriodicLogs {
+        PeriodicLogs {
+            stats_every,
+            next_stats: Duration::from_secs_f64(stats_every.max(0.001)),
+            next_demo: Duration::from_secs(5),
+        }
+    }
+
+    fn due(&mut self, elapsed: Duration, o: &SitlOptions, hub: &Hub, swarm: &Swarm) {
+        if self.stats_every > 0.0 && elapsed >= self.next_stats {
+            self.next_stats += Duration::from_secs_f64(self.stats_every);
+            log_stats(&o.endpoints, &hub.eps, swarm);
+        }
+        if o.demo && elapsed >= self.next_demo {
+            self.next_demo += Duration::from_secs(5);
+            demo::log_progress(swarm);
+        }
+    }
+}
+
+/// How the hub paces simulation steps against the link clock.
+struct Pacing {
+    speedup: f64,
+    lockstep: bool,
+    step_us: u64,
+    /// Stop after this many steps (`--duration`).
+    end_steps: Option<u64>,
+    /// The falling-behind warning is given once per run.
+    behind_warned: bool,
+}
+
+impl Pacing {
+    fn new(o: &SitlOptions, step_us: u64) -> Pacing {
+        Pacing {
+            speedup: o.config.clock.speedup,
+            lockstep: o.config.clock.lockstep,
+            step_us,
+            end_steps: (o.duration).map(|d| (d * 1e6 / step_us as f64).round() as u64),
+            behind_warned: false,
+        }
+    }
+
+    /// Runs the steps due at link time `now` (exact steps of one control
+    /// period, at most 50 per pass); true when the run's duration is over.
+    fn step_due(
+        &mut self,
+        swarm: &mut Swarm,
+        mut demo: Option<&mut demo::DemoPilot>,
+        now: u64,
+    ) -> bool {
+        let due_steps = if self.lockstep {
+            swarm.stats.steps + 20
+        } else {
+            ((now as f64 * self.speedup) / self.step_us as f64) as u64
+        };
+        let mut n = 0;
+        while swarm.stats.steps < due_steps && n < 50 {
+            if let Some(d) = demo.as_deref_mut() {
+                d.tick(swarm, now);
+            }
+            swarm.step(now);
+            n += 1;
+        }
+        if !self.lockstep && due_steps > swarm.stats.steps + 10 && !self.behind_warned {
+            self.behind_warned = true;
+            tracing::warn!(
+                behind_steps = due_steps - swarm.stats.steps,
+                "simulation is falling behind wall time (too many vehicles for this CPU at this speed-up?)"
+            );
+        }
+        self.end_steps.is_some_and(|e| swarm.stats.steps >= e)
+    }
+
+    /// The link time to wake at: the next step, timer or second.
+    fn deadline(&self, swarm: &Swarm, now: u64) -> u64 {
+        let next_step_at = if self.lockstep {
+            now
+        } else {
+            (((swarm.stats.steps + 1) * self.step_us) as f64 / self.speedup) as u64
+        };
+        swarm
+            .poll_timeout()
+            .unwrap_or(u64::MAX)
+            .min(next_step_at)
+            .min(now + 1_000_000)
+            // Timers closer together than 2 ms are served in one wake-up:
+            // 250 phased vehicles would otherwise wake the hub thousands
+            // of times a second (telemetry jitter of 2 ms is harmless).
+            .max(if self.lockstep { now } else { now + 2_000 })
+    }
+}
+
+/// Starts one task per endpoint and waits until each is open (port 0
+/// resolved); the first that cannot open stops the start.
+async fn open_endpoints(
+    urls: &[EndpointUrl],
+    in_tx: &mpsc::Sender<Inbound>,
+    stop_tx: &broadcast::Sender<()>,
+    lease: &Arc<std::sync::Mutex<endpoint::SigningLease>>,
+) -> anyhow::Result<(
+    Vec<mpsc::Sender<Outbound>>,
+    Vec<tokio::task::JoinHandle<()>>,
+    Vec<SocketAddr>,
+)> {
+    let (mut ep_tx, mut tasks, mut bound) = (vec![], vec![], vec![]);
+    for (i, url) in urls.iter().enumerate() {
+        let (tx, rx) = mpsc::channel::<Outbound>(8192);
+        let (rtx, rrx) = oneshot::channel();
+        tasks.push(tokio::spawn(endpoint::run(
+            i as EpId,
+            url.clone(),
+            in_tx.clone(),
+            rx,
+            stop_tx.subscribe(),
+            rtx,
+            lease.clone(),
+        )));
+        let addr = rrx
+            .await
+            .context("endpoint task ended")?
+            .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
+        bound.push(addr);
+        ep_tx.push(tx);
+    }
+    Ok((ep_tx, tasks, bound))
+}
+
+/// The external-setpoint loop times of the run, as percentiles.
+fn log_setpoint_latency(swarm: &Swarm) {
     let mut lat: Vec<u32> = swarm
         .vehicles
         .iter()
@@ -355,19 +437,6 @@ pub async fn run(
             "external setpoint loop: LOCAL_POSITION_NED out to the setpoint answering it in (network and agent included)"
         );
     }
-    Ok(RunReport {
-        sim_time: swarm.sim_us as f64 * 1e-6,
-        wall_time: wall,
-        steps: swarm.stats.steps,
-        vehicles: swarm.vehicles.len(),
-        endpoints: o
-            .endpoints
-            .iter()
-            .map(|u| u.to_string())
-            .zip(hub.eps.iter().copied())
-            .collect(),
-        slot_errors: swarm.slot_errors(),
-    })
 }
 
 fn vehicle_state_file(dir: &Path, sysid: u8) -> PathBuf {

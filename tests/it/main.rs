@@ -8,6 +8,7 @@ mod gcs_client;
 mod lossy;
 mod props;
 mod swarm;
+mod swarm_flight;
 mod tidy;
 mod udp;
 

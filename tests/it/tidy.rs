@@ -15,39 +15,10 @@ const MAX_FILE_LINES: usize = 800;
 const MAX_FN_LINES: usize = 120;
 
 /// Files allowed past MAX_FILE_LINES (unit tests aside), each with why.
-const LONG_FILES: &[(&str, &str)] = &[
-    (
-        "src/mav/companion.rs",
-        "one sans-IO machine (telemetry intake, mode sequence, setpoints, saved state); to be split by concern as the vehicle was",
-    ),
-    (
-        "tests/it/swarm.rs",
-        "the in-memory GCS harness and the swarm scenarios that share it; to be split into harness and scenarios",
-    ),
-];
+const LONG_FILES: &[(&str, &str)] = &[];
 
 /// Functions allowed past MAX_FN_LINES, each with why.
 const LONG_FNS: &[(&str, &str)] = &[
-    (
-        "src/app/eval.rs::run",
-        "the evaluation driver: jobs, worker threads, aggregation in one pass",
-    ),
-    (
-        "src/app/train.rs::train",
-        "the training loop with its validation, checkpoints and progress in one pass over episodes",
-    ),
-    (
-        "src/core/formation.rs::from_toml_str",
-        "every key of the formation format checked in one place so all errors come out at once",
-    ),
-    (
-        "src/learn/model.rs::from_bytes",
-        "every metadata key and tensor of a model file checked in one place",
-    ),
-    (
-        "src/service/mod.rs::run",
-        "the hub's select loop: endpoints, timers, steps, persistence and shutdown",
-    ),
     (
         "benches/sitl_load.rs::realtime",
         "one benchmark scenario printed step by step",
@@ -305,6 +276,13 @@ fn fail_if_any(rule: &str, problems: Vec<String>) {
 
 #[test]
 fn tidy_lower_layers_do_no_io_and_read_no_clock() {
+    fail_if_any(
+        "core, learn, mav and config never use tokio, std::time, std::fs or std::net",
+        io_problems(&sources(&["src"])),
+    );
+}
+
+fn io_problems(sources: &[Source]) -> Vec<String> {
     let forbidden = [
         "tokio",
         "std::time",
@@ -315,7 +293,7 @@ fn tidy_lower_layers_do_no_io_and_read_no_clock() {
         "std::thread::sleep",
     ];
     let mut problems = vec![];
-    for s in sources(&["src"]) {
+    for s in sources {
         let Some(layer) = layer_of(&s.rel) else {
             continue;
         };
@@ -361,16 +339,20 @@ fn tidy_lower_layers_do_no_io_and_read_no_clock() {
             }
         }
     }
-    fail_if_any(
-        "core, learn, mav and config never use tokio, std::time, std::fs or std::net",
-        problems,
-    );
+    problems
 }
 
 #[test]
 fn tidy_layers_import_only_downwards() {
+    fail_if_any(
+        "a layer imports only itself and the layers before it (core, learn, mav, config, service, app)",
+        layer_problems(&sources(&["src"])),
+    );
+}
+
+fn layer_problems(sources: &[Source]) -> Vec<String> {
     let mut problems = vec![];
-    for s in sources(&["src"]) {
+    for s in sources {
         let Some(layer) = layer_of(&s.rel) else {
             continue;
         };
@@ -399,10 +381,7 @@ fn tidy_layers_import_only_downwards() {
             }
         }
     }
-    fail_if_any(
-        "a layer imports only itself and the layers before it (core, learn, mav, config, service, app)",
-        problems,
-    );
+    problems
 }
 
 /// Each `fn` of a file with its name, first line and length in lines.
@@ -619,6 +598,86 @@ fn tidy_code_map_names_every_module_and_only_real_files() {
         "the code map in ARCHITECTURE.md names every module file under src/ and nothing that does not exist",
         problems,
     );
+}
+
+fn fake(rel: &str, text: &str) -> Source {
+    let lexed = lex(text);
+    let tests = test_ranges(&lexed.code);
+    Source {
+        rel: rel.into(),
+        text: text.into(),
+        lexed,
+        tests,
+    }
+}
+
+#[test]
+fn tidy_checks_catch_what_they_forbid() {
+    // The rules fail on code that breaks them, and pass code that only
+    // mentions the forbidden names in comments, strings or unit tests.
+    let bad = [
+        fake(
+            "src/core/x.rs",
+            "use std::fs;
+fn f() { let t = std::time::Instant::now(); }
+",
+        ),
+        fake(
+            "src/mav/y.rs",
+            "use std::{io, net::UdpSocket};
+async fn g() { tokio::spawn(h()); }
+",
+        ),
+        fake(
+            "src/learn/z.rs",
+            "use crate::service::files;
+fn k() { crate::app::cli::run(); }
+",
+        ),
+    ];
+    let io = io_problems(&bad);
+    for want in [
+        "x.rs:1: `std::fs`",
+        "x.rs:2: `std::time`",
+        "x.rs:2: `Instant::now`",
+        "y.rs:2: `tokio`",
+        "y.rs:1: `std::net`",
+    ] {
+        assert!(
+            io.iter().any(|p| p.contains(want)),
+            "{want} not caught: {io:?}"
+        );
+    }
+    let layers = layer_problems(&bad);
+    assert_eq!(layers.len(), 2, "{layers:?}");
+    assert!(layers[0].contains("layer `learn` uses `crate::service`"));
+    let fine = [
+        fake(
+            "src/core/ok.rs",
+            "// std::fs and tokio, in a comment
+fn f() { let s = \"std::net\"; let c = crate::core::sim::X; }
+#[cfg(test)]
+mod tests {
+    fn t() { std::fs::read(\"x\"); }
+}
+",
+        ),
+        fake(
+            "src/service/io.rs",
+            "use std::fs;
+use tokio::net::UdpSocket;
+use crate::app::cli;
+",
+        ),
+    ];
+    assert_eq!(io_problems(&fine), Vec::<String>::new());
+    // The service may do I/O but must not reach up into app.
+    assert_eq!(layer_problems(&fine).len(), 1);
+    let long = fake(
+        "src/core/l.rs",
+        &format!("fn big() {{\n{}}}\n", "    x();\n".repeat(130)),
+    );
+    assert_eq!(functions(&long), vec![("big".to_string(), 1, 132)]);
 }
 
 #[test]
