@@ -249,6 +249,24 @@ pub enum FormationsAction {
     },
     /// Validate formation files or directories (default: the shipped library). Exit code 2 on any error.
     Check { paths: Vec<PathBuf> },
+    /// Write random formations (a procedural family) as formation files.
+    Generate {
+        /// fourier, polygon, translate, rotate, reconfigure, mixture, or all (cycles through them).
+        #[arg(long, default_value = "all")]
+        family: String,
+        /// Master seed: the same seed writes the same files.
+        #[arg(long)]
+        seed: u64,
+        /// How many formations.
+        #[arg(long, default_value_t = 10)]
+        count: usize,
+        /// Output directory (created if missing).
+        #[arg(long)]
+        out: PathBuf,
+        /// The acceleration budget feasibility is judged against, m/s^2 (the simulator's a_max).
+        #[arg(long, default_value_t = 2.0)]
+        a_max: f64,
+    },
     /// Draw every slot's path to a PNG.
     Plot {
         /// A formation name from the library, or a formation file.

@@ -238,19 +238,12 @@ fn run_jobs(
     let params = &cfg.sim;
     let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(vec![None; jobs.len()]);
     let next = AtomicUsize::new(0);
-    let bar = if plan.progress {
-        indicatif::ProgressBar::new(jobs.len() as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
+    let bar = crate::app::progress_bar(
+        plan.progress,
+        jobs.len(),
+        "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
+        "eval".into(),
     );
-    bar.set_prefix("eval");
     std::thread::scope(|sc| {
         for _ in 0..plan.jobs.max(1) {
             sc.spawn(|| loop {

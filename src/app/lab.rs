@@ -82,6 +82,13 @@ pub(super) fn formations(a: FormationsArgs) -> Result<(), CliError> {
                 Err(CliError::Config(SourceErrors(errs)))
             }
         }
+        FormationsAction::Generate {
+            family,
+            seed,
+            count,
+            out,
+            a_max,
+        } => generate_cmd(&family, seed, count, &out, a_max),
         FormationsAction::Plot {
             formation,
             out,
@@ -283,4 +290,39 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
 pub(super) fn count_episodes(r: &eval::Report) -> usize {
     let non_oracle = r.rows.iter().filter(|x| x.setting.is_none()).count();
     (non_oracle + r.oracle_grid.len()) * r.seeds
+}
+
+fn generate_cmd(
+    family: &str,
+    seed: u64,
+    count: usize,
+    out: &Path,
+    a_max: f64,
+) -> Result<(), CliError> {
+    use crate::core::generate::{generate, GenerateError};
+    if !(a_max.is_finite() && a_max > 0.0) {
+        return Err(CliError::Usage(format!(
+            "--a-max {a_max}: must be a positive number"
+        )));
+    }
+    let made = generate(family, seed, count, a_max).map_err(|e| match e {
+        GenerateError::Invalid { .. } => CliError::Runtime(e.into()),
+        e => CliError::Usage(e.to_string()),
+    })?;
+    std::fs::create_dir_all(out)
+        .map_err(|e| CliError::Usage(format!("--out {}: {e}", out.display())))?;
+    for g in &made {
+        let path = out.join(format!("{}.toml", g.name));
+        files::write_atomic(&path, g.text.as_bytes())
+            .map_err(|e| CliError::Usage(format!("--out {}: {e}", path.display())))?;
+    }
+    let feasible = made.iter().filter(|g| g.feasible).count();
+    println!(
+        "wrote {} formation(s) to {} ({feasible} feasible, {} infeasible: largest |ax|+|ay| a slot needs over {} s against a_max = {a_max} m/s^2)",
+        made.len(),
+        out.display(),
+        made.len() - feasible,
+        crate::core::generate::CHECK_SECONDS
+    );
+    Ok(())
 }

@@ -279,20 +279,12 @@ fn train_episode(
 }
 
 fn progress_bar(o: &TrainOptions) -> indicatif::ProgressBar {
-    let bar = if o.progress {
-        indicatif::ProgressBar::new(o.episodes as u64)
-    } else {
-        indicatif::ProgressBar::hidden()
-    };
-    bar.set_style(
-        indicatif::ProgressStyle::with_template(
-            "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
-        )
-        .unwrap_or_else(|_| indicatif::ProgressStyle::default_bar())
-        .progress_chars("=> "),
-    );
-    bar.set_prefix(format!("train {} {}", o.preset.name, o.sensor));
-    bar
+    crate::app::progress_bar(
+        o.progress,
+        o.episodes,
+        "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
+        format!("train {} {}", o.preset.name, o.sensor),
+    )
 }
 
 /// The greedy policy's mean return over the validation episodes (every

@@ -6,6 +6,7 @@
 pub mod diag;
 pub mod env;
 pub mod formation;
+pub mod generate;
 pub mod policy;
 pub mod rng;
 pub mod sensors;

@@ -487,3 +487,87 @@ fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
         .stderr_has("command line: key `--model`:")
         .stderr_has("cannot read model");
 }
+
+#[test]
+fn formations_generate_writes_checked_files_reproducibly_and_refuses_bad_arguments() {
+    let d = tempfile::tempdir().unwrap();
+    let (a, b) = (d.path().join("a"), d.path().join("b"));
+    for out in [&a, &b] {
+        run(&[
+            "formations",
+            "generate",
+            "--seed",
+            "5",
+            "--count",
+            "12",
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .ok()
+        .stdout_has("wrote 12 formation(s)");
+    }
+    let names = |p: &std::path::Path| {
+        let mut v: Vec<_> = std::fs::read_dir(p)
+            .unwrap()
+            .map(|e| e.unwrap().file_name())
+            .collect();
+        v.sort();
+        v
+    };
+    assert_eq!(names(&a).len(), 12);
+    assert_eq!(names(&a), names(&b));
+    for n in names(&a) {
+        assert_eq!(
+            std::fs::read(a.join(&n)).unwrap(),
+            std::fs::read(b.join(&n)).unwrap(),
+            "{n:?}"
+        );
+    }
+    run(&["formations", "check", a.to_str().unwrap()])
+        .ok()
+        .stdout_has("12 formation(s) OK");
+    run(&[
+        "formations",
+        "generate",
+        "--family",
+        "blobs",
+        "--seed",
+        "1",
+        "--out",
+        a.to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("unknown family `blobs`");
+    run(&[
+        "formations",
+        "generate",
+        "--seed",
+        "1",
+        "--count",
+        "0",
+        "--out",
+        a.to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("--count 0");
+    run(&[
+        "formations",
+        "generate",
+        "--seed",
+        "-3",
+        "--out",
+        a.to_str().unwrap(),
+    ])
+    .fails_with(2);
+    let file = write(d.path(), "plain", "x");
+    run(&[
+        "formations",
+        "generate",
+        "--seed",
+        "1",
+        "--out",
+        file.join("sub").to_str().unwrap(),
+    ])
+    .fails_with(2)
+    .stderr_has("--out");
+}

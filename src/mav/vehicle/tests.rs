@@ -9,6 +9,23 @@ const GCS: Peer = Peer {
     compid: 190,
 };
 
+/// What a swarm hands a vehicle at one instant; one clock for all three.
+fn ctx<'a>(
+    lib: &'a FormationSet,
+    running: &'a BTreeMap<String, u64>,
+    now_us: u64,
+    gcs_hb: Option<u64>,
+) -> Ctx<'a> {
+    Ctx {
+        link_us: now_us,
+        sim_us: now_us,
+        clock_us: now_us,
+        gcs_heartbeat_us: gcs_hb,
+        library: lib,
+        running,
+    }
+}
+
 /// One vehicle and the clocks and library a swarm would hand it.
 struct Bench {
     v: Vehicle,
@@ -43,14 +60,7 @@ impl Bench {
     }
 
     fn cmd(&mut self, command: MavCmd, p: [f32; 7]) -> MavResult {
-        let ctx = Ctx {
-            link_us: self.sim_us,
-            sim_us: self.sim_us,
-            clock_us: self.sim_us,
-            gcs_heartbeat_us: self.gcs_hb,
-            library: &self.lib,
-            running: &self.running,
-        };
+        let ctx = ctx(&self.lib, &self.running, self.sim_us, self.gcs_hb);
         self.v.run_command(
             &ctx,
             GCS,
@@ -63,14 +73,7 @@ impl Bench {
     }
 
     fn mode(&mut self, m: Mode) -> MavResult {
-        let ctx = Ctx {
-            link_us: self.sim_us,
-            sim_us: self.sim_us,
-            clock_us: self.sim_us,
-            gcs_heartbeat_us: self.gcs_hb,
-            library: &self.lib,
-            running: &self.running,
-        };
+        let ctx = ctx(&self.lib, &self.running, self.sim_us, self.gcs_hb);
         self.v.set_mode(&ctx, m)
     }
 
@@ -78,14 +81,7 @@ impl Bench {
     fn fly(&mut self, secs: f64, accel: Vec2) {
         for _ in 0..(secs / self.v.cfg.dt).round() as usize {
             self.sim_us += (self.v.cfg.dt * 1e6) as u64;
-            let ctx = Ctx {
-                link_us: self.sim_us,
-                sim_us: self.sim_us,
-                clock_us: self.sim_us,
-                gcs_heartbeat_us: self.gcs_hb,
-                library: &self.lib,
-                running: &self.running,
-            };
+            let ctx = ctx(&self.lib, &self.running, self.sim_us, self.gcs_hb);
             self.v.step(&ctx, accel);
         }
     }
