@@ -449,7 +449,7 @@ pub fn format_table(rows: &[Row]) -> String {
 }
 
 fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
         "formation",
         "feasible",
@@ -481,7 +481,8 @@ fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
             r.reached_fraction.to_string(),
         ])?;
     }
-    w.flush()?;
+    let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::service::files::write_atomic(path, &bytes)?;
     Ok(())
 }
 
@@ -590,20 +591,20 @@ pub fn write_outputs(
     std::fs::create_dir_all(dir)?;
     let mut written = Vec::new();
     let json = dir.join("eval.json");
-    std::fs::write(&json, serde_json::to_string_pretty(report)?)?;
+    crate::service::files::write_atomic(&json, serde_json::to_string_pretty(report)?.as_bytes())?;
     written.push(json);
     let csv = dir.join("eval.csv");
     write_csv(&csv, &report.rows)?;
     written.push(csv);
     let md = dir.join("eval.md");
-    std::fs::write(&md, markdown_table(report))?;
+    crate::service::files::write_atomic(&md, markdown_table(report).as_bytes())?;
     written.push(md);
     if !report.oracle_grid.is_empty() {
         let g = dir.join("oracle_grid.csv");
         write_csv(&g, &report.oracle_grid)?;
         written.push(g);
         let g = dir.join("oracle_grid.md");
-        std::fs::write(&g, markdown_grid(report))?;
+        crate::service::files::write_atomic(&g, markdown_grid(report).as_bytes())?;
         written.push(g);
     }
     for (formation, label, flown) in trajectories {

@@ -77,7 +77,8 @@ pub fn trajectories(
         .copied()
         .chain(flown.into_iter().flatten().map(|v| v.as_slice()));
     let (x0, x1, y0, y1) = bounds(all);
-    let root = BitMapBackend::new(out, (900, 900)).into_drawing_area();
+    let mut buf = vec![0u8; 900 * 900 * 3];
+    let root = BitMapBackend::with_buffer(&mut buf, (900, 900)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
@@ -133,6 +134,9 @@ pub fn trajectories(
         .border_style(BLACK)
         .draw()?;
     root.present()?;
+    drop(chart);
+    drop(root);
+    write_png(out, 900, 900, buf)?;
     Ok(())
 }
 
@@ -168,7 +172,8 @@ pub fn curve(
     } else {
         (-1.0, 1.0)
     };
-    let root = BitMapBackend::new(out, (1000, 600)).into_drawing_area();
+    let mut buf = vec![0u8; 1000 * 600 * 3];
+    let root = BitMapBackend::with_buffer(&mut buf, (1000, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 22))
@@ -195,5 +200,18 @@ pub fn curve(
         .border_style(BLACK)
         .draw()?;
     root.present()?;
+    drop(chart);
+    drop(root);
+    write_png(out, 1000, 600, buf)?;
+    Ok(())
+}
+
+/// Encodes an RGB buffer as PNG and writes it with the one atomic writer.
+fn write_png(out: &Path, w: u32, h: u32, rgb: Vec<u8>) -> anyhow::Result<()> {
+    let img = image::RgbImage::from_raw(w, h, rgb)
+        .ok_or_else(|| anyhow::anyhow!("plot buffer is not {w}x{h}"))?;
+    let mut png = std::io::Cursor::new(Vec::new());
+    img.write_to(&mut png, image::ImageOutputFormat::Png)?;
+    crate::service::files::write_atomic(out, png.get_ref())?;
     Ok(())
 }

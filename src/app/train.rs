@@ -381,7 +381,7 @@ fn flush_one(
 }
 
 fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
-    let mut w = csv::Writer::from_path(path)?;
+    let mut w = csv::Writer::from_writer(Vec::new());
     w.write_record([
         "episode",
         "return",
@@ -408,7 +408,8 @@ fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
                 .unwrap_or_default(),
         ])?;
     }
-    w.flush()?;
+    let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
+    crate::service::files::write_atomic(path, &bytes)?;
     Ok(())
 }
 
