@@ -102,13 +102,17 @@ pub struct TrainArgs {
     /// Formation set to train on: train (default), or a directory.
     #[arg(long, default_value = "train")]
     pub set: String,
-    /// Validate the greedy policy every N episodes on the training formations
+    /// Validate the greedy policy every N episodes (on the training formations or --validation-set)
     /// and keep the best checkpoint (default: 25 for tuned, off for paper).
     #[arg(long)]
     pub validate_every: Option<usize>,
-    /// Episodes per training formation in each validation.
+    /// Episodes per validation formation in each validation.
     #[arg(long, default_value_t = 2)]
     pub validation_seeds: usize,
+    /// Validate on this set instead of the training formations (a
+    /// directory, e.g. generated with seeds apart from the training ones).
+    #[arg(long, value_name = "DIR")]
+    pub validation_set: Option<String>,
     /// Also write every validated checkpoint to this directory.
     #[arg(long, value_name = "DIR")]
     pub checkpoints: Option<PathBuf>,

@@ -263,6 +263,10 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         set,
         validate_every,
         validation_seeds: a.validation_seeds.max(1),
+        validation_set: match &a.validation_set {
+            Some(v) => Some(a.source.load(v)?),
+            None => None,
+        },
         checkpoints: a.checkpoints.clone(),
         progress: true,
         command,

@@ -34,6 +34,10 @@ pub struct TrainOptions {
     /// best checkpoint is kept (None: keep the final network).
     pub validate_every: Option<usize>,
     pub validation_seeds: usize,
+    /// Formations validation runs on, when not the training ones: a set
+    /// kept apart (its own generator seeds), so checkpoint selection is not
+    /// fitted to the training formations.
+    pub validation_set: Option<FormationSet>,
     /// Also write every validated checkpoint here, as
     /// `episode-NNNNN.safetensors`, for looking at how the greedy policy
     /// moves between checkpoints (None: only the kept one is written).
@@ -118,7 +122,12 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut records = Vec::with_capacity(o.episodes);
     let (mut env_steps, mut transitions) = (0u64, 0u64);
     let mut best: Option<(f64, usize, crate::learn::dqn::QNet)> = None;
-    let validation_prepared: Vec<_> = env.formations().to_vec();
+    let validation_prepared: Vec<_> = match &o.validation_set {
+        Some(v) => SwarmEnv::new(v, params.clone(), spec.clone())
+            .formations()
+            .to_vec(),
+        None => env.formations().to_vec(),
+    };
     let n_step = o.preset.dqn.n_step.max(1);
     let gamma = o.preset.dqn.gamma;
     for ep in 0..o.episodes {
@@ -288,7 +297,7 @@ fn progress_bar(o: &TrainOptions) -> indicatif::ProgressBar {
 }
 
 /// The greedy policy's mean return over the validation episodes (every
-/// training formation, `validation_seeds` fixed seeds each).
+/// validation formation, `validation_seeds` fixed seeds each).
 fn validate(
     o: &TrainOptions,
     spec: &ObsSpec,

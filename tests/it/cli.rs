@@ -571,3 +571,75 @@ fn formations_generate_writes_checked_files_reproducibly_and_refuses_bad_argumen
     .fails_with(2)
     .stderr_has("--out");
 }
+
+#[test]
+fn train_on_generated_formations_validates_on_a_set_kept_apart() {
+    let d = tempfile::tempdir().unwrap();
+    let preset = write(d.path(), "small.json", SMALL_PRESET);
+    let (tr, va) = (d.path().join("gen-train"), d.path().join("gen-val"));
+    for (seed, dir) in [("1000", &tr), ("2000", &va)] {
+        run(&[
+            "formations",
+            "generate",
+            "--seed",
+            seed,
+            "--count",
+            "3",
+            "--out",
+            dir.to_str().unwrap(),
+        ])
+        .ok();
+    }
+    let go = |name: &str, val: Option<&std::path::Path>| {
+        let out = d.path().join(format!("{name}.safetensors"));
+        let mut args = vec![
+            "train",
+            "--preset",
+            preset.to_str().unwrap(),
+            "--episodes",
+            "4",
+            "--seed",
+            "3",
+            "--validate-every",
+            "2",
+            "--validation-seeds",
+            "1",
+            "--set",
+            tr.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if let Some(v) = val {
+            args.extend(["--validation-set", v.to_str().unwrap()]);
+        }
+        run(&args).ok();
+        let csv = std::fs::read_to_string(out.with_extension("csv")).unwrap();
+        csv.lines()
+            .skip(1)
+            .filter_map(|l| {
+                l.rsplit(',')
+                    .next()
+                    .filter(|v| !v.is_empty())
+                    .map(String::from)
+            })
+            .collect::<Vec<_>>()
+    };
+    let own = go("own", None);
+    let apart = go("apart", Some(&va));
+    assert!(
+        !own.is_empty() && own.len() == apart.len(),
+        "{own:?} {apart:?}"
+    );
+    // Same training run (same seed), other formations judged: other returns.
+    assert_ne!(own, apart);
+    run(&[
+        "train",
+        "--preset",
+        preset.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--validation-set",
+        d.path().join("nope").to_str().unwrap(),
+    ])
+    .fails_with(2);
+}
