@@ -47,6 +47,7 @@ impl SensorConfig {
             slot_velocity: false,
             fine_scale: None,
             squash: false,
+            own_reading: true,
         }
     }
 }

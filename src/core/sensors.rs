@@ -79,6 +79,15 @@ pub struct ObsSpec {
     /// monotonic, so no information is lost.
     #[serde(default)]
     pub squash: bool,
+    /// Start the state with the own absolute reading (the paper's state).
+    /// Without it a relative state sees nothing of where the formation is,
+    /// so tracking cannot depend on it (with localization, exactly).
+    #[serde(default = "yes")]
+    pub own_reading: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// Default landmarks: corners of a 60 m square around the origin, well outside
@@ -100,6 +109,7 @@ impl ObsSpec {
             slot_velocity: false,
             fine_scale: None,
             squash: false,
+            own_reading: true,
         }
     }
 
@@ -115,7 +125,8 @@ impl ObsSpec {
         let r = self.reading_len();
         // own reading + own velocity + slot reading now + one per preview sample
         // (+ relative velocity) (+ fine relative reading)
-        r + 2
+        (if self.own_reading { r } else { 0 })
+            + 2
             + r * (1 + self.preview.len())
             + if self.slot_velocity { 2 } else { 0 }
             + if self.fine_scale.is_some() { r } else { 0 }
@@ -127,7 +138,11 @@ impl ObsSpec {
             SensorKind::Localization => vec!["x".into(), "y".into()],
             SensorKind::Landmarks => (1..=4).map(|j| format!("d{j}")).collect(),
         };
-        let mut out: Vec<String> = reading.iter().map(|r| format!("own.{r}")).collect();
+        let mut out: Vec<String> = if self.own_reading {
+            reading.iter().map(|r| format!("own.{r}")).collect()
+        } else {
+            vec![]
+        };
         out.push("own.vx".into());
         out.push("own.vy".into());
         let slot_prefix = match self.frame {
@@ -207,12 +222,16 @@ impl ObsSpec {
         let mut buf = [0.0f64; 4];
         self.read(s.pos, &mut own[..r]);
         let ps = self.pos_scale;
-        for j in 0..r {
-            out[j] = (own[j] / ps) as f32;
+        let mut o = 0;
+        if self.own_reading {
+            for j in 0..r {
+                out[j] = (own[j] / ps) as f32;
+            }
+            o = r;
         }
-        out[r] = (s.vel.x / self.vel_scale) as f32;
-        out[r + 1] = (s.vel.y / self.vel_scale) as f32;
-        let mut o = r + 2;
+        out[o] = (s.vel.x / self.vel_scale) as f32;
+        out[o + 1] = (s.vel.y / self.vel_scale) as f32;
+        o += 2;
         for ahead in std::iter::once(0).chain(self.preview.iter().copied()) {
             self.read(slot_at(ahead), &mut buf[..r]);
             for j in 0..r {
@@ -256,6 +275,53 @@ mod tests {
         )
         .unwrap();
         SlotTrack::new(&f, 0.0, 0.1, 50)
+    }
+
+    #[test]
+    fn a_relative_state_without_the_own_reading_does_not_see_where_the_formation_is() {
+        let at = |dx: f64, dy: f64| {
+            let f = Formation::from_toml_str(
+                "f",
+                "f",
+                &format!(
+                    "vehicles = 1\n[parametric]\nx = \"{dx} + 3*sin(0.4*t)\"\ny = \"{dy} + t\"\n"
+                ),
+            )
+            .unwrap();
+            SlotTrack::new(&f, 0.0, 0.1, 80)
+        };
+        let mut spec = ObsSpec::paper(SensorKind::Localization);
+        spec.frame = Frame::Relative;
+        spec.preview = vec![2, 10, 40];
+        spec.slot_velocity = true;
+        spec.fine_scale = Some(1.0);
+        spec.squash = true;
+        let obs = |spec: &ObsSpec, dx: f64, dy: f64| {
+            let s = VehicleState {
+                pos: Vec2::new(dx + 1.5, dy - 2.0),
+                vel: Vec2::new(0.3, -0.7),
+            };
+            let mut out = vec![0f32; spec.dim()];
+            spec.observe(&s, &at(dx, dy), 0, 5, &mut out);
+            out
+        };
+        // With the own reading (the shipped presets) the state moves with
+        // the formation; without it, it is the same up to rounding.
+        assert_ne!(obs(&spec, 0.0, 0.0), obs(&spec, 80.0, 40.0));
+        spec.own_reading = false;
+        assert_eq!(
+            spec.dim(),
+            ObsSpec {
+                own_reading: true,
+                ..spec.clone()
+            }
+            .dim()
+                - 2
+        );
+        assert_eq!(spec.layout()[0], "own.vx");
+        let (a, b) = (obs(&spec, 0.0, 0.0), obs(&spec, 80.0, 40.0));
+        let same = a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6);
+        assert!(same, "{a:?}\n{b:?}");
     }
 
     #[test]

@@ -23,6 +23,13 @@ pub struct Preset {
     pub fine_scale: Option<f64>,
     #[serde(default)]
     pub squash: bool,
+    /// See `ObsSpec::own_reading`; the shipped presets keep it.
+    #[serde(default = "yes")]
+    pub own_reading: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 impl Preset {
@@ -36,6 +43,7 @@ impl Preset {
             slot_velocity: false,
             fine_scale: None,
             squash: false,
+            own_reading: true,
         }
     }
 
@@ -78,6 +86,7 @@ impl Preset {
             slot_velocity: true,
             fine_scale: Some(1.0),
             squash: true,
+            own_reading: true,
         }
     }
 
@@ -97,6 +106,7 @@ impl Preset {
             slot_velocity: self.slot_velocity,
             fine_scale: self.fine_scale,
             squash: self.squash,
+            own_reading: self.own_reading,
             ..base.clone()
         }
     }
