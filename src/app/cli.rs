@@ -113,6 +113,13 @@ pub struct TrainArgs {
     /// directory, e.g. generated with seeds apart from the training ones).
     #[arg(long, value_name = "DIR")]
     pub validation_set: Option<String>,
+    /// Shift each training episode's formation by up to this many metres
+    /// north and east (domain randomisation of where a formation is).
+    #[arg(long, value_name = "M", default_value_t = 0.0)]
+    pub randomise_shift: f64,
+    /// Turn each training episode's formation by a random multiple of 90 degrees.
+    #[arg(long)]
+    pub randomise_turns: bool,
     /// Also write every validated checkpoint to this directory.
     #[arg(long, value_name = "DIR")]
     pub checkpoints: Option<PathBuf>,

@@ -263,6 +263,18 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         set,
         validate_every,
         validation_seeds: a.validation_seeds.max(1),
+        randomise: {
+            if !(a.randomise_shift.is_finite() && (0.0..=1e4).contains(&a.randomise_shift)) {
+                return Err(CliError::Usage(format!(
+                    "--randomise-shift {}: give 0 to 10000 m",
+                    a.randomise_shift
+                )));
+            }
+            crate::core::env::Randomise {
+                shift: a.randomise_shift,
+                quarter_turns: a.randomise_turns,
+            }
+        },
         validation_set: match &a.validation_set {
             Some(v) => Some(a.source.load(v)?),
             None => None,

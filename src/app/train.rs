@@ -38,6 +38,9 @@ pub struct TrainOptions {
     /// kept apart (its own generator seeds), so checkpoint selection is not
     /// fitted to the training formations.
     pub validation_set: Option<FormationSet>,
+    /// Domain randomisation of the training episodes (validation is not
+    /// randomised, so checkpoints compare on the same episodes).
+    pub randomise: crate::core::env::Randomise,
     /// Also write every validated checkpoint here, as
     /// `episode-NNNNN.safetensors`, for looking at how the greedy policy
     /// moves between checkpoints (None: only the kept one is written).
@@ -114,6 +117,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let spec = o.preset.obs_spec(o.sensor, &base);
     let params = o.config.sim.clone();
     let mut env = SwarmEnv::new(&o.set, params.clone(), spec.clone());
+    env.randomise = o.randomise;
     let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
     let dim = spec.dim();

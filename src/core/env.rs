@@ -40,12 +40,27 @@ pub fn prepare(formation: &Arc<Formation>, p: &SimParams, extra: usize) -> Prepa
     }
 }
 
+/// Domain randomisation of each episode's frame: what a controller should
+/// not depend on. The formation's track is moved per episode (from the
+/// episode seed's own stream, so other draws stay put).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Randomise {
+    /// Shift uniformly within ±this many metres in north and east.
+    pub shift: f64,
+    /// Turn by a random multiple of 90 degrees (the action set's symmetry).
+    pub quarter_turns: bool,
+}
+
 pub struct SwarmEnv {
     pub params: SimParams,
     pub obs_spec: ObsSpec,
     formations: Vec<PreparedFormation>,
     /// Index into `formations` of the current episode.
     current: usize,
+    /// Off by default: the paper's episodes.
+    pub randomise: Randomise,
+    /// The current episode's formation, its track moved when randomised.
+    episode: Option<PreparedFormation>,
     states: Vec<VehicleState>,
     /// Control steps taken in this episode.
     k: usize,
@@ -78,6 +93,8 @@ impl SwarmEnv {
             obs_spec,
             formations,
             current: 0,
+            randomise: Randomise::default(),
+            episode: None,
             states: Vec::new(),
             k: 0,
             obs: Vec::new(),
@@ -102,7 +119,28 @@ impl SwarmEnv {
     /// from the same places.
     pub fn reset_with(&mut self, idx: usize, seed: u64) -> &[f32] {
         self.current = idx;
-        let pf = &self.formations[idx];
+        let base = &self.formations[idx];
+        let rz = self.randomise;
+        let pf = if rz.shift > 0.0 || rz.quarter_turns {
+            let mut r = rng::stream(seed, "episode-frame", 0);
+            let q = if rz.quarter_turns {
+                r.random_range(0..4u8)
+            } else {
+                0
+            };
+            let s = rz.shift;
+            let d = if s > 0.0 {
+                Vec2::new(r.random_range(-s..=s), r.random_range(-s..=s))
+            } else {
+                Vec2::zeros()
+            };
+            PreparedFormation {
+                formation: base.formation.clone(),
+                track: Arc::new(base.track.moved(q, d)),
+            }
+        } else {
+            base.clone()
+        };
         let n = pf.track.slots;
         let centre = pf.track.centre(0);
         let h = self.params.spawn_half_width;
@@ -112,6 +150,7 @@ impl SwarmEnv {
             let off = Vec2::new(r.random_range(-h..=h), r.random_range(-h..=h));
             self.states.push(VehicleState::at_rest(centre + off));
         }
+        self.episode = Some(pf);
         self.k = 0;
         self.rewards.clear();
         self.rewards.resize(n, 0.0);
@@ -122,7 +161,10 @@ impl SwarmEnv {
 
     fn encode(&mut self) {
         let d = self.obs_spec.dim();
-        let track = &self.formations[self.current].track;
+        let track = match &self.episode {
+            Some(e) => &e.track,
+            None => &self.formations[self.current].track,
+        };
         for (i, s) in self.states.iter().enumerate() {
             self.obs_spec
                 .observe(s, track, i, self.k, &mut self.obs[i * d..(i + 1) * d]);
@@ -134,7 +176,10 @@ impl SwarmEnv {
     /// last step of the episode.
     pub fn step(&mut self, actions: &[Action]) -> (&[f64], bool) {
         assert_eq!(actions.len(), self.states.len(), "one action per vehicle");
-        let track = &self.formations[self.current].track;
+        let track = match &self.episode {
+            Some(e) => &e.track,
+            None => &self.formations[self.current].track,
+        };
         let k1 = self.k + 1;
         for (i, (s, a)) in self.states.iter_mut().zip(actions).enumerate() {
             sim::step(s, *a, &self.params);
@@ -164,8 +209,11 @@ impl SwarmEnv {
         let d = self.obs_spec.dim();
         &self.obs[i * d..(i + 1) * d]
     }
+    /// The current episode's formation (its track moved when randomised).
     pub fn current(&self) -> &PreparedFormation {
-        &self.formations[self.current]
+        self.episode
+            .as_ref()
+            .unwrap_or(&self.formations[self.current])
     }
 }
 
@@ -204,6 +252,61 @@ mod tests {
         assert_eq!(a, run(42));
         assert_ne!(a, run(43));
         assert_eq!(a.len() % 400, 0);
+    }
+
+    #[test]
+    fn randomised_episodes_move_the_track_and_a_frame_free_state_does_not_see_it() {
+        let set = FormationSet::embedded(SetName::Test).unwrap();
+        let mut spec = ObsSpec::paper(SensorKind::Localization);
+        spec.frame = crate::core::sensors::Frame::Relative;
+        spec.own_reading = false;
+        spec.preview = vec![5, 20];
+        let mut plain = SwarmEnv::new(&set, SimParams::default(), spec.clone());
+        let mut moved = SwarmEnv::new(&set, SimParams::default(), spec.clone());
+        moved.randomise = Randomise {
+            shift: 80.0,
+            quarter_turns: false,
+        };
+        let idx = 2;
+        plain.reset_with(idx, 11);
+        moved.reset_with(idx, 11);
+        let d = moved.current().track.pos(0, 0) - plain.current().track.pos(0, 0);
+        assert!(
+            d.norm() > 1.0 && d.x.abs() <= 80.0 && d.y.abs() <= 80.0,
+            "{d:?}"
+        );
+        // Every slot and every spawn moved by the same d.
+        for i in 0..plain.vehicles() {
+            let dd = moved.current().track.pos(i, 37) - plain.current().track.pos(i, 37);
+            assert!((dd - d).norm() < 1e-9);
+            assert!((moved.states()[i].pos - plain.states()[i].pos - d).norm() < 1e-9);
+        }
+        let close = |a: &[f32], b: &[f32]| a.iter().zip(b).all(|(x, y)| (x - y).abs() < 1e-5);
+        assert!(close(plain.observations(), moved.observations()));
+        let acts: Vec<Action> = (0..plain.vehicles())
+            .map(|i| Action::from_index(i % 5))
+            .collect();
+        for _ in 0..50 {
+            let ra = plain.step(&acts).0.to_vec();
+            let rb = moved.step(&acts).0.to_vec();
+            assert!(ra.iter().zip(&rb).all(|(a, b)| (a - b).abs() < 1e-9));
+        }
+        assert!(close(plain.observations(), moved.observations()));
+        // Quarter turns: velocities turn with the positions, exactly.
+        let t = plain.current().track.moved(1, Vec2::new(3.0, -4.0));
+        let (p0, v0) = (
+            plain.current().track.pos(1, 9),
+            plain.current().track.vel(1, 9),
+        );
+        assert_eq!(t.pos(1, 9), Vec2::new(-p0.y + 3.0, p0.x - 4.0));
+        assert_eq!(t.vel(1, 9), Vec2::new(-v0.y, v0.x));
+        // Off (the default): the same episode as before, bit for bit.
+        let mut again = SwarmEnv::new(&set, SimParams::default(), spec);
+        again.reset_with(idx, 11);
+        assert_eq!(
+            again.current().track.pos(0, 0),
+            plain.current().track.pos(0, 0)
+        );
     }
 
     #[test]

@@ -639,6 +639,25 @@ impl SlotTrack {
     pub fn path(&self, slot: usize) -> &[Vec2] {
         &self.pos[slot * self.len..(slot + 1) * self.len]
     }
+    /// The same track turned by `quarter_turns` x 90 degrees about the
+    /// origin and then shifted by `shift`. Quarter turns are exact (no
+    /// rounding) and map the five actions onto themselves, so they are a
+    /// symmetry of the dynamics; any other angle is not.
+    pub fn moved(&self, quarter_turns: u8, shift: Vec2) -> SlotTrack {
+        let turn = |v: Vec2| match quarter_turns % 4 {
+            0 => v,
+            1 => Vec2::new(-v.y, v.x),
+            2 => -v,
+            _ => Vec2::new(v.y, -v.x),
+        };
+        SlotTrack {
+            pos: self.pos.iter().map(|&p| turn(p) + shift).collect(),
+            vel: self.vel.iter().map(|&v| turn(v)).collect(),
+            acc: self.acc.iter().map(|&a| turn(a)).collect(),
+            ..*self
+        }
+    }
+
     /// Mean slot position at step k.
     pub fn centre(&self, k: usize) -> Vec2 {
         let mut c = Vec2::zeros();

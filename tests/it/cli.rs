@@ -642,4 +642,45 @@ fn train_on_generated_formations_validates_on_a_set_kept_apart() {
         d.path().join("nope").to_str().unwrap(),
     ])
     .fails_with(2);
+    run(&[
+        "train",
+        "--preset",
+        preset.to_str().unwrap(),
+        "--episodes",
+        "1",
+        "--randomise-shift=-5",
+    ])
+    .fails_with(2)
+    .stderr_has("--randomise-shift -5");
+    // Randomised training runs and still reproduces for its seed.
+    let r1 = go_randomised(&preset, &tr, &d.path().join("r1.safetensors"));
+    let r2 = go_randomised(&preset, &tr, &d.path().join("r2.safetensors"));
+    assert_eq!(r1, r2);
+}
+
+fn go_randomised(preset: &std::path::Path, set: &std::path::Path, out: &std::path::Path) -> String {
+    run(&[
+        "train",
+        "--preset",
+        preset.to_str().unwrap(),
+        "--episodes",
+        "3",
+        "--seed",
+        "9",
+        "--set",
+        set.to_str().unwrap(),
+        "--randomise-shift",
+        "60",
+        "--randomise-turns",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .ok();
+    // The per-episode returns (column 2), without the wall times.
+    std::fs::read_to_string(out.with_extension("csv"))
+        .unwrap()
+        .lines()
+        .map(|l| l.split(',').nth(1).unwrap_or("").to_string())
+        .collect::<Vec<_>>()
+        .join(";")
 }
