@@ -126,12 +126,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut records = Vec::with_capacity(o.episodes);
     let (mut env_steps, mut transitions) = (0u64, 0u64);
     let mut best: Option<(f64, usize, crate::learn::dqn::QNet)> = None;
-    let validation_prepared: Vec<_> = match &o.validation_set {
-        Some(v) => SwarmEnv::new(v, params.clone(), spec.clone())
-            .formations()
-            .to_vec(),
-        None => env.formations().to_vec(),
-    };
+    let validation_prepared = validation_formations(o, &env, &spec);
     let n_step = o.preset.dqn.n_step.max(1);
     let gamma = o.preset.dqn.gamma;
     for ep in 0..o.episodes {
@@ -289,6 +284,20 @@ fn train_episode(
         }
     }
     (ret, loss_sum, loss_n, steps, stored)
+}
+
+/// What validation runs on: `--validation-set`, else the training formations.
+fn validation_formations(
+    o: &TrainOptions,
+    env: &SwarmEnv,
+    spec: &ObsSpec,
+) -> Vec<crate::core::env::PreparedFormation> {
+    match &o.validation_set {
+        Some(v) => SwarmEnv::new(v, o.config.sim.clone(), spec.clone())
+            .formations()
+            .to_vec(),
+        None => env.formations().to_vec(),
+    }
 }
 
 fn progress_bar(o: &TrainOptions) -> indicatif::ProgressBar {
