@@ -4,13 +4,21 @@
 # Writes models/{localization,landmarks}.safetensors (tuned) and
 # models/paper-{localization,landmarks}.safetensors, each with its per-episode
 # CSV, learning-curve PNG and JSON summary beside it. Two runs at a time.
+#
+# The tuned models train on generated formations (generator seed 1000) and
+# keep the checkpoint that does best on generated validation formations
+# (seed 2000); each episode's formation is moved up to 100 m and turned by a
+# quarter turn. The held-out set (seed 9000, scripts/heldout.sh) is not used
+# here. F_test is not used either.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 bin=target/release/swarmgate
 mkdir -p models
-"$bin" train --preset tuned --sensor localization --seed 1 --out models/localization.safetensors &
-"$bin" train --preset tuned --sensor landmarks --seed 1 --out models/landmarks.safetensors &
+"$bin" train --preset tuned=(--preset tuned --set gen:all:1000:100 --validation-set gen:all:2000:20
+  --randomise-shift 100 --randomise-turns --seed 1)
+"$bin" train "${tuned[@]}" --sensor localization --out models/localization.safetensors &
+"$bin" train "${tuned[@]}" --sensor landmarks --out models/landmarks.safetensors &
 wait
 "$bin" train --preset paper --sensor localization --seed 1 --out models/paper-localization.safetensors &
 "$bin" train --preset paper --sensor landmarks --seed 1 --out models/paper-landmarks.safetensors &

@@ -99,7 +99,7 @@ pub struct TrainArgs {
     /// Model file to write; the CSV, PNG and JSON summary go beside it with the same stem.
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Formation set to train on: train (default), or a directory.
+    /// Formation set to train on: train (default), a directory, or gen:FAMILY:SEED:COUNT.
     #[arg(long, default_value = "train")]
     pub set: String,
     /// Validate the greedy policy every N episodes (on the training formations or --validation-set)
@@ -299,7 +299,7 @@ pub struct EvalArgs {
     /// agent (the shipped model for --sensor), or .safetensors model files.
     #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
     pub policy: Vec<String>,
-    /// Formation set: train, test, a directory, or one formation file.
+    /// Formation set: train, test, a directory, one formation file, or gen:FAMILY:SEED:COUNT (generated in memory).
     #[arg(long, default_value = "test")]
     pub set: String,
     /// Only this formation of the set.
@@ -326,6 +326,11 @@ pub struct EvalArgs {
     /// Do not write trajectory PNGs.
     #[arg(long)]
     pub no_plots: bool,
+    /// Keep oracle episodes in this directory and reuse them: keyed by the
+    /// formation's sampled slot positions, the settings, the schedule and
+    /// the episode seed, so a figure never changes by being cached.
+    #[arg(long, value_name = "DIR")]
+    pub oracle_cache: Option<PathBuf>,
     #[command(flatten)]
     pub source: FormationSource,
 }

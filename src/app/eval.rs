@@ -66,13 +66,14 @@ impl PolicyFactory for ClassicalFactory {
     }
 }
 
-pub struct OracleFactory(pub OracleSetting);
+/// The oracle at one grid setting, warm-started with the classical gains.
+pub struct OracleFactory(pub OracleSetting, pub ClassicalGains);
 impl PolicyFactory for OracleFactory {
     fn label(&self) -> String {
         format!("oracle {}", self.0.name)
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(Oracle::new(self.0.clone()))
+        Box::new(Oracle::warm(self.0.clone(), self.1))
     }
 }
 
@@ -191,6 +192,8 @@ pub struct Report {
     pub rows: Vec<Row>,
     /// Every oracle grid setting on every formation.
     pub oracle_grid: Vec<Row>,
+    /// Per policy, the distribution over the formations.
+    pub summary: Vec<crate::app::summary::PolicySummary>,
 }
 
 /// The first episode's flown paths of one (formation, policy label).
@@ -208,6 +211,10 @@ pub struct EvalPlan {
     pub oracle: bool,
     pub jobs: usize,
     pub progress: bool,
+    /// Record the first episode's flown paths (for trajectory PNGs).
+    pub record: bool,
+    /// Read and add oracle episodes here (see [`crate::app::oracle_cache`]).
+    pub oracle_cache: Option<std::sync::Arc<crate::app::oracle_cache::OracleCache>>,
 }
 
 fn mean_std(v: &[f64]) -> (f64, f64) {
@@ -236,24 +243,50 @@ fn run_jobs(
 ) -> Vec<Option<EpisodeStats>> {
     let cfg = &plan.config;
     let params = &cfg.sim;
-    let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(vec![None; jobs.len()]);
+    let seed_of = |s: usize| rng::derive(cfg.eval.seed, "eval-episode", s as u64);
+    let record = |s: usize| plan.record && s == 0;
+    let keys: Vec<u64> = match &plan.oracle_cache {
+        Some(_) => prepared
+            .iter()
+            .map(|pf| crate::app::oracle_cache::key(pf, params, &cfg.eval))
+            .collect(),
+        None => Vec::new(),
+    };
+    // Oracle episodes already in the cache are not run again (a recorded
+    // episode is, since the cache keeps no paths).
+    let cached = |&(f, u, s): &(usize, usize, usize)| -> Option<EpisodeStats> {
+        let cache = plan.oracle_cache.as_ref()?;
+        let setting = units[u].oracle.as_ref()?;
+        if record(s) {
+            return None;
+        }
+        cache.get(keys[f], &setting.name, seed_of(s))
+    };
+    let initial: Vec<Option<EpisodeStats>> = jobs.iter().map(cached).collect();
+    let todo: Vec<usize> = (0..jobs.len()).filter(|&j| initial[j].is_none()).collect();
+    let results: Mutex<Vec<Option<EpisodeStats>>> = Mutex::new(initial);
     let next = AtomicUsize::new(0);
     let bar = crate::app::progress_bar(
         plan.progress,
-        jobs.len(),
+        todo.len(),
         "{prefix} [{bar:40}] {pos}/{len} episodes, {elapsed} elapsed, eta {eta}",
         "eval".into(),
     );
     std::thread::scope(|sc| {
         for _ in 0..plan.jobs.max(1) {
             sc.spawn(|| loop {
-                let j = next.fetch_add(1, Ordering::Relaxed);
-                let Some(&(f, u, s)) = jobs.get(j) else { break };
-                let seed = rng::derive(cfg.eval.seed, "eval-episode", s as u64);
+                let Some(&j) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else {
+                    break;
+                };
+                let (f, u, s) = jobs[j];
+                let seed = seed_of(s);
                 let fac = units[u].factory.as_ref();
                 // A model reads the state layout it was trained with.
                 let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
-                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, s == 0);
+                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, record(s));
+                if let (Some(c), Some(o)) = (&plan.oracle_cache, &units[u].oracle) {
+                    c.put(keys[f], &prepared[f].formation.name, &o.name, seed, &st);
+                }
                 results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
                 bar.inc(1);
             });
@@ -335,7 +368,7 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
     if plan.oracle {
         for s in cfg.oracle.settings() {
             units.push(Unit {
-                factory: Arc::new(OracleFactory(s.clone())),
+                factory: Arc::new(OracleFactory(s.clone(), cfg.classical)),
                 oracle: Some(s),
             });
         }
@@ -406,6 +439,7 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
         master_seed: cfg.eval.seed,
         episode_steps: params.episode_steps,
         dt,
+        summary: crate::app::summary::summarise(&rows),
         rows,
         oracle_grid: grid_rows,
     };
@@ -599,6 +633,27 @@ pub fn write_outputs(
     let md = dir.join("eval.md");
     crate::service::files::write_atomic(&md, markdown_table(report).as_bytes())?;
     written.push(md);
+    let md = dir.join("summary.md");
+    let text = format!(
+        "Set `{}`, {} episodes per formation and policy (master seed {}).\n\n{}",
+        report.set,
+        report.seeds,
+        report.master_seed,
+        crate::app::summary::markdown(&report.summary)
+    );
+    crate::service::files::write_atomic(&md, text.as_bytes())?;
+    written.push(md);
+    let scores = crate::app::summary::scores(&report.rows);
+    if scores.iter().any(|(_, s)| !s.is_empty()) {
+        let png = dir.join("score_distribution.png");
+        let title = format!(
+            "S per formation: {} ({} formations)",
+            report.set,
+            set.formations.len()
+        );
+        crate::app::plot::score_cdf(&png, &title, &scores)?;
+        written.push(png);
+    }
     if !report.oracle_grid.is_empty() {
         let g = dir.join("oracle_grid.csv");
         write_csv(&g, &report.oracle_grid)?;

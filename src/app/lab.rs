@@ -203,10 +203,21 @@ pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
         oracle,
         jobs,
         progress: true,
+        record: !a.no_plots,
+        oracle_cache: a
+            .oracle_cache
+            .clone()
+            .map(|d| Arc::new(crate::app::oracle_cache::OracleCache::new(d))),
     };
     let started = std::time::Instant::now();
     let (report, traj) = eval::run(&plan);
     print!("{}", eval::format_table(&report.rows));
+    if plan.set.formations.len() > 1 {
+        print!("\n{}", crate::app::summary::text(&report.summary));
+    }
+    if let Some(c) = &plan.oracle_cache {
+        c.save()?;
+    }
     let trajs = if a.no_plots { Vec::new() } else { traj };
     let written = eval::write_outputs(&a.out, &report, &trajs, &plan.set, &plan.config.sim)?;
     eprintln!(

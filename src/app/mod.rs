@@ -5,7 +5,9 @@ pub mod cli;
 pub mod eval;
 mod fly;
 mod lab;
+pub mod oracle_cache;
 pub mod plot;
+pub mod summary;
 pub mod train;
 
 /// A progress bar for long work (hidden when `show` is false, e.g. without

@@ -206,6 +206,63 @@ pub fn curve(
     Ok(())
 }
 
+/// The distribution of a score per policy, as empirical CDFs: for each
+/// policy, the share of formations (y) whose score is at most x. A curve
+/// further right is better; where it crosses 0.1 is the 10th percentile,
+/// 0.5 the median.
+pub fn score_cdf(out: &Path, title: &str, series: &[(String, Vec<f64>)]) -> anyhow::Result<()> {
+    ensure_font();
+    let all = series.iter().flat_map(|(_, v)| v.iter().copied());
+    let (lo, hi) = all
+        .filter(|v| v.is_finite())
+        .fold((0.0f64, 1.05f64), |(a, b), v| (a.min(v), b.max(v)));
+    let (lo, hi) = (lo - 0.02 * (hi - lo), hi + 0.02 * (hi - lo));
+    let mut buf = vec![0u8; 1000 * 600 * 3];
+    let root = BitMapBackend::with_buffer(&mut buf, (1000, 600)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 22))
+        .margin(12)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(lo..hi, 0.0..1.02)?;
+    chart
+        .configure_mesh()
+        .x_desc("normalised score S")
+        .y_desc("share of formations with score <= S")
+        .draw()?;
+    for (i, (name, v)) in series.iter().enumerate() {
+        let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+        if s.is_empty() {
+            continue;
+        }
+        s.sort_by(f64::total_cmp);
+        let n = s.len() as f64;
+        let mut pts = vec![(lo, 0.0)];
+        for (k, x) in s.iter().enumerate() {
+            pts.push((*x, k as f64 / n));
+            pts.push((*x, (k + 1) as f64 / n));
+        }
+        pts.push((hi, 1.0));
+        let c = vehicle_colour(i);
+        chart
+            .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+            .label(format!("{name} ({} formations)", s.len()))
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3)));
+    }
+    chart
+        .configure_series_labels()
+        .position(SeriesLabelPosition::UpperLeft)
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .draw()?;
+    root.present()?;
+    drop(chart);
+    drop(root);
+    write_png(out, 1000, 600, buf)?;
+    Ok(())
+}
+
 /// Encodes an RGB buffer as PNG and writes it with the one atomic writer.
 fn write_png(out: &Path, w: u32, h: u32, rgb: Vec<u8>) -> anyhow::Result<()> {
     let img = image::RgbImage::from_raw(w, h, rgb)

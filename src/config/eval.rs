@@ -48,6 +48,7 @@ impl SensorConfig {
             fine_scale: None,
             squash: false,
             own_reading: true,
+            position_fix: false,
         }
     }
 }
@@ -152,6 +153,13 @@ impl Config {
         let se = &cfg.sensors;
         if se.landmarks.iter().flatten().any(|v| !v.is_finite()) {
             bad("sensors", "landmarks", "positions must be finite".into());
+        } else if !crate::core::sensors::landmarks_fix_position(&se.landmarks) {
+            bad(
+                "sensors",
+                "landmarks",
+                "the four landmarks lie on one line: distances to them cannot fix a position"
+                    .into(),
+            );
         }
         for (k, v) in [("pos_scale", se.pos_scale), ("vel_scale", se.vel_scale)] {
             if !(v.is_finite() && v > 0.0) {

@@ -23,7 +23,7 @@ use rand::Rng;
 use rand_chacha::ChaCha8Rng;
 
 use crate::core::diag::SourceErrors;
-use crate::core::formation::Formation;
+use crate::core::formation::{Formation, FormationSet};
 use crate::core::rng;
 use crate::core::sim::Vec2;
 
@@ -153,6 +153,36 @@ pub fn generate(
         });
     }
     Ok(out)
+}
+
+/// A generated set named on the command line as `gen:FAMILY:SEED:COUNT`
+/// (for example `gen:all:9000:120`): the same formations `formations
+/// generate` would write, made in memory, feasibility judged against the
+/// default a_max of 2 m/s². `None` when `spec` is not of that form.
+pub fn generated_set(spec: &str) -> Option<Result<FormationSet, String>> {
+    let rest = spec.strip_prefix("gen:")?;
+    let parts: Vec<&str> = rest.split(':').collect();
+    let usage = || {
+        format!("--set `{spec}`: a generated set is gen:FAMILY:SEED:COUNT, e.g. gen:all:9000:120")
+    };
+    let [family, seed, count] = parts[..] else {
+        return Some(Err(usage()));
+    };
+    let (Ok(seed), Ok(count)) = (seed.parse::<u64>(), count.parse::<usize>()) else {
+        return Some(Err(usage()));
+    };
+    let made = match generate(family, seed, count, 2.0) {
+        Ok(m) => m,
+        Err(e) => return Some(Err(format!("--set `{spec}`: {e}"))),
+    };
+    let origin = |g: &Generated| format!("{spec}/{}", g.name);
+    Some(
+        FormationSet::from_results(
+            made.iter()
+                .map(|g| Formation::from_toml_str(&origin(g), &g.name, &g.text)),
+        )
+        .map_err(|e| e.to_string()),
+    )
 }
 
 /// A family's output before the common header is added.

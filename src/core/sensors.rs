@@ -84,6 +84,13 @@ pub struct ObsSpec {
     /// so tracking cannot depend on it (with localization, exactly).
     #[serde(default = "yes")]
     pub own_reading: bool,
+    /// `landmarks` only: turn the four distances into a position fix (least
+    /// squares multilateration) and build the state from the fix as
+    /// `localization` does. A distance difference means a different
+    /// displacement in every part of the plane, so a relative state of raw
+    /// distances still depends on where the formation is; a fix does not.
+    #[serde(default)]
+    pub position_fix: bool,
 }
 
 fn yes() -> bool {
@@ -110,13 +117,20 @@ impl ObsSpec {
             fine_scale: None,
             squash: false,
             own_reading: true,
+            position_fix: false,
         }
     }
 
+    /// Whether the reading is a position (localization, or a landmark fix).
+    fn reads_position(&self) -> bool {
+        self.sensor == SensorKind::Localization || self.position_fix
+    }
+
     fn reading_len(&self) -> usize {
-        match self.sensor {
-            SensorKind::Localization => 2,
-            SensorKind::Landmarks => 4,
+        if self.reads_position() {
+            2
+        } else {
+            4
         }
     }
 
@@ -134,9 +148,10 @@ impl ObsSpec {
 
     /// Name of every element of the state vector, in order.
     pub fn layout(&self) -> Vec<String> {
-        let reading: Vec<String> = match self.sensor {
-            SensorKind::Localization => vec!["x".into(), "y".into()],
-            SensorKind::Landmarks => (1..=4).map(|j| format!("d{j}")).collect(),
+        let reading: Vec<String> = match (self.sensor, self.position_fix) {
+            (SensorKind::Localization, _) => vec!["x".into(), "y".into()],
+            (SensorKind::Landmarks, true) => vec!["fix.x".into(), "fix.y".into()],
+            (SensorKind::Landmarks, false) => (1..=4).map(|j| format!("d{j}")).collect(),
         };
         let mut out: Vec<String> = if self.own_reading {
             reading.iter().map(|r| format!("own.{r}")).collect()
@@ -175,6 +190,9 @@ impl ObsSpec {
         if self.squash {
             s += "; then every element x -> x / (1 + |x|)";
         }
+        if self.position_fix && self.sensor == SensorKind::Landmarks {
+            s = format!("landmark distances -> least-squares position fix; {s}");
+        }
         s
     }
 
@@ -186,8 +204,16 @@ impl ObsSpec {
                 out[1] = p.y;
             }
             SensorKind::Landmarks => {
+                let mut d = [0.0; 4];
                 for (j, l) in self.landmarks.iter().enumerate() {
-                    out[j] = (p - Vec2::new(l[0], l[1])).norm();
+                    d[j] = (p - Vec2::new(l[0], l[1])).norm();
+                }
+                if self.position_fix {
+                    let f = multilaterate(&self.landmarks, &d);
+                    out[0] = f.x;
+                    out[1] = f.y;
+                } else {
+                    out.copy_from_slice(&d);
                 }
             }
         }
@@ -262,6 +288,41 @@ impl ObsSpec {
     }
 }
 
+/// The least-squares position whose distances to `landmarks` are `d`.
+///
+/// Subtracting the first circle equation |p - l0|² = d0² from the others
+/// leaves three linear equations 2 (lj - l0)·p = d0² - dj² + |lj|² - |l0|²;
+/// their normal equations give p. Exact for exact distances; landmarks
+/// on one line cannot fix a position, and then the landmarks' centroid is
+/// returned (the configuration refuses such landmarks for a fix).
+pub fn multilaterate(landmarks: &[[f64; 2]; 4], d: &[f64; 4]) -> Vec2 {
+    let l = landmarks.map(|l| Vec2::new(l[0], l[1]));
+    let mut ata = nalgebra::Matrix2::<f64>::zeros();
+    let mut atb = Vec2::zeros();
+    for j in 1..4 {
+        let a = 2.0 * (l[j] - l[0]);
+        let b = d[0] * d[0] - d[j] * d[j] + l[j].norm_squared() - l[0].norm_squared();
+        ata += a * a.transpose();
+        atb += a * b;
+    }
+    match ata.try_inverse() {
+        Some(inv) if ata.determinant().abs() > 1e-9 => inv * atb,
+        _ => l.iter().sum::<Vec2>() / 4.0,
+    }
+}
+
+/// Whether four landmarks span the plane (a position fix needs that).
+pub fn landmarks_fix_position(landmarks: &[[f64; 2]; 4]) -> bool {
+    let l = landmarks.map(|l| Vec2::new(l[0], l[1]));
+    let mut ata = nalgebra::Matrix2::<f64>::zeros();
+    for p in &l[1..] {
+        let a = p - l[0];
+        ata += a * a.transpose();
+    }
+    let scale = ata.trace().max(1e-12);
+    ata.determinant() / (scale * scale) > 1e-6
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -322,6 +383,44 @@ mod tests {
         let (a, b) = (obs(&spec, 0.0, 0.0), obs(&spec, 80.0, 40.0));
         let same = a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-6);
         assert!(same, "{a:?}\n{b:?}");
+    }
+
+    #[test]
+    fn a_landmark_fix_recovers_the_position_and_gives_the_localization_state() {
+        for p in [(0.0, 0.0), (12.5, -80.0), (-99.0, 99.0), (30.0, 30.0)] {
+            let p = Vec2::new(p.0, p.1);
+            let d = DEFAULT_LANDMARKS.map(|l| (p - Vec2::new(l[0], l[1])).norm());
+            let f = multilaterate(&DEFAULT_LANDMARKS, &d);
+            assert!((f - p).norm() < 1e-9, "{p:?} -> {f:?}");
+        }
+        assert!(landmarks_fix_position(&DEFAULT_LANDMARKS));
+        let line = [[0.0, 0.0], [1.0, 1.0], [2.0, 2.0], [5.0, 5.0]];
+        assert!(!landmarks_fix_position(&line));
+        let mut loc = ObsSpec::paper(SensorKind::Localization);
+        loc.frame = Frame::Relative;
+        loc.preview = vec![3, 20];
+        loc.slot_velocity = true;
+        loc.fine_scale = Some(1.0);
+        loc.squash = true;
+        loc.own_reading = false;
+        let fix = ObsSpec {
+            sensor: SensorKind::Landmarks,
+            position_fix: true,
+            ..loc.clone()
+        };
+        assert_eq!(fix.dim(), loc.dim());
+        assert_eq!(fix.layout()[2], "slot-own.fix.x@+0");
+        let s = VehicleState {
+            pos: Vec2::new(40.0, -7.0),
+            vel: Vec2::new(1.0, 2.0),
+        };
+        let (mut a, mut b) = (vec![0f32; loc.dim()], vec![0f32; fix.dim()]);
+        loc.observe(&s, &track(), 0, 7, &mut a);
+        fix.observe(&s, &track(), 0, 7, &mut b);
+        assert!(
+            a.iter().zip(&b).all(|(x, y)| (x - y).abs() < 1e-5),
+            "{a:?}\n{b:?}"
+        );
     }
 
     #[test]

@@ -23,9 +23,12 @@ pub struct Preset {
     pub fine_scale: Option<f64>,
     #[serde(default)]
     pub squash: bool,
-    /// See `ObsSpec::own_reading`; the shipped presets keep it.
+    /// See `ObsSpec::own_reading`; `paper` keeps it, `tuned` drops it.
     #[serde(default = "yes")]
     pub own_reading: bool,
+    /// See `ObsSpec::position_fix` (landmarks only).
+    #[serde(default)]
+    pub position_fix: bool,
 }
 
 fn yes() -> bool {
@@ -44,6 +47,7 @@ impl Preset {
             fine_scale: None,
             squash: false,
             own_reading: true,
+            position_fix: false,
         }
     }
 
@@ -86,7 +90,11 @@ impl Preset {
             slot_velocity: true,
             fine_scale: Some(1.0),
             squash: true,
-            own_reading: true,
+            // Nothing in the state says where the formation is, so tracking
+            // cannot depend on it: with the own reading the agents tracked
+            // a formation moved 80 m away 20 times worse.
+            own_reading: false,
+            position_fix: true,
         }
     }
 
@@ -107,6 +115,7 @@ impl Preset {
             fine_scale: self.fine_scale,
             squash: self.squash,
             own_reading: self.own_reading,
+            position_fix: self.position_fix && sensor == SensorKind::Landmarks,
             ..base.clone()
         }
     }

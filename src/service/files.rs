@@ -171,6 +171,9 @@ pub fn formation_set(library: Option<&Path>, set: &str) -> Result<FormationSet, 
             None => FormationSet::embedded(name)?,
         });
     }
+    if let Some(made) = crate::core::generate::generated_set(set) {
+        return made.map_err(LoadError::Usage);
+    }
     let p = Path::new(set);
     if p.is_dir() {
         Ok(load_formation_dir(p)?)
@@ -178,7 +181,7 @@ pub fn formation_set(library: Option<&Path>, set: &str) -> Result<FormationSet, 
         Ok(load_formation_files(&[p.to_path_buf()])?)
     } else {
         Err(LoadError::Usage(format!(
-            "--set `{set}`: use train, test, a directory or a formation file"
+            "--set `{set}`: use train, test, a directory, a formation file or gen:FAMILY:SEED:COUNT"
         )))
     }
 }

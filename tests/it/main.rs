@@ -5,6 +5,7 @@
 mod cli;
 mod gateway;
 mod gcs_client;
+mod invariance;
 mod lossy;
 mod props;
 mod swarm;

@@ -27,7 +27,7 @@
 
 use serde::Serialize;
 
-use super::{Policy, VehicleView};
+use super::{Classical, ClassicalGains, Policy, VehicleView};
 use crate::core::formation::SlotTrack;
 use crate::core::sim::{self, Action, SimParams, VehicleState};
 
@@ -115,6 +115,12 @@ pub struct Oracle {
     setting: OracleSetting,
     /// First action of the previous plan: tried first so the bound tightens early.
     last: Action,
+    /// The previous plan, one action per step: shifted by one step it is a
+    /// candidate of the next search (see [`Oracle::plan`]).
+    previous: Vec<Action>,
+    /// When set, the classical controller's rollout over the horizon is a
+    /// candidate too.
+    classical: Option<ClassicalGains>,
 }
 
 struct Search<'a> {
@@ -127,13 +133,35 @@ struct Search<'a> {
     /// Best (clipped return, raw return) found so far, compared lexicographically.
     best: (f64, f64),
     best_first: Action,
+    /// The (action, steps held) path of the branch being searched.
+    path: Vec<(Action, usize)>,
+    /// The best plan so far, one action per step.
+    best_plan: Vec<Action>,
 }
 
 impl Oracle {
+    /// The pure search over the hold schedule.
     pub fn new(setting: OracleSetting) -> Oracle {
         Oracle {
             setting,
             last: Action::Idle,
+            previous: Vec::new(),
+            classical: None,
+        }
+    }
+
+    /// The search warm-started by two candidate plans that need not fit the
+    /// hold schedule: the previous plan shifted by one step (its last action
+    /// held once more) and the classical controller's rollout. The search
+    /// only replaces them by a strictly better plan, so every step's plan is
+    /// at least as good over the horizon as carrying on with the previous
+    /// one or handing over to classical; that is what keeps a
+    /// receding-horizon planner from falling below the controllers it is
+    /// the reference for.
+    pub fn warm(setting: OracleSetting, classical: ClassicalGains) -> Oracle {
+        Oracle {
+            classical: Some(classical),
+            ..Oracle::new(setting)
         }
     }
 
@@ -147,6 +175,18 @@ impl Oracle {
         k: usize,
         params: &SimParams,
     ) -> (Action, f64) {
+        let (a, r, _) = self.plan_full(s, track, slot, k, params);
+        (a, r)
+    }
+
+    fn plan_full(
+        &self,
+        s: &VehicleState,
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        params: &SimParams,
+    ) -> (Action, f64, Vec<Action>) {
         let mut search = Search {
             track,
             slot,
@@ -155,13 +195,74 @@ impl Oracle {
             k_end: params.episode_steps,
             best: (f64::NEG_INFINITY, f64::NEG_INFINITY),
             best_first: Action::Idle,
+            path: Vec::with_capacity(self.setting.holds.len()),
+            best_plan: Vec::new(),
         };
+        let steps = self
+            .setting
+            .horizon_steps()
+            .min(params.episode_steps.saturating_sub(k));
+        if steps > 0 && !self.previous.is_empty() {
+            let mut plan: Vec<Action> = self.previous.iter().skip(1).copied().collect();
+            let tail = *self.previous.last().unwrap_or(&Action::Idle);
+            plan.resize(steps, tail);
+            search.offer(s, k, plan);
+        }
+        if let (true, Some(g)) = (steps > 0, self.classical) {
+            search.offer(s, k, classical_rollout(g, s, track, slot, k, steps, params));
+        }
         search.descend(0, *s, k, (0.0, 0.0), None, self.last);
-        (search.best_first, search.best.0)
+        (search.best_first, search.best.0, search.best_plan)
     }
 }
 
+/// The classical controller's actions over `steps` steps from `s` at `k`.
+fn classical_rollout(
+    g: ClassicalGains,
+    s: &VehicleState,
+    track: &SlotTrack,
+    slot: usize,
+    k: usize,
+    steps: usize,
+    params: &SimParams,
+) -> Vec<Action> {
+    let c = Classical::new(g);
+    let mut st = *s;
+    (0..steps)
+        .map(|j| {
+            let view = VehicleView {
+                state: &st,
+                slot,
+                k: k + j,
+                track,
+                obs: &[],
+                params,
+            };
+            let a = Action::nearest(c.command(&view), params.a_max);
+            sim::step(&mut st, a, params);
+            a
+        })
+        .collect()
+}
+
 impl Search<'_> {
+    /// Takes a whole plan as the best so far if it beats the best.
+    fn offer(&mut self, s: &VehicleState, k: usize, plan: Vec<Action>) {
+        let mut st = *s;
+        let mut r = (0.0, 0.0);
+        for (j, a) in plan.iter().enumerate() {
+            sim::step(&mut st, *a, self.params);
+            let d = (st.pos - self.track.pos(self.slot, k + j + 1)).norm();
+            r.0 += sim::reward_from_distance(d);
+            r.1 -= d;
+        }
+        if r.0 > self.best.0 || (r.0 == self.best.0 && r.1 > self.best.1) {
+            self.best = r;
+            self.best_first = plan.first().copied().unwrap_or(Action::Idle);
+            self.best_plan = plan;
+        }
+    }
+
     /// Upper bounds on the (clipped, raw) reward still obtainable over
     /// steps k+1 ..= k+m.
     fn bound(&self, s: &VehicleState, k: usize, m: usize) -> (f64, f64) {
@@ -196,6 +297,10 @@ impl Search<'_> {
             if acc.0 > self.best.0 || (acc.0 == self.best.0 && acc.1 > self.best.1) {
                 self.best = acc;
                 self.best_first = first.unwrap_or(Action::Idle);
+                self.best_plan.clear();
+                for &(a, h) in &self.path {
+                    self.best_plan.extend(std::iter::repeat(a).take(h));
+                }
             }
             return;
         }
@@ -219,15 +324,18 @@ impl Search<'_> {
                 r.0 += sim::reward_from_distance(d);
                 r.1 -= d;
             }
+            self.path.push((a, hold));
             self.descend(level + 1, st, k + hold, r, Some(first.unwrap_or(a)), a);
+            self.path.pop();
         }
     }
 }
 
 impl Policy for Oracle {
     fn act(&mut self, v: &VehicleView<'_>) -> Action {
-        let (a, _) = self.plan(v.state, v.track, v.slot, v.k, v.params);
+        let (a, _, plan) = self.plan_full(v.state, v.track, v.slot, v.k, v.params);
         self.last = a;
+        self.previous = plan;
         a
     }
 }
@@ -279,6 +387,47 @@ mod tests {
             let want = brute(s, &tr, k, &setting.holds, &p);
             assert!((got - want).abs() < 1e-9, "k={k}: {got} vs {want}");
         }
+    }
+
+    #[test]
+    fn a_warm_started_plan_is_never_worse_than_its_candidates_or_the_search() {
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"4*sin(0.5*t)\"\ny = \"3*cos(0.3*t)\"\n",
+        )
+        .unwrap();
+        let p = SimParams::default();
+        let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        let setting = OracleSetting::new(&[1, 2, 3, 4]);
+        let g = ClassicalGains::default();
+        let mut warm = Oracle::warm(setting.clone(), g);
+        let mut s = VehicleState::at_rest(Vec2::new(2.0, -1.0));
+        let mut better = 0;
+        for k in 0..150 {
+            let (a, got, plan) = warm.plan_full(&s, &tr, 0, k, &p);
+            let search = brute(s, &tr, k, &setting.holds, &p);
+            let steps = setting.horizon_steps();
+            let classical = classical_rollout(g, &s, &tr, 0, k, steps, &p);
+            let mut st = s;
+            let mut rc = 0.0;
+            for (j, b) in classical.iter().enumerate() {
+                sim::step(&mut st, *b, &p);
+                rc += sim::reward(st.pos, tr.pos(0, k + j + 1));
+            }
+            assert!(
+                got >= search - 1e-9 && got >= rc - 1e-9,
+                "k={k}: {got} < {search} or {rc}"
+            );
+            assert_eq!(plan.len(), steps);
+            assert_eq!(plan[0], a);
+            better += usize::from(got > search + 1e-9);
+            warm.last = a;
+            warm.previous = plan;
+            sim::step(&mut s, a, &p);
+        }
+        // The candidates are not decoration: they win somewhere.
+        assert!(better > 0);
     }
 
     #[test]
