@@ -12,13 +12,17 @@ seeds=${SEEDS:-10}
 mkdir -p docs/results docs/figures
 for s in localization landmarks; do
   "$bin" eval --set test --seeds "$seeds" --sensor "$s" \
-    --policy "random,classical,models/paper-$s.safetensors,models/$s.safetensors,oracle" \
-    --out "docs/results/$s" > /dev/null
+    --policy "random,classical,models/paper-$s.safetensors,models/paper-relative-$s.safetensors,models/$s.safetensors,oracle" \
+    --oracle-cache target/oracle-cache --out "docs/results/$s" > /dev/null
   for f in figure-eight-5 acute-star-5; do
     cp "docs/results/$s/traj_${f}_tuned__${s}_.png" "docs/figures/agent_${s}_${f}.png"
   done
   rm -f docs/results/"$s"/*.png
-  cp "models/$s.png" "docs/figures/curve_tuned_$s.png"
-  cp "models/paper-$s.png" "docs/figures/curve_paper_$s.png"
+  # Learning curves are written by training (scripts/train-models.sh) and
+  # not committed beside the models; the committed copies stay otherwise.
+  for pair in "$s:tuned" "paper-$s:paper" "paper-relative-$s:paper-relative"; do
+    stem=${pair%%:*} preset=${pair##*:}
+    if [ -f "models/$stem.png" ]; then cp "models/$stem.png" "docs/figures/curve_${preset}_$s.png"; fi
+  done
 done
 python3 scripts/splice_results.py

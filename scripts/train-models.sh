@@ -1,6 +1,8 @@
 #!/usr/bin/env bash
 # Trains the shipped models with fixed seeds: the tuned preset is
-# the default model per sensor, the paper preset is kept for comparison.
+# the default model per sensor, the paper and paper-relative presets are
+# kept for comparison (both on the library's training formations, as the
+# paper trains).
 # Writes models/{localization,landmarks}.safetensors (tuned) and
 # models/paper-{localization,landmarks}.safetensors, each with its per-episode
 # CSV, learning-curve PNG and JSON summary beside it. Two runs at a time.
@@ -22,4 +24,7 @@ mkdir -p models
 wait
 "$bin" train --preset paper --sensor localization --seed 1 --out models/paper-localization.safetensors &
 "$bin" train --preset paper --sensor landmarks --seed 1 --out models/paper-landmarks.safetensors &
+wait
+"$bin" train --preset paper-relative --sensor localization --seed 1 --out models/paper-relative-localization.safetensors &
+"$bin" train --preset paper-relative --sensor landmarks --seed 1 --out models/paper-relative-landmarks.safetensors &
 wait

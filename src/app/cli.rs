@@ -86,12 +86,12 @@ pub struct PingArgs {
 
 #[derive(Args, Debug)]
 pub struct TrainArgs {
-    /// Learner preset: `paper` (exactly the paper), `tuned`, or a preset JSON file.
+    /// Learner preset: `paper` (exactly the paper), `paper-relative` (the paper's learner on a relative state), `tuned`, or a preset JSON file.
     #[arg(long, default_value = "paper")]
     pub preset: String,
     #[arg(long, value_enum, default_value_t = SensorKind::Localization)]
     pub sensor: SensorKind,
-    /// Training episodes (default: 1500 for paper, as in the paper's Figs. 2-3; 900 for tuned).
+    /// Training episodes (default: 1500 for paper and paper-relative, as in the paper's Figs. 2-3; 900 for tuned).
     #[arg(long)]
     pub episodes: Option<usize>,
     #[arg(long, default_value_t = 0)]

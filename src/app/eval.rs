@@ -274,21 +274,21 @@ fn run_jobs(
     );
     std::thread::scope(|sc| {
         for _ in 0..plan.jobs.max(1) {
-            sc.spawn(|| loop {
-                let Some(&j) = todo.get(next.fetch_add(1, Ordering::Relaxed)) else {
-                    break;
-                };
-                let (f, u, s) = jobs[j];
-                let seed = seed_of(s);
-                let fac = units[u].factory.as_ref();
-                // A model reads the state layout it was trained with.
-                let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
-                let st = run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, record(s));
-                if let (Some(c), Some(o)) = (&plan.oracle_cache, &units[u].oracle) {
-                    c.put(keys[f], &prepared[f].formation.name, &o.name, seed, &st);
+            sc.spawn(|| {
+                while let Some(&j) = todo.get(next.fetch_add(1, Ordering::Relaxed)) {
+                    let (f, u, s) = jobs[j];
+                    let seed = seed_of(s);
+                    let fac = units[u].factory.as_ref();
+                    // A model reads the state layout it was trained with.
+                    let spec = fac.obs_spec().unwrap_or_else(|| plan.spec.clone());
+                    let st =
+                        run_episode(&prepared[f], params, &spec, seed, fac, &cfg.eval, record(s));
+                    if let (Some(c), Some(o)) = (&plan.oracle_cache, &units[u].oracle) {
+                        c.put(keys[f], &prepared[f].formation.name, &o.name, seed, &st);
+                    }
+                    results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
+                    bar.inc(1);
                 }
-                results.lock().unwrap_or_else(|e| e.into_inner())[j] = Some(st);
-                bar.inc(1);
             });
         }
     });
@@ -434,7 +434,20 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
     });
     let report = Report {
         set: plan.set_name.clone(),
-        sensor: plan.spec.sensor.to_string(),
+        sensor: {
+            let mut models: Vec<String> = plan
+                .policies
+                .iter()
+                .filter_map(|p| p.obs_spec().map(|o| o.sensor.to_string()))
+                .collect();
+            models.sort();
+            models.dedup();
+            if models.len() > 1 {
+                format!("each model its own ({})", models.join(", "))
+            } else {
+                plan.spec.sensor.to_string()
+            }
+        },
         seeds,
         master_seed: cfg.eval.seed,
         episode_steps: params.episode_steps,

@@ -238,23 +238,25 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     } else {
         Preset::by_name(&a.preset).ok_or_else(|| {
             CliError::Usage(format!(
-                "--preset `{}`: use paper, tuned or a preset .json file",
+                "--preset `{}`: use paper, paper-relative, tuned or a preset .json file",
                 a.preset
             ))
         })?
     };
     let config = load_config(&a.config)?;
     let set = a.source.load(&a.set)?;
-    let episodes = a
-        .episodes
-        .unwrap_or(if preset.name == "paper" { 1500 } else { 900 });
+    let episodes = a.episodes.unwrap_or(if preset.name.starts_with("paper") {
+        1500
+    } else {
+        900
+    });
     if episodes == 0 {
         return Err(CliError::Usage("--episodes must be at least 1".into()));
     }
     let validate_every = match (a.validate_every, preset.name.as_str()) {
         (Some(0), _) => None,
         (Some(n), _) => Some(n),
-        (None, "paper") => None,
+        (None, "paper" | "paper-relative") => None,
         (None, _) => Some(25),
     };
     let out = a.out.clone().unwrap_or_else(|| {

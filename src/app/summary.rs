@@ -215,7 +215,7 @@ mod tests {
         assert!((agent.above_classical.unwrap() - 2.0 / 3.0).abs() < 1e-12);
         assert_eq!(agent.feasible, 2);
         assert!((agent.feasible_tracking_error_m.unwrap() - 0.3).abs() < 1e-12);
-        assert_eq!(agent.feasible_median_s, Some(0.6));
+        assert!((agent.feasible_median_s.unwrap() - 0.6).abs() < 1e-12);
         assert_eq!(s[0].above_classical, None);
         assert!(markdown(&s).contains("| agent | 3 | 0.700 |"));
     }

@@ -88,7 +88,9 @@ impl Preset {
             // start braking before a corner at 4.75 m/s (the acute star).
             preview: vec![2, 5, 10, 15, 20, 30, 40],
             slot_velocity: true,
-            fine_scale: Some(1.0),
+            // 0.3 m: chosen on the generated validation set (1.0, 0.3 and
+            // 0.15 m tried; 0.3 m beat classical on the most formations).
+            fine_scale: Some(0.3),
             squash: true,
             // Nothing in the state says where the formation is, so tracking
             // cannot depend on it: with the own reading the agents tracked
@@ -98,9 +100,27 @@ impl Preset {
         }
     }
 
+    /// The paper's learner and hyper-parameters, exactly, on a relative
+    /// state: slot minus own position, slot velocity minus own velocity and
+    /// the own velocity, no own reading (landmarks through the position
+    /// fix). It asks whether the paper's learning curves (Figs. 2-3) come
+    /// back once the state is one a small network can use at the paper's
+    /// learning rate.
+    pub fn paper_relative() -> Preset {
+        Preset {
+            name: "paper-relative".into(),
+            frame: Frame::Relative,
+            slot_velocity: true,
+            own_reading: false,
+            position_fix: true,
+            ..Preset::paper()
+        }
+    }
+
     pub fn by_name(name: &str) -> Option<Preset> {
         match name {
             "paper" => Some(Preset::paper()),
+            "paper-relative" => Some(Preset::paper_relative()),
             "tuned" => Some(Preset::tuned()),
             _ => None,
         }

@@ -573,6 +573,66 @@ fn formations_generate_writes_checked_files_reproducibly_and_refuses_bad_argumen
 }
 
 #[test]
+fn eval_over_a_generated_set_reports_the_distribution_and_reuses_cached_oracle_episodes() {
+    let d = tempfile::tempdir().unwrap();
+    let cfg = write(
+        d.path(),
+        "quick.toml",
+        "[oracle]\ngrid = [[1, 1, 2, 4], [1, 1, 2, 4, 8]]\n",
+    );
+    let cache = d.path().join("cache");
+    let eval = |out: &str, plots: bool| {
+        let out = d.path().join(out);
+        let mut args = vec![
+            "eval",
+            "--set",
+            "gen:all:77:3",
+            "--seeds",
+            "2",
+            "--policy",
+            "random,classical,oracle",
+            "--config",
+            cfg.to_str().unwrap(),
+            "--oracle-cache",
+            cache.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        if !plots {
+            args.push("--no-plots");
+        }
+        let r = run(&args).ok().stdout_has("median S");
+        let json: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(out.join("eval.json")).unwrap()).unwrap();
+        (r, json, out)
+    };
+    let (_, first, out) = eval("a", true);
+    let summary = std::fs::read_to_string(out.join("summary.md")).unwrap();
+    assert!(summary.contains("| classical | 3 |"), "{summary}");
+    assert!(out.join("score_distribution.png").is_file());
+    let oracle = first["summary"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|p| p["policy"] == "oracle")
+        .unwrap();
+    assert_eq!(oracle["median_s"], 1.0);
+    assert!(std::fs::read_dir(&cache).unwrap().count() == 3);
+    // From the cache: the same figures, bit for bit.
+    let (_, second, _) = eval("b", false);
+    assert!(first["rows"] == second["rows"], "rows differ when cached");
+    assert!(
+        first["oracle_grid"] == second["oracle_grid"],
+        "oracle grid differs when cached"
+    );
+    for bad in ["gen:blobs:1:3", "gen:all:x:3", "gen:all:1", "gen:all:1:0"] {
+        run(&["eval", "--set", bad, "--policy", "random"])
+            .fails_with(2)
+            .stderr_has(bad);
+    }
+}
+
+#[test]
 fn train_on_generated_formations_validates_on_a_set_kept_apart() {
     let d = tempfile::tempdir().unwrap();
     let preset = write(d.path(), "small.json", SMALL_PRESET);

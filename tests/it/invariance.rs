@@ -73,6 +73,7 @@ fn the_shipped_agents_track_a_formation_moved_80_m_and_turned_as_well_as_at_home
         let model = swarmgate::learn::shipped_model(sensor).expect("shipped model loads");
         let agent = AgentFactory::from_model(sensor.to_string(), &model);
         let errs = errors(&agent);
+        eprintln!("{sensor}: {errs:.3?}\nclassical: {classical:.3?}");
         let home = errs[0].1;
         assert!(home < 0.3, "{sensor}: home tracking error {home:.3} m");
         for ((name, e), (_, c)) in errs.iter().zip(&classical).skip(1) {

@@ -299,7 +299,7 @@ impl Search<'_> {
                 self.best_first = first.unwrap_or(Action::Idle);
                 self.best_plan.clear();
                 for &(a, h) in &self.path {
-                    self.best_plan.extend(std::iter::repeat(a).take(h));
+                    self.best_plan.extend(std::iter::repeat_n(a, h));
                 }
             }
             return;
