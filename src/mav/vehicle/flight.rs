@@ -43,21 +43,38 @@ impl Vehicle {
                 Target::Path { items, .. } => items.len(),
                 _ => 0,
             };
-            // A waypoint counts as reached once the slot has passed it and
-            // the vehicle is with its slot (within the acceptance radius).
-            let with_slot = (self.target.at(ctx.sim_us) - self.state.pos).norm() <= ACCEPT_RADIUS;
-            while with_slot && self.reached_next <= k && self.reached_next < n_items {
-                let Some(seq) = item(&self.target, self.reached_next) else {
-                    break;
-                };
-                self.reached_next += 1;
-                if self.mode == Mode::Auto {
+            let auto = self.mode == Mode::Auto;
+            // A mission's take-off completes at its altitude (within 0.3 m),
+            // and no waypoint counts before it.
+            if let (true, Progress::Running { takeoff: Some(seq) }) = (auto, self.progress) {
+                if self.alt >= self.alt_target - 0.3 {
                     self.send(
                         None,
                         MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
                     );
-                    let next = (seq + 1).min(self.missions.items.len().saturating_sub(1) as u16);
-                    self.missions.current = next;
+                    self.progress = Progress::Running { takeoff: None };
+                    if let Some(next) = item(&self.target, self.reached_next) {
+                        self.set_mission_current(next);
+                    }
+                }
+            }
+            let climbing = matches!(self.progress, Progress::Running { takeoff: Some(_) });
+            // A waypoint counts as reached once the slot has passed it and
+            // the vehicle is with its slot (within the acceptance radius).
+            let with_slot = (self.target.at(ctx.sim_us) - self.state.pos).norm() <= ACCEPT_RADIUS;
+            while with_slot && !climbing && self.reached_next <= k && self.reached_next < n_items {
+                let Some(seq) = item(&self.target, self.reached_next) else {
+                    break;
+                };
+                self.reached_next += 1;
+                if auto {
+                    self.send(
+                        None,
+                        MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
+                    );
+                    // The next waypoint, or the last one once all are reached.
+                    let next = item(&self.target, self.reached_next).unwrap_or(seq);
+                    self.set_mission_current(next);
                 }
             }
             // The end counts once the vehicle itself is there, not just
@@ -65,6 +82,12 @@ impl Vehicle {
             let end = self.target.at(ctx.sim_us);
             let arrived = (end - self.state.pos).norm() <= ACCEPT_RADIUS;
             if done && arrived && self.reached_next >= n_items {
+                if auto && n_items > 0 && self.progress != Progress::Complete {
+                    self.progress = Progress::Complete;
+                    self.dirty = true;
+                    let m = self.mission_current();
+                    self.send(None, m);
+                }
                 match self.mode {
                     Mode::Rtl => {
                         self.set_mode(ctx, Mode::Land);

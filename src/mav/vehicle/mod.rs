@@ -177,6 +177,8 @@ pub struct Vehicle {
     speed_override: Option<f64>,
     /// Next MISSION_ITEM_REACHED to report on the current path.
     reached_next: usize,
+    /// Where the running mission is (what MISSION_CURRENT reports).
+    progress: Progress,
     streams: BTreeMap<u32, Stream>,
     /// Messages waiting, with the peer they answer (None = broadcast).
     out: Vec<(Option<Peer>, MavMessage)>,
@@ -195,6 +197,19 @@ pub struct Vehicle {
     pub gcs_failsafe: bool,
     /// The geofence is breached (which limit).
     pub fence_breach: Option<&'static str>,
+}
+
+/// How far the stored mission has been flown.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Progress {
+    NotStarted,
+    /// Started; `takeoff` is the take-off item still climbing, if any
+    /// (waypoints count as reached only after it, as the autopilots
+    /// verify one navigation command at a time).
+    Running {
+        takeoff: Option<u16>,
+    },
+    Complete,
 }
 
 /// What of a vehicle survives a restart of `swarmgate sitl --state DIR`:
@@ -255,6 +270,7 @@ impl Vehicle {
             missions: Missions::default(),
             speed_override: None,
             reached_next: 0,
+            progress: Progress::NotStarted,
             streams,
             out: Vec::new(),
             stats: VehicleStats::default(),
@@ -520,12 +536,14 @@ impl Vehicle {
                         MavSeverity::MAV_SEVERITY_INFO,
                         &format!("Mission: {n} items stored"),
                     );
+                    self.progress = Progress::NotStarted;
                     if self.mode == Mode::Auto {
                         // A new plan in AUTO restarts it from the top.
                         self.start_mission(ctx, 0);
                     }
                 }
                 mission::Event::Cleared => {
+                    self.progress = Progress::NotStarted;
                     if self.mode == Mode::Auto {
                         self.target = self.hold_here();
                     }

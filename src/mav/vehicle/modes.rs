@@ -34,7 +34,14 @@ impl Vehicle {
                 if !self.armed {
                     return MavResult::MAV_RESULT_DENIED;
                 }
-                if !self.start_mission(ctx, self.missions.current) {
+                // A finished mission starts again from the top, as both
+                // autopilots restart a completed one.
+                let from = if self.progress == Progress::Complete {
+                    0
+                } else {
+                    self.missions.current
+                };
+                if !self.start_mission(ctx, from) {
                     return MavResult::MAV_RESULT_DENIED;
                 }
             }
@@ -154,21 +161,45 @@ impl Vehicle {
             self.alt_target = self.alt_target.max(self.takeoff_alt());
         }
         self.speed_override = Some(speed);
+        // Commands before the first waypoint complete at once, except a
+        // take-off, which completes at its altitude.
+        let mut takeoff = None;
         for seq in reached_now {
+            let is_takeoff = self.missions.items.get(seq as usize).map(|i| i.command)
+                == Some(MavCmd::MAV_CMD_NAV_TAKEOFF);
+            if is_takeoff && takeoff.is_none() {
+                takeoff = Some(seq);
+                continue;
+            }
             self.send(
                 None,
                 MavMessage::MISSION_ITEM_REACHED(MISSION_ITEM_REACHED_DATA { seq }),
             );
         }
         self.reached_next = 0;
+        self.progress = Progress::Running { takeoff };
+        // MISSION_CURRENT names the item being flown towards: the take-off
+        // while climbing, then each waypoint until it is reached.
+        let current = takeoff.or(items.first().copied()).unwrap_or(from);
         // The slot starts at the first waypoint and moves along the path at
         // the mission speed; the agent closes the gap.
         // Vehicles first gather at their start slots for FORM_ASSEMBLE
         // seconds, then every slot sets off at the same instant.
         let wait_us = (self.params.value(P::FORM_ASSEMBLE).max(0.0) * 1e6) as u64;
         self.target = Target::path(points, items, speed, ctx.sim_us + wait_us, shape);
-        self.missions.current = from;
+        self.set_mission_current(current);
         true
+    }
+
+    /// Moves MISSION_CURRENT to `seq`, announcing a change at once (as the
+    /// autopilots do) besides the regular stream.
+    pub(super) fn set_mission_current(&mut self, seq: u16) {
+        if self.missions.current != seq {
+            self.missions.current = seq;
+            self.dirty = true;
+            let m = self.mission_current();
+            self.send(None, m);
+        }
     }
 
     pub(super) fn takeoff_alt(&self) -> f64 {

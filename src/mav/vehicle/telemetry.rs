@@ -162,16 +162,25 @@ impl Vehicle {
 
     pub(super) fn mission_current(&self) -> MavMessage {
         let n = self.missions.items.len() as u16;
-        let state = if n == 0 {
-            MissionState::MISSION_STATE_NO_MISSION
-        } else if self.mode == Mode::Auto {
-            MissionState::MISSION_STATE_ACTIVE
-        } else {
-            MissionState::MISSION_STATE_NOT_STARTED
+        let auto = self.mode == Mode::Auto;
+        let state = match (n, self.progress) {
+            (0, _) => MissionState::MISSION_STATE_NO_MISSION,
+            (_, Progress::Complete) => MissionState::MISSION_STATE_COMPLETE,
+            (_, Progress::Running { .. }) if auto => MissionState::MISSION_STATE_ACTIVE,
+            // PX4 pauses a mission it leaves; ArduPilot stops it.
+            (_, Progress::Running { .. }) if self.cfg.flavour == Flavour::Px4 => {
+                MissionState::MISSION_STATE_PAUSED
+            }
+            _ => MissionState::MISSION_STATE_NOT_STARTED,
+        };
+        // ArduPilot stores home as item 0 and leaves it out of the total.
+        let total = match self.cfg.flavour {
+            Flavour::ArduPilot => n.saturating_sub(1),
+            Flavour::Px4 => n,
         };
         MavMessage::MISSION_CURRENT(MISSION_CURRENT_DATA {
             seq: self.missions.current,
-            total: n,
+            total,
             mission_state: state,
             mission_mode: u8::from(self.mode == Mode::Auto),
             mission_id: self.missions.plan_id,

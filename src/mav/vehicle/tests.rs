@@ -303,3 +303,111 @@ fn the_agent_flies_only_in_the_air_and_within_a_max() {
     );
     assert!((b.v.accel.x - 2.0).abs() < 1e-12);
 }
+
+/// A mission item in the local frame (x north, y east, m; z up).
+fn local_item(seq: u16, command: MavCmd, n: f64, e: f64, up: f64) -> MISSION_ITEM_INT_DATA {
+    MISSION_ITEM_INT_DATA {
+        seq,
+        command,
+        frame: MavFrame::MAV_FRAME_LOCAL_NED,
+        x: (n * 1e4) as i32,
+        y: (e * 1e4) as i32,
+        z: -up as f32,
+        autocontinue: 1,
+        ..Default::default()
+    }
+}
+
+impl Bench {
+    /// Flies `secs` with a tracking controller standing in for the agent,
+    /// returning every message the vehicle sent.
+    fn fly_tracking(&mut self, secs: f64) -> Vec<MavMessage> {
+        let mut sent = vec![];
+        let dt = self.v.cfg.dt;
+        for _ in 0..(secs / dt).round() as usize {
+            let dt_us = (dt * 1e6) as u64;
+            let slot = self.v.target.at(self.sim_us);
+            let slot_vel = (self.v.target.at(self.sim_us + dt_us) - slot) / dt;
+            let u = (slot - self.v.state.pos) * 2.0 + (slot_vel - self.v.state.vel) * 3.0;
+            self.sim_us += dt_us;
+            let ctx = ctx(&self.lib, &self.running, self.sim_us, self.gcs_hb);
+            self.v.step(&ctx, u);
+            while let Some((_, m)) = self.v.poll_transmit() {
+                sent.push(m);
+            }
+        }
+        sent
+    }
+}
+
+#[test]
+fn mission_current_follows_the_item_being_flown_towards_and_items_are_reached_in_order() {
+    for flavour in [Flavour::ArduPilot, Flavour::Px4] {
+        let mut b = Bench::new(flavour);
+        // ArduPilot: [home, take-off to 10 m, 40 m north, then 20 m east];
+        // PX4 stores no home item, so its mission is the last three.
+        let home = usize::from(flavour == Flavour::ArduPilot);
+        let items = [
+            (MavCmd::MAV_CMD_NAV_WAYPOINT, 0.0, 0.0, 0.0),
+            (MavCmd::MAV_CMD_NAV_TAKEOFF, 0.0, 0.0, 10.0),
+            (MavCmd::MAV_CMD_NAV_WAYPOINT, 40.0, 0.0, 10.0),
+            (MavCmd::MAV_CMD_NAV_WAYPOINT, 40.0, 20.0, 10.0),
+        ];
+        b.v.missions.items = items[1 - home..]
+            .iter()
+            .enumerate()
+            .map(|(k, &(c, n, e, up))| local_item(k as u16, c, n, e, up))
+            .collect();
+        let first = home as u16;
+        let last = first + 2;
+        assert_eq!(b.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(arm(&mut b), MavResult::MAV_RESULT_ACCEPTED);
+        let r = b.cmd(MavCmd::MAV_CMD_MISSION_START, [0.0; 7]);
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        let mut reached = vec![];
+        let mut currents = vec![b.v.missions.current];
+        let mut climbing_current = None;
+        let mut leg_current = None;
+        let mut last_state = None;
+        for _ in 0..900 {
+            for m in b.fly_tracking(0.1) {
+                match m {
+                    MavMessage::MISSION_ITEM_REACHED(r) => reached.push(r.seq),
+                    MavMessage::MISSION_CURRENT(c) => {
+                        last_state = Some((c.mission_state, c.total));
+                        if currents.last() != Some(&c.seq) {
+                            currents.push(c.seq);
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            let cur = b.v.missions.current;
+            if b.v.alt > 1.0 && b.v.alt < 8.0 {
+                climbing_current.get_or_insert(cur);
+            }
+            if b.v.alt > 9.5 && b.v.state.pos.x > 10.0 && b.v.state.pos.x < 30.0 {
+                leg_current.get_or_insert(cur);
+            }
+        }
+        let f = format!("{flavour:?}: reached {reached:?}, current {currents:?}");
+        // Take-off, first leg, second leg: each item current while it is
+        // flown towards, reached in order; the last stays current.
+        let want: Vec<u16> = (first..=last).collect();
+        assert_eq!(reached, want, "{f}");
+        assert_eq!(currents, want, "{f}");
+        assert_eq!(climbing_current, Some(first), "{f}");
+        assert_eq!(leg_current, Some(first + 1), "{f}");
+        assert_eq!(
+            last_state,
+            Some((MissionState::MISSION_STATE_COMPLETE, 3)),
+            "{f}"
+        );
+        // A finished mission started again runs from the top.
+        assert_eq!(b.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(b.mode(Mode::Auto), MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(b.v.missions.current, first, "{f}: restart");
+        b.fly_tracking(0.2);
+        assert_eq!(b.v.missions.current, first + 1, "{f}: already at altitude");
+    }
+}
