@@ -306,16 +306,18 @@ fn a_fence_breach_holds_and_is_reported_in_statustext_and_sys_status() {
         "{texts:?}"
     );
     assert_eq!(healthy(&mut g), Some((true, false)));
-    // It brakes at a_max (the approach was a 9 m/s catch-up, so it
-    // overshoots) and comes back to hold where it crossed the fence.
+    // It brakes at a_max from the 9 m/s catch-up that crossed the fence at
+    // 20 m and holds where it stopped, as PX4's Hold and ArduPilot's Brake
+    // do: about v^2 / (2 a_max) = 20 m further out, without flying back.
+    g.fly(100);
     let hold = g.swarm.vehicles[0].target.at(g.swarm.sim_us);
-    assert!((hold.norm() - 20.0).abs() < 1.5, "hold point {hold}");
+    assert!(hold.norm() > 25.0, "hold point {hold}");
     g.fly(300);
     let v = &g.swarm.vehicles[0];
     assert_eq!(v.mode, Mode::Loiter);
     assert!(
         v.state.vel.norm() < 0.3 && (v.state.pos - hold).norm() < 1.0,
-        "held at {} vel {}",
+        "held at {} vel {} (hold {hold})",
         v.state.pos,
         v.state.vel
     );

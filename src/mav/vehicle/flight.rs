@@ -13,7 +13,20 @@ impl Vehicle {
     /// (ignored when the agent is not flying this vehicle).
     pub fn step(&mut self, ctx: &Ctx<'_>, accel: Vec2) {
         let dt = self.cfg.dt;
-        if self.agent_active() {
+        if self.braking && self.agent_active() {
+            // The autopilot's own stop, not the agent's: full deceleration
+            // against the velocity (exactly to rest in the last step), the
+            // hold point riding along until the vehicle stands.
+            let u = sim::clamp_accel(-self.state.vel / dt, self.cfg.a_max);
+            self.accel = u;
+            sim::integrate(&mut self.state, u, dt);
+            if self.state.vel.norm() < 1e-3 {
+                self.state.vel = Vec2::zeros();
+                self.braking = false;
+            }
+            self.target = Target::Hold(self.state.pos);
+        } else if self.agent_active() {
+            self.braking = false;
             let u = sim::clamp_accel(accel, self.cfg.a_max);
             self.accel = u;
             sim::integrate(&mut self.state, u, dt);
@@ -89,14 +102,18 @@ impl Vehicle {
                     self.send(None, m);
                 }
                 match self.mode {
+                    // Both land on the path's end point (home for RTL), not
+                    // where braking would stop.
                     Mode::Rtl => {
                         self.set_mode(ctx, Mode::Land);
+                        self.braking = false;
                         self.target = Target::Hold(end);
                     }
                     Mode::Auto => {
                         let last = self.missions.items.last().map(|i| i.command);
                         if last == Some(MavCmd::MAV_CMD_NAV_LAND) {
                             self.set_mode(ctx, Mode::Land);
+                            self.braking = false;
                             self.target = Target::Hold(end);
                         } else if last == Some(MavCmd::MAV_CMD_NAV_RETURN_TO_LAUNCH) {
                             self.set_mode(ctx, Mode::Rtl);
@@ -149,6 +166,7 @@ impl Vehicle {
         }
         let sp = self.setpoint?;
         if self.setpoint_fresh(ctx.sim_us) {
+            self.braking = false;
             return Some(sp.accel);
         }
         self.setpoint = None;
@@ -161,7 +179,7 @@ impl Vehicle {
             Flavour::Px4 => {
                 self.set_mode(ctx, Mode::Loiter);
             }
-            Flavour::ArduPilot => self.target = self.hold_here(),
+            Flavour::ArduPilot => self.brake_and_hold(),
         }
         None
     }
@@ -201,5 +219,14 @@ impl Vehicle {
 
     pub(super) fn hold_here(&self) -> Target {
         Target::Hold(self.state.pos)
+    }
+
+    /// Stops, then holds where it stopped: what ArduCopter does when
+    /// velocity or acceleration targets time out and what PX4's Hold does
+    /// (both brake to a stopping point; neither flies back to where the
+    /// hold was asked for). On the ground it is a plain hold.
+    pub(super) fn brake_and_hold(&mut self) {
+        self.target = self.hold_here();
+        self.braking = self.agent_active() && self.state.vel.norm() > 1e-3;
     }
 }

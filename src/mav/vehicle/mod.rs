@@ -179,6 +179,8 @@ pub struct Vehicle {
     reached_next: usize,
     /// Where the running mission is (what MISSION_CURRENT reports).
     progress: Progress,
+    /// Braking to a stop before holding (see `Vehicle::brake_and_hold`).
+    braking: bool,
     streams: BTreeMap<u32, Stream>,
     /// Messages waiting, with the peer they answer (None = broadcast).
     out: Vec<(Option<Peer>, MavMessage)>,
@@ -271,6 +273,7 @@ impl Vehicle {
             speed_override: None,
             reached_next: 0,
             progress: Progress::NotStarted,
+            braking: false,
             streams,
             out: Vec::new(),
             stats: VehicleStats::default(),

@@ -6,6 +6,15 @@ use super::*;
 impl Vehicle {
     /// Switches mode; returns the MAV_RESULT.
     pub fn set_mode(&mut self, ctx: &Ctx<'_>, m: Mode) -> MavResult {
+        let was_braking = std::mem::take(&mut self.braking);
+        let r = self.enter_mode(ctx, m);
+        if r != MavResult::MAV_RESULT_ACCEPTED {
+            self.braking = was_braking;
+        }
+        r
+    }
+
+    fn enter_mode(&mut self, ctx: &Ctx<'_>, m: Mode) -> MavResult {
         match m {
             Mode::Formation => {
                 let Some((f, slot)) = self.formation(ctx) else {
@@ -63,7 +72,7 @@ impl Vehicle {
                 }
             }
             Mode::Land => {
-                self.target = self.hold_here();
+                self.brake_and_hold();
                 self.alt_target = 0.0;
             }
             Mode::Offboard => {
@@ -75,10 +84,10 @@ impl Vehicle {
                     );
                     return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
-                self.target = self.hold_here();
+                self.brake_and_hold();
             }
             Mode::Guided | Mode::Loiter | Mode::Stabilize | Mode::Takeoff => {
-                self.target = self.hold_here();
+                self.brake_and_hold();
             }
         }
         if self.mode != m {

@@ -411,3 +411,67 @@ fn mission_current_follows_the_item_being_flown_towards_and_items_are_reached_in
         assert_eq!(b.v.missions.current, first + 1, "{f}: already at altitude");
     }
 }
+
+#[test]
+fn a_stopped_setpoint_stream_brakes_to_a_stop_and_holds_there() {
+    use PositionTargetTypemask as T;
+    for flavour in [Flavour::ArduPilot, Flavour::Px4] {
+        let mut b = Bench::new(flavour);
+        b.airborne(10.0);
+        let sp = SET_POSITION_TARGET_LOCAL_NED_DATA {
+            coordinate_frame: MavFrame::MAV_FRAME_LOCAL_NED,
+            type_mask: T::POSITION_TARGET_TYPEMASK_X_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
+                | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE,
+            afx: 1.5,
+            ..Default::default()
+        };
+        let timeout = b.v.setpoint_timeout_us() as f64 * 1e-6;
+        let mut xs = vec![];
+        // 2 s of 1.5 m/s^2 north, then nothing.
+        for k in 0..400 {
+            let c = ctx(&b.lib, &b.running, b.sim_us, b.gcs_hb);
+            if k < 20 {
+                b.v.on_setpoint(&c, &sp);
+            }
+            if k == 1 && flavour == Flavour::Px4 {
+                assert_eq!(
+                    b.v.set_mode(&c, Mode::Offboard),
+                    MavResult::MAV_RESULT_ACCEPTED
+                );
+            }
+            let a = b.v.external_setpoint(&c).unwrap_or_else(|| {
+                // What holds the vehicle between setpoints: the tracking
+                // controller the SITL flies external vehicles with.
+                let slot = b.v.target.at(b.sim_us);
+                (slot - b.v.state.pos) * 6.0 - b.v.state.vel * 8.0
+            });
+            b.sim_us += 100_000;
+            let c = ctx(&b.lib, &b.running, b.sim_us, b.gcs_hb);
+            b.v.step(&c, a);
+            xs.push(b.v.state.pos.x);
+        }
+        let peak = xs.iter().copied().fold(f64::MIN, f64::max);
+        let stop = xs.iter().position(|&x| x >= peak - 1e-9).unwrap();
+        let f = format!(
+            "{flavour:?}: peak {peak:.2} m at {:.1} s, end {:.2} m",
+            stop as f64 * 0.1,
+            xs[399]
+        );
+        // Accelerating for 2 s plus the timeout, then braking at a_max.
+        let v_max = 1.5 * (2.0 + timeout);
+        assert!(b.v.state.vel.norm() < 1e-6, "{f}");
+        assert!(
+            (stop as f64 * 0.1) < 2.0 + timeout + v_max / 2.0 + 0.5,
+            "{f}"
+        );
+        // Held where it stopped: no swing back.
+        assert!(xs[stop..].iter().all(|&x| x > peak - 0.05), "{f}");
+        assert!(b.v.stats.setpoint_timeouts == 1, "{f}");
+    }
+}
