@@ -106,46 +106,47 @@ fn pct(v: Option<f64>) -> String {
         .unwrap_or_else(|| "-".into())
 }
 
+/// One row's cells, in the order of the headers below.
+fn cells(p: &PolicySummary) -> [String; 9] {
+    [
+        p.policy.clone(),
+        p.formations.to_string(),
+        opt(p.median_s, 3),
+        opt(p.p10_s, 3),
+        opt(p.mean_s, 3),
+        pct(p.above_classical),
+        p.feasible.to_string(),
+        opt(p.feasible_tracking_error_m, 2),
+        opt(p.feasible_median_s, 3),
+    ]
+}
+
 /// The summary as a Markdown table.
 pub fn markdown(summary: &[PolicySummary]) -> String {
     let mut s = String::from(
         "| policy | formations | median S | 10th pct S | mean S | above classical | feasible | tracking error on feasible (m) | median S on feasible |\n|---|---|---|---|---|---|---|---|---|\n",
     );
     for p in summary {
-        s += &format!(
-            "| {} | {} | {} | {} | {} | {} | {} | {} | {} |\n",
-            p.policy,
-            p.formations,
-            opt(p.median_s, 3),
-            opt(p.p10_s, 3),
-            opt(p.mean_s, 3),
-            pct(p.above_classical),
-            p.feasible,
-            opt(p.feasible_tracking_error_m, 2),
-            opt(p.feasible_median_s, 3),
-        );
+        s += &format!("| {} |\n", cells(p).join(" | "));
     }
     s
 }
 
 /// The summary as plain text for the terminal.
 pub fn text(summary: &[PolicySummary]) -> String {
-    let mut s = format!(
-        "{:<28} {:>5} {:>8} {:>8} {:>8} {:>9} {:>5} {:>9}\n",
-        "policy", "forms", "median S", "p10 S", "mean S", ">classic", "feas", "err feas"
-    );
+    let head = [
+        "policy", "forms", "median S", "p10 S", "mean S", ">classic", "feas", "err feas", "S feas",
+    ];
+    let row = |c: &[String]| {
+        let mut line = format!("{:<28}", c[0]);
+        for x in &c[1..] {
+            line += &format!(" {x:>8}");
+        }
+        line + "\n"
+    };
+    let mut s = row(&head.map(String::from));
     for p in summary {
-        s += &format!(
-            "{:<28} {:>5} {:>8} {:>8} {:>8} {:>9} {:>5} {:>9}\n",
-            p.policy,
-            p.formations,
-            opt(p.median_s, 3),
-            opt(p.p10_s, 3),
-            opt(p.mean_s, 3),
-            pct(p.above_classical),
-            p.feasible,
-            opt(p.feasible_tracking_error_m, 2),
-        );
+        s += &row(&cells(p));
     }
     s
 }

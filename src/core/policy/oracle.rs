@@ -365,8 +365,8 @@ mod tests {
         best
     }
 
-    #[test]
-    fn branch_and_bound_equals_enumeration() {
+    /// One slot on a smooth closed curve, with the default parameters.
+    fn smooth_track() -> (SlotTrack, SimParams) {
         let f = Formation::from_toml_str(
             "f",
             "f",
@@ -375,6 +375,12 @@ mod tests {
         .unwrap();
         let p = SimParams::default();
         let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        (tr, p)
+    }
+
+    #[test]
+    fn branch_and_bound_equals_enumeration() {
+        let (tr, p) = smooth_track();
         let setting = OracleSetting::new(&[1, 2, 3, 4]);
         let o = Oracle::new(setting.clone());
         for (k, pos, vel) in [
@@ -391,14 +397,7 @@ mod tests {
 
     #[test]
     fn a_warm_started_plan_is_never_worse_than_its_candidates_or_the_search() {
-        let f = Formation::from_toml_str(
-            "f",
-            "f",
-            "vehicles = 1\n[parametric]\nx = \"4*sin(0.5*t)\"\ny = \"3*cos(0.3*t)\"\n",
-        )
-        .unwrap();
-        let p = SimParams::default();
-        let tr = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        let (tr, p) = smooth_track();
         let setting = OracleSetting::new(&[1, 2, 3, 4]);
         let g = ClassicalGains::default();
         let mut warm = Oracle::warm(setting.clone(), g);
