@@ -45,7 +45,11 @@ impl Vehicle {
             self.fence_breach = None;
             return;
         }
-        let breach = if self.state.pos.norm() > self.params.value(P::FENCE_RADIUS) {
+        // Centred on the vehicle's own home, as both autopilots centre it:
+        // in a swarm spawned along a row, the end vehicles start hundreds
+        // of metres from the swarm's origin.
+        let from_home = (self.state.pos - self.cfg.spawn).norm();
+        let breach = if from_home > self.params.value(P::FENCE_RADIUS) {
             Some("circle")
         } else if self.alt > self.params.value(P::FENCE_ALT_MAX) {
             Some("altitude")

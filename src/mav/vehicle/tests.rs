@@ -288,6 +288,23 @@ fn fence_breach_picks_fence_action_and_reports_return() {
 }
 
 #[test]
+fn the_fence_circle_is_centred_on_each_vehicles_own_home() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    // The end vehicle of a long spawn row: 370 m from the swarm's origin.
+    let home = Vec2::new(0.0, 370.0);
+    b.v.cfg.spawn = home;
+    b.v.state.pos = home;
+    b.v.params.set_internal(P::FENCE_ENABLE, 1.0);
+    b.v.params.set_internal(P::FENCE_RADIUS, 300.0);
+    b.airborne(10.0);
+    assert_eq!(b.v.fence_breach, None, "no breach on take-off at home");
+    // 301 m from its own home (and 69 m from the origin): a breach.
+    b.v.state.pos = home + Vec2::new(0.0, -301.0);
+    b.fly(0.1, Vec2::zeros());
+    assert_eq!(b.v.fence_breach, Some("circle"));
+}
+
+#[test]
 fn the_agent_flies_only_in_the_air_and_within_a_max() {
     let mut b = Bench::new(Flavour::ArduPilot);
     b.fly(2.0, Vec2::new(1.0, 0.0));
