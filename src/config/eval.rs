@@ -232,6 +232,18 @@ mod tests {
     }
 
     #[test]
+    fn landmarks_on_one_line_are_refused_at_their_line() {
+        let text =
+            "[sensors]\nlandmarks = [[0.0, 0.0], [10.0, 10.0], [20.0, 20.0], [-5.0, -5.0]]\n";
+        let e = Config::from_toml_str("c.toml", text).unwrap_err();
+        assert_eq!((e.0[0].line, e.0[0].key.as_str()), (2, "sensors.landmarks"));
+        assert!(e.0[0].message.contains("one line"), "{}", e.0[0]);
+        let square =
+            "[sensors]\nlandmarks = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]]\n";
+        assert!(Config::from_toml_str("c.toml", square).is_ok());
+    }
+
+    #[test]
     fn errors_name_file_line_and_key() {
         let e = Config::from_toml_str("c.toml", "[sim]\ndt = 0.1\na_max = -2\n").unwrap_err();
         assert_eq!(
