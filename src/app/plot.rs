@@ -172,38 +172,75 @@ pub fn curve(
     } else {
         (-1.0, 1.0)
     };
+    let axes = Axes {
+        title,
+        x: x0..x1,
+        y: y0..y1,
+        x_desc,
+        y_desc,
+        legend: SeriesLabelPosition::MiddleRight,
+    };
+    wide_chart(out, axes, |chart| {
+        chart
+            .draw_series(LineSeries::new(raw.iter().copied(), BLUE.mix(0.3)))?
+            .label("raw")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.mix(0.3)));
+        chart
+            .draw_series(LineSeries::new(smooth.iter().copied(), RED.stroke_width(2)))?
+            .label("smoothed")
+            .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+        Ok(())
+    })
+}
+
+/// A 1000 x 600 line chart's frame.
+struct Axes<'a> {
+    title: &'a str,
+    x: std::ops::Range<f64>,
+    y: std::ops::Range<f64>,
+    x_desc: &'a str,
+    y_desc: &'a str,
+    legend: SeriesLabelPosition,
+}
+
+type Chart<'a, 'b> = ChartContext<
+    'a,
+    BitMapBackend<'b>,
+    Cartesian2d<plotters::coord::types::RangedCoordf64, plotters::coord::types::RangedCoordf64>,
+>;
+
+/// Draws `series` into a 1000 x 600 chart with a legend and writes the PNG.
+fn wide_chart(
+    out: &Path,
+    axes: Axes<'_>,
+    series: impl FnOnce(&mut Chart<'_, '_>) -> anyhow::Result<()>,
+) -> anyhow::Result<()> {
+    ensure_font();
     let mut buf = vec![0u8; 1000 * 600 * 3];
     let root = BitMapBackend::with_buffer(&mut buf, (1000, 600)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
+        .caption(axes.title, ("sans-serif", 22))
         .margin(12)
         .x_label_area_size(40)
         .y_label_area_size(60)
-        .build_cartesian_2d(x0..x1, y0..y1)?;
+        .build_cartesian_2d(axes.x, axes.y)?;
     chart
         .configure_mesh()
-        .x_desc(x_desc)
-        .y_desc(y_desc)
+        .x_desc(axes.x_desc)
+        .y_desc(axes.y_desc)
         .draw()?;
-    chart
-        .draw_series(LineSeries::new(raw.iter().copied(), BLUE.mix(0.3)))?
-        .label("raw")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], BLUE.mix(0.3)));
-    chart
-        .draw_series(LineSeries::new(smooth.iter().copied(), RED.stroke_width(2)))?
-        .label("smoothed")
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], RED.stroke_width(2)));
+    series(&mut chart)?;
     chart
         .configure_series_labels()
+        .position(axes.legend)
         .background_style(WHITE.mix(0.85))
         .border_style(BLACK)
         .draw()?;
     root.present()?;
     drop(chart);
     drop(root);
-    write_png(out, 1000, 600, buf)?;
-    Ok(())
+    write_png(out, 1000, 600, buf)
 }
 
 /// The distribution of a score per policy, as empirical CDFs: for each
@@ -217,50 +254,38 @@ pub fn score_cdf(out: &Path, title: &str, series: &[(String, Vec<f64>)]) -> anyh
         .filter(|v| v.is_finite())
         .fold((0.0f64, 1.05f64), |(a, b), v| (a.min(v), b.max(v)));
     let (lo, hi) = (lo - 0.02 * (hi - lo), hi + 0.02 * (hi - lo));
-    let mut buf = vec![0u8; 1000 * 600 * 3];
-    let root = BitMapBackend::with_buffer(&mut buf, (1000, 600)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 22))
-        .margin(12)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(lo..hi, 0.0..1.02)?;
-    chart
-        .configure_mesh()
-        .x_desc("normalised score S")
-        .y_desc("share of formations with score <= S")
-        .draw()?;
-    for (i, (name, v)) in series.iter().enumerate() {
-        let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
-        if s.is_empty() {
-            continue;
+    let axes = Axes {
+        title,
+        x: lo..hi,
+        y: 0.0..1.02,
+        x_desc: "normalised score S",
+        y_desc: "share of formations with score <= S",
+        legend: SeriesLabelPosition::UpperLeft,
+    };
+    wide_chart(out, axes, |chart| {
+        for (i, (name, v)) in series.iter().enumerate() {
+            let mut s: Vec<f64> = v.iter().copied().filter(|x| x.is_finite()).collect();
+            if s.is_empty() {
+                continue;
+            }
+            s.sort_by(f64::total_cmp);
+            let n = s.len() as f64;
+            let mut pts = vec![(lo, 0.0)];
+            for (k, x) in s.iter().enumerate() {
+                pts.push((*x, k as f64 / n));
+                pts.push((*x, (k + 1) as f64 / n));
+            }
+            pts.push((hi, 1.0));
+            let c = vehicle_colour(i);
+            chart
+                .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
+                .label(format!("{name} ({} formations)", s.len()))
+                .legend(move |(x, y)| {
+                    PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3))
+                });
         }
-        s.sort_by(f64::total_cmp);
-        let n = s.len() as f64;
-        let mut pts = vec![(lo, 0.0)];
-        for (k, x) in s.iter().enumerate() {
-            pts.push((*x, k as f64 / n));
-            pts.push((*x, (k + 1) as f64 / n));
-        }
-        pts.push((hi, 1.0));
-        let c = vehicle_colour(i);
-        chart
-            .draw_series(LineSeries::new(pts, c.stroke_width(2)))?
-            .label(format!("{name} ({} formations)", s.len()))
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 16, y)], c.stroke_width(3)));
-    }
-    chart
-        .configure_series_labels()
-        .position(SeriesLabelPosition::UpperLeft)
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .draw()?;
-    root.present()?;
-    drop(chart);
-    drop(root);
-    write_png(out, 1000, 600, buf)?;
-    Ok(())
+        Ok(())
+    })
 }
 
 /// Encodes an RGB buffer as PNG and writes it with the one atomic writer.
