@@ -10,7 +10,7 @@
 # The tuned models train on generated formations (generator seed 1000) and
 # keep the checkpoint that does best on generated validation formations
 # (seed 2000); each episode's formation is moved up to 100 m and turned by a
-# quarter turn. The held-out set (seed 9000, scripts/heldout.sh) is not used
+# quarter turn. The held-out set (seed 9100, scripts/heldout.sh) is not used
 # here. F_test is not used either.
 set -euo pipefail
 cd "$(dirname "$0")/.."

@@ -15,7 +15,7 @@ use crate::core::env::SwarmEnv;
 use crate::core::formation::FormationSet;
 use crate::core::policy::Policy;
 use crate::core::rng;
-use crate::core::sensors::{ObsSpec, SensorKind};
+use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
 use crate::learn::dqn::{Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
@@ -120,7 +120,6 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     env.randomise = o.randomise;
     let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
-    let dim = spec.dim();
     let started = Instant::now();
     let bar = progress_bar(o);
     let mut records = Vec::with_capacity(o.episodes);
@@ -133,7 +132,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         let eps = o.preset.dqn.epsilon.at(ep);
         env.reset(rng::derive(o.seed, "train-episode", ep as u64));
         let (ret, loss_sum, loss_n, steps, stored) =
-            train_episode(&mut env, &mut dqn, &mut act_rng, eps, n_step, gamma, dim);
+            train_episode(&mut env, &mut dqn, &mut act_rng, eps, n_step, gamma, &spec);
         env_steps += steps;
         transitions += stored;
         let mut validation_return = None;
@@ -241,30 +240,52 @@ fn train_episode(
     eps: f32,
     n_step: usize,
     gamma: f32,
-    dim: usize,
+    spec: &ObsSpec,
 ) -> (f64, f64, u64, u64, u64) {
+    let dim = spec.dim();
     let mut prev: Vec<f32> = Vec::new();
     let mut actions = Vec::new();
+    let mut chosen = Vec::new();
     let (mut steps, mut stored) = (0u64, 0u64);
     let n = env.vehicles();
     let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
     let mut ret = 0.0;
     let (mut loss_sum, mut loss_n) = (0.0, 0u64);
+    // The learner sees (and stores) every state in its canonical frame and
+    // chooses the action there; the world gets it turned back. A state and
+    // its successor may use different symmetries: the bootstrap value
+    // max_a Q(s', a) does not depend on the frame of s'.
+    let canonical = |obs: &[f32], out: &mut Vec<f32>, g: &mut Vec<Square>| {
+        out.clear();
+        out.extend_from_slice(obs);
+        g.clear();
+        for v in out.chunks_exact_mut(dim) {
+            g.push(spec.canonicalise(v));
+        }
+    };
+    let mut syms = Vec::new();
+    let mut next = Vec::new();
+    let mut next_syms = Vec::new();
+    canonical(env.observations(), &mut next, &mut next_syms);
     while !env.done() {
-        prev.clear();
-        prev.extend_from_slice(env.observations());
+        std::mem::swap(&mut prev, &mut next);
+        std::mem::swap(&mut syms, &mut next_syms);
         actions.clear();
+        chosen.clear();
         for i in 0..n {
-            actions.push(dqn.act(&prev[i * dim..(i + 1) * dim], eps, act_rng));
+            let a = dqn.act(&prev[i * dim..(i + 1) * dim], eps, act_rng);
+            chosen.push(a);
+            actions.push(syms[i].to_world(a));
         }
         let (rewards, _) = env.step(&actions);
         let rewards: Vec<f32> = rewards.iter().map(|r| *r as f32).collect();
         ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
         steps += 1;
-        for (i, (a, r)) in actions.iter().zip(&rewards).enumerate() {
+        canonical(env.observations(), &mut next, &mut next_syms);
+        for (i, (a, r)) in chosen.iter().zip(&rewards).enumerate() {
             pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
             if pending[i].len() == n_step {
-                let s2 = &env.observations()[i * dim..(i + 1) * dim];
+                let s2 = &next[i * dim..(i + 1) * dim];
                 let (l, k) = flush_one(dqn, &mut pending[i], gamma, s2);
                 loss_sum += l;
                 loss_n += k as u64;
@@ -276,7 +297,7 @@ fn train_episode(
     // bootstrapped from the last state with a shorter return.
     for (i, p) in pending.iter_mut().enumerate() {
         while !p.is_empty() {
-            let s2 = &env.observations()[i * dim..(i + 1) * dim];
+            let s2 = &next[i * dim..(i + 1) * dim];
             let (l, k) = flush_one(dqn, p, gamma, s2);
             loss_sum += l;
             loss_n += k as u64;
@@ -458,7 +479,7 @@ impl PolicyFactory for AgentFactory {
         self.label.clone()
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(AgentPolicy::new(self.net.clone()))
+        Box::new(AgentPolicy::new(self.net.clone(), &self.obs))
     }
     fn obs_spec(&self) -> Option<ObsSpec> {
         Some(self.obs.clone())

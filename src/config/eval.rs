@@ -49,6 +49,7 @@ impl SensorConfig {
             squash: false,
             own_reading: true,
             position_fix: false,
+            symmetric: false,
         }
     }
 }

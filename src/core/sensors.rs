@@ -13,7 +13,7 @@
 use serde::{Deserialize, Serialize};
 
 use crate::core::formation::SlotTrack;
-use crate::core::sim::{Vec2, VehicleState};
+use crate::core::sim::{Action, Vec2, VehicleState};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize, clap::ValueEnum)]
 #[serde(rename_all = "lowercase")]
@@ -91,6 +91,92 @@ pub struct ObsSpec {
     /// distances still depends on where the formation is; a fix does not.
     #[serde(default)]
     pub position_fix: bool,
+    /// Present the state in its canonical frame: of the eight symmetries of
+    /// the square (quarter turns and mirror images, which map the five
+    /// axis-aligned actions onto themselves), the one that puts the sum of
+    /// the slot-minus-own readings between north and north-east (see
+    /// [`Square`]). The dynamics and the reward are exactly invariant under
+    /// them, so the optimal Q is too; a network that only ever sees
+    /// canonical states learns an eighth of the state space, and its policy
+    /// is the same whichever way a formation points or is mirrored. Needs a
+    /// relative state of positions without the own reading.
+    #[serde(default)]
+    pub symmetric: bool,
+}
+
+/// One of the eight symmetries of the square: flip x, flip y, then swap
+/// the axes. It acts on every (x, y) pair of a state vector and on the
+/// actions, both of which it maps onto themselves.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Square {
+    pub flip_x: bool,
+    pub flip_y: bool,
+    pub swap: bool,
+}
+
+impl Square {
+    /// The symmetry that takes `r` into the sector x >= y >= 0.
+    pub fn canonical_for(x: f32, y: f32) -> Square {
+        Square {
+            flip_x: x < 0.0,
+            flip_y: y < 0.0,
+            swap: y.abs() > x.abs(),
+        }
+    }
+
+    /// Applies the symmetry to every (x, y) pair of `v` in place.
+    pub fn apply(&self, v: &mut [f32]) {
+        for p in v.chunks_exact_mut(2) {
+            let (mut x, mut y) = (p[0], p[1]);
+            if self.flip_x {
+                x = -x;
+            }
+            if self.flip_y {
+                y = -y;
+            }
+            if self.swap {
+                std::mem::swap(&mut x, &mut y);
+            }
+            p[0] = x;
+            p[1] = y;
+        }
+    }
+
+    /// The world action of an action chosen in the canonical frame.
+    pub fn to_world(&self, a: Action) -> Action {
+        let a = if self.swap { swap_axes(a) } else { a };
+        flip(a, self.flip_x, self.flip_y)
+    }
+
+    /// The canonical-frame action of a world action.
+    pub fn to_canonical(&self, a: Action) -> Action {
+        let a = flip(a, self.flip_x, self.flip_y);
+        if self.swap {
+            swap_axes(a)
+        } else {
+            a
+        }
+    }
+}
+
+fn swap_axes(a: Action) -> Action {
+    match a {
+        Action::PosX => Action::PosY,
+        Action::NegX => Action::NegY,
+        Action::PosY => Action::PosX,
+        Action::NegY => Action::NegX,
+        Action::Idle => Action::Idle,
+    }
+}
+
+fn flip(a: Action, x: bool, y: bool) -> Action {
+    match a {
+        Action::PosX if x => Action::NegX,
+        Action::NegX if x => Action::PosX,
+        Action::PosY if y => Action::NegY,
+        Action::NegY if y => Action::PosY,
+        other => other,
+    }
 }
 
 fn yes() -> bool {
@@ -118,7 +204,44 @@ impl ObsSpec {
             squash: false,
             own_reading: true,
             position_fix: false,
+            symmetric: false,
         }
+    }
+
+    /// Why this state cannot be presented in a canonical frame, if it cannot:
+    /// every element must be an (x, y) pair that turns with the plane.
+    pub fn symmetry_problem(&self) -> Option<&'static str> {
+        if !self.symmetric {
+            None
+        } else if self.frame != Frame::Relative {
+            Some("needs the relative frame")
+        } else if self.own_reading {
+            Some("needs a state without the own reading")
+        } else if !self.reads_position() {
+            Some("needs positions (localization, or landmarks with the position fix)")
+        } else {
+            None
+        }
+    }
+
+    /// Turns a state vector (from [`observe`](Self::observe)) into its
+    /// canonical frame in place and returns the symmetry used; the identity
+    /// when the spec is not `symmetric`. The reference is the sum of the
+    /// slot-minus-own readings, now and at every preview sample: where the
+    /// vehicle's slot is and is going.
+    pub fn canonicalise(&self, out: &mut [f32]) -> Square {
+        if !self.symmetric || self.symmetry_problem().is_some() {
+            return Square::default();
+        }
+        let (mut x, mut y) = (0.0f32, 0.0f32);
+        // own velocity first, then one pair per slot reading
+        for p in out[2..2 + 2 * (1 + self.preview.len())].chunks_exact(2) {
+            x += p[0];
+            y += p[1];
+        }
+        let g = Square::canonical_for(x, y);
+        g.apply(out);
+        g
     }
 
     /// Whether the reading is a position (localization, or a landmark fix).
@@ -192,6 +315,9 @@ impl ObsSpec {
         }
         if self.position_fix && self.sensor == SensorKind::Landmarks {
             s = format!("landmark distances -> least-squares position fix; {s}");
+        }
+        if self.symmetric {
+            s += "; then turned or mirrored (x, y pairs alike) so the sum of the slot-minus-own readings has x >= y >= 0, and the chosen action turned back";
         }
         s
     }
@@ -495,5 +621,110 @@ mod tests {
             - d(Vec2::zeros(), DEFAULT_LANDMARKS[2]))
             / 10.0;
         assert!((out[10 + 2] as f64 - want).abs() < 1e-6);
+    }
+
+    fn all_squares() -> Vec<Square> {
+        let mut out = vec![];
+        for bits in 0..8u8 {
+            out.push(Square {
+                flip_x: bits & 1 != 0,
+                flip_y: bits & 2 != 0,
+                swap: bits & 4 != 0,
+            });
+        }
+        out
+    }
+
+    #[test]
+    fn each_square_symmetry_maps_actions_as_it_maps_their_accelerations() {
+        for g in all_squares() {
+            for c in Action::ALL {
+                let w = g.to_world(c);
+                assert_eq!(g.to_canonical(w), c, "{g:?} {c:?}");
+                // the world action's acceleration, seen in the canonical
+                // frame, is the canonical action's
+                let a = w.acceleration(1.0);
+                let mut v = [a.x as f32, a.y as f32];
+                g.apply(&mut v);
+                let want = c.acceleration(1.0);
+                assert!(v == [want.x as f32, want.y as f32], "{g:?} {c:?} {v:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn turned_or_mirrored_scenes_have_one_canonical_state() {
+        let mut spec = ObsSpec::paper(SensorKind::Localization);
+        spec.frame = Frame::Relative;
+        spec.own_reading = false;
+        spec.preview = vec![5, 20];
+        spec.slot_velocity = true;
+        spec.fine_scale = Some(0.3);
+        spec.squash = true;
+        spec.symmetric = true;
+        assert_eq!(spec.symmetry_problem(), None);
+        // a slot weaving ahead at 3 m/s, and the vehicle behind it and
+        // drifting sideways; then the same scene under each symmetry of
+        // the square, written as maps of the plane (x, y) -> (X, Y)
+        let (ex, ey) = ("3*t + 1", "2 + sin(t)");
+        type Map = fn(f64, f64) -> (f64, f64);
+        let maps: [(&str, &str, Map); 8] = [
+            ("{x}", "{y}", |x, y| (x, y)),
+            ("-({y})", "{x}", |x, y| (-y, x)),
+            ("-({x})", "-({y})", |x, y| (-x, -y)),
+            ("{y}", "-({x})", |x, y| (y, -x)),
+            ("{x}", "-({y})", |x, y| (x, -y)),
+            ("-({x})", "{y}", |x, y| (-x, y)),
+            ("{y}", "{x}", |x, y| (y, x)),
+            ("-({y})", "-({x})", |x, y| (-y, -x)),
+        ];
+        let mut first: Option<Vec<f32>> = None;
+        for (mx, my, m) in maps {
+            let fx = mx.replace("{x}", ex).replace("{y}", ey);
+            let fy = my.replace("{x}", ex).replace("{y}", ey);
+            let f = Formation::from_toml_str(
+                "f",
+                "f",
+                &format!("vehicles = 1\n[parametric]\nx = \"{fx}\"\ny = \"{fy}\"\n"),
+            )
+            .unwrap();
+            let tr = SlotTrack::new(&f, 0.0, 0.1, 60);
+            let (px, py) = m(-0.4, 1.5);
+            let (vx, vy) = m(2.0, -0.7);
+            let s = VehicleState {
+                pos: Vec2::new(px, py),
+                vel: Vec2::new(vx, vy),
+            };
+            let mut out = vec![0f32; spec.dim()];
+            spec.observe(&s, &tr, 0, 10, &mut out);
+            let g = spec.canonicalise(&mut out);
+            let r: (f32, f32) = out[2..2 + 2 * 3]
+                .chunks_exact(2)
+                .fold((0.0, 0.0), |a, p| (a.0 + p[0], a.1 + p[1]));
+            assert!(r.0 >= r.1 && r.1 >= 0.0, "{g:?}: reference {r:?}");
+            match &first {
+                None => first = Some(out),
+                Some(want) => {
+                    let worst = want
+                        .iter()
+                        .zip(&out)
+                        .map(|(a, b)| (a - b).abs())
+                        .fold(0.0f32, f32::max);
+                    assert!(worst < 1e-5, "{mx},{my}: differs by {worst}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn a_symmetric_state_needs_relative_positions_without_the_own_reading() {
+        let mut spec = ObsSpec::paper(SensorKind::Landmarks);
+        spec.symmetric = true;
+        assert!(spec.symmetry_problem().is_some());
+        spec.frame = Frame::Relative;
+        spec.own_reading = false;
+        assert!(spec.symmetry_problem().unwrap().contains("position"));
+        spec.position_fix = true;
+        assert_eq!(spec.symmetry_problem(), None);
     }
 }

@@ -11,7 +11,7 @@ pub mod preset;
 pub mod replay;
 
 use crate::core::policy::{Policy, VehicleView};
-use crate::core::sensors::SensorKind;
+use crate::core::sensors::{ObsSpec, SensorKind};
 use crate::core::sim::Action;
 use dqn::{QNet, QScratch};
 pub use preset::Preset;
@@ -35,22 +35,33 @@ pub fn shipped_model(sensor: SensorKind) -> Result<model::Model, model::ModelErr
 }
 
 /// One vehicle's controller: its own copy of the network, greedy on its
-/// own state vector only.
+/// own state vector only (in the canonical frame when the state is
+/// `symmetric`, the action turned back to the world).
 pub struct AgentPolicy {
     net: QNet,
     sc: QScratch,
+    spec: ObsSpec,
+    buf: Vec<f32>,
 }
 
 impl AgentPolicy {
-    pub fn new(net: QNet) -> AgentPolicy {
+    pub fn new(net: QNet, spec: &ObsSpec) -> AgentPolicy {
         AgentPolicy {
             net,
             sc: QScratch::default(),
+            spec: spec.clone(),
+            buf: Vec::new(),
         }
     }
     /// Greedy action for a state vector.
     pub fn decide(&mut self, obs: &[f32]) -> Action {
-        self.net.greedy(obs, &mut self.sc)
+        if !self.spec.symmetric {
+            return self.net.greedy(obs, &mut self.sc);
+        }
+        self.buf.clear();
+        self.buf.extend_from_slice(obs);
+        let g = self.spec.canonicalise(&mut self.buf);
+        g.to_world(self.net.greedy(&self.buf, &mut self.sc))
     }
 }
 

@@ -161,6 +161,9 @@ impl Model {
         if get("obs_layout")? != obs.layout().join(",") {
             return Err(content("obs_layout does not match obs_spec".into()));
         }
+        if let Some(why) = obs.symmetry_problem() {
+            return Err(content(format!("obs_spec is symmetric but {why}")));
+        }
         if get("sensor")? != obs.sensor.to_string() {
             return Err(content("sensor does not match obs_spec".into()));
         }

@@ -29,6 +29,9 @@ pub struct Preset {
     /// See `ObsSpec::position_fix` (landmarks only).
     #[serde(default)]
     pub position_fix: bool,
+    /// See `ObsSpec::symmetric`.
+    #[serde(default)]
+    pub symmetric: bool,
 }
 
 fn yes() -> bool {
@@ -48,6 +51,7 @@ impl Preset {
             squash: false,
             own_reading: true,
             position_fix: false,
+            symmetric: false,
         }
     }
 
@@ -97,6 +101,10 @@ impl Preset {
             // a formation moved 80 m away 20 times worse.
             own_reading: false,
             position_fix: true,
+            // The agents tracked a fast line abreast well at headings 0,
+            // 90 and 270 degrees but lost it at 150-210 degrees; in the
+            // canonical frame every heading is the same task.
+            symmetric: true,
         }
     }
 
@@ -136,6 +144,7 @@ impl Preset {
             squash: self.squash,
             own_reading: self.own_reading,
             position_fix: self.position_fix && sensor == SensorKind::Landmarks,
+            symmetric: self.symmetric,
             ..base.clone()
         }
     }
@@ -289,7 +298,19 @@ impl Preset {
             "fine_scale",
             "must be a positive number (or null)",
         );
+        out.extend(self.state_problem());
         out
+    }
+
+    /// A state layout the canonical frame cannot serve, as (key, why).
+    fn state_problem(&self) -> Option<(String, String)> {
+        let pairs = self.frame == Frame::Relative && !self.own_reading && self.position_fix;
+        (self.symmetric && !pairs).then(|| {
+            (
+                "symmetric".to_string(),
+                "needs frame \"relative\", own_reading false and position_fix true (every element an x, y pair)".to_string(),
+            )
+        })
     }
 }
 
@@ -324,7 +345,7 @@ mod tests {
 
     #[test]
     fn shipped_presets_pass_their_own_checks_and_round_trip() {
-        for p in [Preset::paper(), Preset::tuned()] {
+        for p in [Preset::paper(), Preset::paper_relative(), Preset::tuned()] {
             assert_eq!(p.problems(), vec![]);
             assert_eq!(Preset::from_json_str("p.json", &json(&p)).unwrap(), p);
         }
@@ -359,6 +380,16 @@ mod tests {
             assert_eq!(x.line, json_line_of(&text, &x.key));
             assert!(x.line > 0, "{x}");
         }
+    }
+
+    #[test]
+    fn a_symmetric_state_with_the_own_reading_is_refused_at_its_key() {
+        let mut p = Preset::tuned();
+        p.own_reading = true;
+        let text = json(&p);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        assert!(e.0.len() == 1 && e.0[0].key == "symmetric", "{e}");
+        assert_eq!(e.0[0].line, json_line_of(&text, "symmetric"));
     }
 
     #[test]

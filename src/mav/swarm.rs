@@ -109,7 +109,7 @@ impl Swarm {
             .collect();
         let agents = vehicles
             .iter()
-            .map(|_| AgentPolicy::new(model.net.clone()))
+            .map(|_| AgentPolicy::new(model.net.clone(), &model.info.obs))
             .collect();
         let spec = model.info.obs.clone();
         Swarm {

@@ -181,7 +181,7 @@ impl AgentLink {
             sysid,
             library,
             default_formation: formation,
-            agent: AgentPolicy::new(model.net.clone()),
+            agent: AgentPolicy::new(model.net.clone(), &model.info.obs),
             spec: model.info.obs.clone(),
             a_max: model.info.a_max,
             dt: model.info.dt,
