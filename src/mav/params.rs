@@ -77,6 +77,8 @@ pub struct Param {
     pub max: f64,
     pub read_only: bool,
     pub doc: &'static str,
+    /// The value the vehicle started with (param.pck's defaults).
+    pub default: f64,
 }
 
 /// Why a PARAM_SET was not applied.
@@ -105,6 +107,7 @@ fn p(id: P, kind: MavParamType, value: f64, min: f64, max: f64, doc: &'static st
         max,
         read_only: false,
         doc,
+        default: value,
     }
 }
 
@@ -289,6 +292,28 @@ impl Params {
             _ => return None,
         }
         Some(out)
+    }
+
+    /// The parameters as ArduPilot's packed `@PARAM/param.pck`, with or
+    /// without the defaults (see [`crate::mav::ftp::param_pck`]); values
+    /// as PARAM_VALUE reports them.
+    pub fn packed(&self, with_defaults: bool) -> Vec<u8> {
+        let list: Vec<crate::mav::ftp::PackedParam<'_>> = self
+            .table
+            .iter()
+            .map(|p| crate::mav::ftp::PackedParam {
+                name: p.name,
+                kind: match p.kind {
+                    MavParamType::MAV_PARAM_TYPE_INT8 | MavParamType::MAV_PARAM_TYPE_UINT8 => 1,
+                    MavParamType::MAV_PARAM_TYPE_INT16 | MavParamType::MAV_PARAM_TYPE_UINT16 => 2,
+                    MavParamType::MAV_PARAM_TYPE_INT32 | MavParamType::MAV_PARAM_TYPE_UINT32 => 3,
+                    _ => 4,
+                },
+                value: p.value,
+                default: p.default,
+            })
+            .collect();
+        crate::mav::ftp::param_pck(&list, with_defaults)
     }
 
     /// The settable values, for a state file.

@@ -8,6 +8,7 @@ mod gcs_client;
 mod invariance;
 mod lossy;
 mod props;
+mod results;
 mod swarm;
 mod swarm_flight;
 mod tidy;

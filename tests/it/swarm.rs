@@ -293,13 +293,13 @@ fn parameters_list_read_set_and_refusals() {
 #[test]
 fn commands_are_acked_with_the_right_result() {
     let mut g = Gcs::new(3, "ardupilot");
-    // Take-off before arming: denied; arming, take-off in GUIDED: accepted.
+    // Take-off before arming: FAILED, as ArduCopter's do_user_takeoff().
     let a = g.command(
         1,
         MavCmd::MAV_CMD_NAV_TAKEOFF,
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
     );
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_FAILED);
     // Unsupported command: UNSUPPORTED, id echoed.
     let a = g.command(1, MavCmd::MAV_CMD_DO_SET_SERVO, P0);
     assert_eq!(
@@ -309,19 +309,20 @@ fn commands_are_acked_with_the_right_result() {
             MavResult::MAV_RESULT_UNSUPPORTED
         )
     );
-    // Unknown mode number: denied; NaN where a number is needed: denied.
+    // Unknown mode number: FAILED (set_mode() false); an arm param1 that
+    // is neither 0 nor 1: UNSUPPORTED.
     let a = g.command(
         1,
         MavCmd::MAV_CMD_DO_SET_MODE,
         [1.0, 99.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_FAILED);
     let a = g.command(
         1,
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
         [f32::NAN, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_UNSUPPORTED);
     // Target 0: every vehicle answers for itself.
     let a = g.command(
         0,
@@ -423,7 +424,7 @@ fn set_message_interval_changes_a_stream() {
         MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
         [9999.0, 1000.0, 0.0, 0.0, 0.0, 0.0, 0.0],
     );
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_FAILED);
 }
 
 #[test]

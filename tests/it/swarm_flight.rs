@@ -173,11 +173,11 @@ fn rtl_flies_home_and_lands_and_land_disarms_on_touchdown() {
         MavCmd::MAV_CMD_NAV_TAKEOFF,
         [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
     );
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_FAILED);
     // Disarming in the air needs force.
     g.launch();
     let a = g.command(1, MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, P0);
-    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_DENIED);
+    assert_eq!(a[0].1.result, MavResult::MAV_RESULT_FAILED);
     g.ok(
         1,
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,

@@ -44,10 +44,12 @@ def test_mavproxy_session(tmp_path):
         _, err = sitl.communicate(timeout=10)
     print(out)
     assert sitl.returncode == 0, err
-    # Parameters came over the parameter protocol after the MAVFTP NAK.
-    got = re.findall(r"Received (\d+) parameters", out)
-    assert got and int(got[0]) >= 10, out
-    assert "SYSID_THISMAV    1.0" in out
+    # Parameters came by MAVLink FTP (@PARAM/param.pck), for vehicle 1 and
+    # again for vehicle 2 after `vehicle 2`.
+    got = re.findall(r"Received (\d+) parameters \(ftp\)", out)
+    assert len(got) >= 2 and int(got[0]) >= 10, out
+    # Integers come as integers from param.pck.
+    assert re.search(r"SYSID_THISMAV\s+1\s", out), out
     assert "MPC_XY_CRUISE    4.5" in out
     assert "Got MISSION_ACK: TYPE_MISSION: ACCEPTED" in out
     assert "Requesting 5 waypoints" in out and "47.3980000000 8.5460000000" in out
@@ -56,6 +58,6 @@ def test_mavproxy_session(tmp_path):
     assert "Got COMMAND_ACK: NAV_TAKEOFF: ACCEPTED" in out
     assert "FOLLOW> Mode FOLLOW" in out
     assert "AUTO>" in out
-    assert "SYSID_THISMAV    2.0" in out
+    assert re.search(r"SYSID_THISMAV\s+2\s", out), out
     # The geofence sensor is healthy: MAVProxy reports no breach.
     assert "breach" not in out.lower()

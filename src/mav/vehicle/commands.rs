@@ -42,26 +42,6 @@ pub(super) fn raw_unsupported_ack(from: Peer, id: u16) -> MavMessage {
 /// Marks an ack whose command id must be patched into the frame.
 pub const RAW_ACK_MARK: i32 = 0x4000_0000;
 
-/// MAVFTP: every request gets a NAK (no file system), so MAVProxy falls
-/// back to the parameter protocol at once instead of waiting ~12 s.
-pub(super) fn ftp_nak(from: Peer, f: &FILE_TRANSFER_PROTOCOL_DATA) -> MavMessage {
-    let req = &f.payload;
-    let mut p = [0u8; 251];
-    let seq = u16::from_le_bytes([req[0], req[1]]).wrapping_add(1);
-    p[0..2].copy_from_slice(&seq.to_le_bytes());
-    p[2] = req[2]; // session
-    p[3] = 129; // NAK
-    p[4] = 1; // size of data
-    p[5] = req[3]; // the request's opcode
-    p[12] = 10; // FileNotFound
-    MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
-        target_network: 0,
-        target_system: from.sysid,
-        target_component: from.compid,
-        payload: p,
-    })
-}
-
 impl Vehicle {
     pub fn handle_command(&mut self, ctx: &Ctx<'_>, from: Peer, c: Command) {
         self.stats.commands += 1;
@@ -76,38 +56,45 @@ impl Vehicle {
         use MavCmd::*;
         use MavResult::*;
         let p = c.p;
+        let flavour = self.cfg.flavour;
+        let refuse = move |why| flavour.refusal(c.command, why);
         match c.command {
             MAV_CMD_COMPONENT_ARM_DISARM => self.cmd_arm_disarm(p),
             MAV_CMD_NAV_TAKEOFF => self.cmd_takeoff(p),
-            MAV_CMD_NAV_LAND => {
-                if !self.armed {
-                    return MAV_RESULT_DENIED;
-                }
-                self.set_mode(ctx, Mode::Land)
-            }
-            MAV_CMD_NAV_RETURN_TO_LAUNCH => {
-                if !self.armed {
-                    return MAV_RESULT_DENIED;
-                }
-                self.set_mode(ctx, Mode::Rtl)
-            }
+            // Both autopilots switch mode on these whether armed or not
+            // (ArduCopter skips the mode checks while disarmed).
+            MAV_CMD_NAV_LAND => self.mode_command(ctx, c.command, Mode::Land),
+            MAV_CMD_NAV_RETURN_TO_LAUNCH => self.mode_command(ctx, c.command, Mode::Rtl),
             MAV_CMD_DO_SET_MODE => self.cmd_do_set_mode(ctx, p),
+            // PX4 1.15 and QGroundControl: FAILED for a standard mode the
+            // vehicle does not have, the flavour's refusal otherwise.
+            MAV_CMD_DO_SET_STANDARD_MODE => {
+                let sm = p[0].round();
+                match (0.0..256.0)
+                    .contains(&sm)
+                    .then(|| self.cfg.flavour.from_standard_mode(sm as u32))
+                    .flatten()
+                {
+                    Some(m) => self.mode_command(ctx, c.command, m),
+                    None => MAV_RESULT_FAILED,
+                }
+            }
             MAV_CMD_MISSION_START => self.cmd_mission_start(ctx, p),
             MAV_CMD_DO_SET_MISSION_CURRENT => {
                 if !(p[0].is_finite() && p[0] >= 0.0) {
-                    return MAV_RESULT_DENIED;
+                    return refuse(Refusal::NoSuchItem);
                 }
                 if self.missions.set_current(p[0] as u16) {
                     self.drain_missions(ctx);
                     MAV_RESULT_ACCEPTED
                 } else {
-                    MAV_RESULT_DENIED
+                    refuse(Refusal::NoSuchItem)
                 }
             }
             MAV_CMD_DO_CHANGE_SPEED => {
                 let s = p[1];
                 if !(s.is_finite() && s > 0.0 && s <= 20.0) {
-                    return MAV_RESULT_DENIED;
+                    return refuse(Refusal::BadParam);
                 }
                 self.speed_override = Some(s as f64);
                 if let Target::Path { .. } = self.target {
@@ -121,14 +108,29 @@ impl Vehicle {
             MAV_CMD_GET_MESSAGE_INTERVAL => self.cmd_get_message_interval(ctx, from, p),
             MAV_CMD_REQUEST_MESSAGE => {
                 if !p[0].is_finite() || p[0] < 0.0 {
-                    return MAV_RESULT_DENIED;
+                    return refuse(Refusal::BadParam);
+                }
+                // AVAILABLE_MODES: param2 0 for every mode, else one index.
+                if p[0] as u32 == 435 {
+                    let n = self.cfg.flavour.available_modes().len();
+                    let which: Vec<usize> = match p[1] {
+                        0.0 => (1..=n).collect(),
+                        x if x >= 1.0 && (x as usize) <= n => vec![x as usize],
+                        _ => return refuse(Refusal::BadParam),
+                    };
+                    for i in which {
+                        if let Some(m) = self.available_mode(i) {
+                            self.send(Some(from), m);
+                        }
+                    }
+                    return MAV_RESULT_ACCEPTED;
                 }
                 match self.message(p[0] as u32, ctx.sim_us) {
                     Some(m) => {
                         self.send(Some(from), m);
                         MAV_RESULT_ACCEPTED
                     }
-                    None => MAV_RESULT_DENIED,
+                    None => refuse(Refusal::UnknownMessage),
                 }
             }
             MAV_CMD_GET_HOME_POSITION => {
@@ -145,29 +147,41 @@ impl Vehicle {
         }
     }
 
+    /// A command that is a mode change: refused as the flavour refuses one.
+    fn mode_command(&mut self, ctx: &Ctx<'_>, cmd: MavCmd, m: Mode) -> MavResult {
+        self.intended_mode = m;
+        match self.set_mode(ctx, m) {
+            MavResult::MAV_RESULT_ACCEPTED => MavResult::MAV_RESULT_ACCEPTED,
+            _ => self.cfg.flavour.refusal(cmd, Refusal::NotNow),
+        }
+    }
+
     /// Arms (ArduPilot: only in an armable mode unless forced) or disarms
     /// (refused in the air unless forced).
     fn cmd_arm_disarm(&mut self, p: [f32; 7]) -> MavResult {
         use MavResult::*;
-        if !p[0].is_finite() {
-            return MAV_RESULT_DENIED;
-        }
+        let flavour = self.cfg.flavour;
+        let refuse = move |why| flavour.refusal(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, why);
+        // param1 is 0 or 1 (PX4 rounds it; ArduPilot compares exactly).
+        let arm = match p[0].round() {
+            1.0 => true,
+            0.0 => false,
+            _ => return refuse(Refusal::BadParam),
+        };
         let force = p[1] == 21196.0;
-        if p[0] >= 0.5 {
+        if arm {
             if self.armed {
                 return MAV_RESULT_ACCEPTED;
             }
             if !self.cfg.flavour.armable(self.mode) && !force {
                 self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Arm: mode not armable");
-                return MAV_RESULT_DENIED;
+                return refuse(Refusal::NotNow);
             }
-            self.armed = true;
-            self.target = self.hold_here();
-            self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+            self.arm();
         } else {
             if self.in_air() && !force {
                 self.statustext(MavSeverity::MAV_SEVERITY_WARNING, "Disarm: in the air");
-                return MAV_RESULT_DENIED;
+                return refuse(Refusal::NotNow);
             }
             self.armed = false;
             self.alt = 0.0;
@@ -177,18 +191,26 @@ impl Vehicle {
         MAV_RESULT_ACCEPTED
     }
 
+    fn arm(&mut self) {
+        self.armed = true;
+        self.target = self.hold_here();
+        self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+    }
+
     /// Climbs to param7 (ArduPilot: GUIDED only) or to MIS_TAKEOFF_ALT.
     fn cmd_takeoff(&mut self, p: [f32; 7]) -> MavResult {
         use MavResult::*;
+        let flavour = self.cfg.flavour;
+        let refuse = move |why| flavour.refusal(MavCmd::MAV_CMD_NAV_TAKEOFF, why);
         if !self.armed {
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::NotNow);
         }
         if self.cfg.flavour == Flavour::ArduPilot && self.mode != Mode::Guided {
             self.statustext(
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Takeoff: switch to GUIDED",
             );
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::NotNow);
         }
         // ArduPilot takes the altitude from param7; PX4 (and MAVSDK
         // with NaN params) from MIS_TAKEOFF_ALT.
@@ -197,15 +219,16 @@ impl Vehicle {
         } else if p[6].is_nan() || self.cfg.flavour == Flavour::Px4 {
             self.takeoff_alt()
         } else {
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::BadParam);
         };
         if alt > 1000.0 {
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::BadParam);
         }
         self.alt_target = alt;
         self.target = self.hold_here();
         if self.cfg.flavour == Flavour::Px4 {
             self.mode = Mode::Takeoff;
+            self.intended_mode = Mode::Takeoff;
         }
         self.statustext(
             MavSeverity::MAV_SEVERITY_INFO,
@@ -216,9 +239,9 @@ impl Vehicle {
 
     /// MAV_CMD_DO_SET_MODE in the flavour's base/custom mode numbers.
     fn cmd_do_set_mode(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
-        use MavResult::*;
+        let cmd = MavCmd::MAV_CMD_DO_SET_MODE;
         if !(p[1].is_finite() && p[1] >= 0.0) {
-            return MAV_RESULT_DENIED;
+            return self.cfg.flavour.refusal(cmd, Refusal::BadParam);
         }
         let sub = if p[2].is_finite() {
             Some(p[2] as u32)
@@ -226,33 +249,63 @@ impl Vehicle {
             None
         };
         match self.cfg.flavour.decode_mode(p[1] as u32, sub) {
-            Some(m) => self.set_mode(ctx, m),
+            Some(m) => self.mode_command(ctx, cmd, m),
             None => {
                 self.statustext(
                     MavSeverity::MAV_SEVERITY_WARNING,
                     &format!("Unknown mode {}", p[1]),
                 );
-                MAV_RESULT_DENIED
+                // ArduPilot: set_mode() false is FAILED; PX4: a denied
+                // transition is TEMPORARILY_REJECTED.
+                self.cfg.flavour.refusal(cmd, Refusal::NotNow)
             }
         }
     }
 
-    /// Starts the stored mission at item param1 (armed only).
+    /// Starts the stored mission. ArduCopter takes no first or last item
+    /// (param1 and param2 must be 0); PX4 starts at item param1 (-1: the
+    /// current one) and arms the vehicle if it is not armed.
     fn cmd_mission_start(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
         use MavResult::*;
-        if !self.armed {
-            return MAV_RESULT_DENIED;
+        let flavour = self.cfg.flavour;
+        let refuse = move |why| flavour.refusal(MavCmd::MAV_CMD_MISSION_START, why);
+        if self.missions.items.len() <= usize::from(self.cfg.flavour == Flavour::ArduPilot) {
+            return refuse(Refusal::NoSuchItem);
         }
-        let first = if p[0].is_finite() && p[0] >= 0.0 {
-            p[0] as u16
-        } else {
-            0
+        let first = match self.cfg.flavour {
+            Flavour::ArduPilot => {
+                if p[0] != 0.0 || p[1] != 0.0 {
+                    return refuse(Refusal::BadParam);
+                }
+                self.missions.current
+            }
+            Flavour::Px4 => {
+                if !(p[0].is_finite()
+                    && p[0] >= -1.0
+                    && (p[0] as usize) < self.missions.items.len())
+                {
+                    return refuse(Refusal::NoSuchItem);
+                }
+                if p[0] < 0.0 {
+                    self.missions.current
+                } else {
+                    p[0] as u16
+                }
+            }
         };
-        if first as usize >= self.missions.items.len().max(1) {
-            return MAV_RESULT_DENIED;
+        if !self.armed {
+            if self.cfg.flavour == Flavour::ArduPilot || !self.cfg.flavour.armable(self.mode) {
+                return refuse(Refusal::NotNow);
+            }
+            self.arm();
         }
+        let first = if self.progress == Progress::Complete {
+            0
+        } else {
+            first
+        };
         if !self.start_mission(ctx, first) {
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::NotNow);
         }
         if self.mode != Mode::Auto {
             self.statustext(
@@ -261,18 +314,21 @@ impl Vehicle {
             );
         }
         self.mode = Mode::Auto;
+        self.intended_mode = Mode::Auto;
         MAV_RESULT_ACCEPTED
     }
 
     /// Sets, restores (0) or stops (-1) one stream; at most 50 Hz.
     fn cmd_set_message_interval(&mut self, ctx: &Ctx<'_>, p: [f32; 7]) -> MavResult {
         use MavResult::*;
-        if !(p[0].is_finite() && p[1].is_finite()) {
-            return MAV_RESULT_DENIED;
+        let flavour = self.cfg.flavour;
+        let refuse = move |why| flavour.refusal(MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL, why);
+        if !(p[0].is_finite() && p[1].is_finite() && p[0] >= 0.0) {
+            return refuse(Refusal::BadParam);
         }
         let id = p[0] as u32;
         if self.message(id, ctx.sim_us).is_none() {
-            return MAV_RESULT_DENIED;
+            return refuse(Refusal::UnknownMessage);
         }
         let us = p[1];
         if us < 0.0 {
@@ -304,14 +360,15 @@ impl Vehicle {
     /// Answers MESSAGE_INTERVAL for one message id.
     fn cmd_get_message_interval(&mut self, ctx: &Ctx<'_>, from: Peer, p: [f32; 7]) -> MavResult {
         use MavResult::*;
-        if !p[0].is_finite() {
-            return MAV_RESULT_DENIED;
+        let cmd = MavCmd::MAV_CMD_GET_MESSAGE_INTERVAL;
+        if !(p[0].is_finite() && p[0] >= 0.0) {
+            return self.cfg.flavour.refusal(cmd, Refusal::BadParam);
         }
         let id = p[0] as u32;
-        let interval_us = match self.streams.get(&id) {
-            Some(s) => s.interval_us as i32,
-            None if self.message(id, ctx.sim_us).is_some() => -1,
-            None => 0,
+        let (interval_us, known) = match self.streams.get(&id) {
+            Some(s) => (s.interval_us as i32, true),
+            None if self.message(id, ctx.sim_us).is_some() => (-1, true),
+            None => (0, false),
         };
         self.send(
             Some(from),
@@ -320,6 +377,11 @@ impl Vehicle {
                 message_id: id as u16,
             }),
         );
-        MAV_RESULT_ACCEPTED
+        // Both send MESSAGE_INTERVAL 0 ("not available") for an id they do
+        // not send; ArduPilot then acks FAILED, PX4 ACCEPTED.
+        match (known, self.cfg.flavour) {
+            (false, Flavour::ArduPilot) => self.cfg.flavour.refusal(cmd, Refusal::UnknownMessage),
+            _ => MAV_RESULT_ACCEPTED,
+        }
     }
 }

@@ -3,7 +3,9 @@
 //! MAVProxy's `mode NAME` only knows ArduPilot numbers; PX4 is selectable
 //! for clients that expect it (MAVSDK, QGroundControl's PX4 views).
 
-use ::mavlink::dialects::common::MavAutopilot;
+use ::mavlink::dialects::common::{
+    MavAutopilot, MavCmd, MavModeProperty, MavResult, MavStandardMode,
+};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Deserialize, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
@@ -62,7 +64,116 @@ fn px4(main: u32, sub: u32) -> u32 {
     (main << 16) | (sub << 24)
 }
 
+/// Why a vehicle refuses a command; [`Flavour::refusal`] turns it into the
+/// code the flavour's autopilot sends (the README's "Command results" table).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Refusal {
+    /// A parameter out of range or not a number.
+    BadParam,
+    /// Not in the vehicle's present state: not armed, in the air, a mode
+    /// that does not allow it, a mode change refused.
+    NotNow,
+    /// A message id the vehicle does not send.
+    UnknownMessage,
+    /// No stored mission, or no such item in it.
+    NoSuchItem,
+}
+
 impl Flavour {
+    /// The COMMAND_ACK result each autopilot gives for a refusal, read from
+    /// ArduPilot's GCS_Common.cpp and GCS_MAVLink_Copter.cpp (a failed
+    /// mode change, take-off or arming check is FAILED; bad parameters are
+    /// DENIED) and PX4's Commander.cpp and mavlink_receiver.cpp (a refused
+    /// mode change or arming is TEMPORARILY_REJECTED, no valid mission is
+    /// DENIED, REQUEST_MESSAGE for an unknown id is DENIED).
+    pub fn refusal(self, cmd: MavCmd, why: Refusal) -> MavResult {
+        use MavCmd::*;
+        use MavResult::*;
+        match (self, why) {
+            // Both answer an ARM_DISARM param1 other than 0 or 1 as not
+            // supported (PX4 logs it and sends no ack at all; an answer
+            // spares the client its retries).
+            (_, Refusal::BadParam) if cmd == MAV_CMD_COMPONENT_ARM_DISARM => MAV_RESULT_UNSUPPORTED,
+            // do_user_takeoff() false is FAILED whatever the reason.
+            (Flavour::ArduPilot, _) if cmd == MAV_CMD_NAV_TAKEOFF => MAV_RESULT_FAILED,
+            (Flavour::ArduPilot, Refusal::BadParam) => MAV_RESULT_DENIED,
+            (Flavour::ArduPilot, _) => MAV_RESULT_FAILED,
+            (Flavour::Px4, Refusal::BadParam) => MAV_RESULT_DENIED,
+            (Flavour::Px4, Refusal::NotNow) => MAV_RESULT_TEMPORARILY_REJECTED,
+            (Flavour::Px4, Refusal::UnknownMessage) if cmd == MAV_CMD_REQUEST_MESSAGE => {
+                MAV_RESULT_DENIED
+            }
+            (Flavour::Px4, Refusal::UnknownMessage) => MAV_RESULT_FAILED,
+            (Flavour::Px4, Refusal::NoSuchItem) if cmd == MAV_CMD_MISSION_START => {
+                MAV_RESULT_DENIED
+            }
+            (Flavour::Px4, Refusal::NoSuchItem) => MAV_RESULT_FAILED,
+        }
+    }
+
+    /// The modes AVAILABLE_MODES lists, in order, with their standard mode
+    /// (as ArduCopter's and PX4's mode tables map them; the others are
+    /// NON_STANDARD and go by their name).
+    pub fn available_modes(self) -> &'static [(Mode, MavStandardMode, &'static str)] {
+        use MavStandardMode::*;
+        match self {
+            Flavour::ArduPilot => &[
+                (Mode::Stabilize, MAV_STANDARD_MODE_NON_STANDARD, "STABILIZE"),
+                (Mode::Auto, MAV_STANDARD_MODE_MISSION, "AUTO"),
+                (Mode::Guided, MAV_STANDARD_MODE_NON_STANDARD, "GUIDED"),
+                (Mode::Loiter, MAV_STANDARD_MODE_POSITION_HOLD, "LOITER"),
+                (Mode::Rtl, MAV_STANDARD_MODE_SAFE_RECOVERY, "RTL"),
+                (Mode::Land, MAV_STANDARD_MODE_LAND, "LAND"),
+                (Mode::Formation, MAV_STANDARD_MODE_NON_STANDARD, "FOLLOW"),
+            ],
+            Flavour::Px4 => &[
+                (Mode::Stabilize, MAV_STANDARD_MODE_NON_STANDARD, "Manual"),
+                (Mode::Guided, MAV_STANDARD_MODE_POSITION_HOLD, "Position"),
+                (Mode::Takeoff, MAV_STANDARD_MODE_TAKEOFF, "Takeoff"),
+                (Mode::Loiter, MAV_STANDARD_MODE_NON_STANDARD, "Hold"),
+                (Mode::Auto, MAV_STANDARD_MODE_MISSION, "Mission"),
+                (Mode::Rtl, MAV_STANDARD_MODE_SAFE_RECOVERY, "Return"),
+                (Mode::Land, MAV_STANDARD_MODE_LAND, "Land"),
+                (Mode::Formation, MAV_STANDARD_MODE_NON_STANDARD, "Follow Me"),
+                (Mode::Offboard, MAV_STANDARD_MODE_NON_STANDARD, "Offboard"),
+            ],
+        }
+    }
+
+    /// The standard mode a mode reports in CURRENT_MODE.
+    pub fn standard_mode(self, m: Mode) -> MavStandardMode {
+        let m = match (self, m) {
+            // ArduPilot flies take-off and offboard setpoints in GUIDED.
+            (Flavour::ArduPilot, Mode::Takeoff | Mode::Offboard) => Mode::Guided,
+            _ => m,
+        };
+        self.available_modes()
+            .iter()
+            .find(|e| e.0 == m)
+            .map_or(MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD, |e| e.1)
+    }
+
+    /// The mode MAV_CMD_DO_SET_STANDARD_MODE selects, if the flavour has it.
+    pub fn from_standard_mode(self, sm: u32) -> Option<Mode> {
+        if sm == MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD as u32 {
+            return None;
+        }
+        self.available_modes()
+            .iter()
+            .find(|e| e.1 as u32 == sm)
+            .map(|e| e.0)
+    }
+
+    /// AVAILABLE_MODES properties: the autonomous modes are AUTO_MODE.
+    pub fn mode_properties(m: Mode) -> MavModeProperty {
+        match m {
+            Mode::Auto | Mode::Rtl | Mode::Land | Mode::Takeoff | Mode::Formation => {
+                MavModeProperty::MAV_MODE_PROPERTY_AUTO_MODE
+            }
+            _ => MavModeProperty::empty(),
+        }
+    }
+
     pub fn autopilot(self) -> MavAutopilot {
         match self {
             Flavour::ArduPilot => MavAutopilot::MAV_AUTOPILOT_ARDUPILOTMEGA,

@@ -31,11 +31,12 @@ use ::mavlink::dialects::common::*;
 use crate::core::formation::{Formation, FormationSet};
 use crate::core::sim::{self, Vec2, VehicleState};
 
+use crate::mav::ftp::{self, FtpServer};
 use crate::mav::mission::{self, Micros, Missions, Peer};
 use crate::mav::params::{self, Encoding, Params, P};
-use commands::{ftp_nak, raw_unsupported_ack};
+use commands::raw_unsupported_ack;
 pub use commands::{Command, RAW_ACK_MARK};
-pub use flavour::{Flavour, Mode};
+pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
 pub use path::{plan_path, PathPlan, Target};
@@ -199,6 +200,43 @@ pub struct Vehicle {
     pub gcs_failsafe: bool,
     /// The geofence is breached (which limit).
     pub fence_breach: Option<&'static str>,
+    /// The MAVLink FTP server.
+    pub ftp: FtpServer,
+    /// The mode last commanded (CURRENT_MODE's intended mode).
+    intended_mode: Mode,
+    /// The (mode, intended mode) CURRENT_MODE last announced.
+    announced_mode: Option<(Mode, Mode)>,
+}
+
+/// The files a vehicle serves over MAVLink FTP: ArduPilot's `@PARAM`
+/// directory (PX4 serves its parameters by the parameter protocol only).
+struct VehicleFiles<'a> {
+    params: &'a Params,
+    flavour: Flavour,
+}
+
+impl ftp::Files for VehicleFiles<'_> {
+    fn read(&self, path: &str) -> Option<Vec<u8>> {
+        if self.flavour != Flavour::ArduPilot {
+            return None;
+        }
+        match path {
+            "@PARAM/param.pck" => Some(self.params.packed(false)),
+            "@PARAM/param.pck?withdefaults=1" => Some(self.params.packed(true)),
+            _ => None,
+        }
+    }
+    fn list(&self, path: &str) -> Option<Vec<ftp::Entry>> {
+        match (self.flavour, path) {
+            (Flavour::ArduPilot, "") => Some(vec![ftp::Entry::Dir("@PARAM".into())]),
+            (Flavour::ArduPilot, "@PARAM") => Some(vec![ftp::Entry::File(
+                "param.pck".into(),
+                self.params.packed(false).len(),
+            )]),
+            (Flavour::Px4, "") => Some(vec![]),
+            _ => None,
+        }
+    }
 }
 
 /// How far the stored mission has been flown.
@@ -284,6 +322,9 @@ impl Vehicle {
             dirty: false,
             gcs_failsafe: false,
             fence_breach: None,
+            ftp: FtpServer::default(),
+            intended_mode: cfg.flavour.initial_mode(),
+            announced_mode: None,
             cfg,
         }
     }
@@ -387,6 +428,12 @@ impl Vehicle {
     /// Streams due at `link_us`, and mission retries.
     pub fn handle_timeout(&mut self, ctx: &Ctx<'_>) {
         let now = ctx.link_us;
+        // CURRENT_MODE on every change, as PX4 sends it.
+        if self.announced_mode != Some((self.mode, self.intended_mode)) {
+            self.announced_mode = Some((self.mode, self.intended_mode));
+            let m = self.current_mode();
+            self.send(None, m);
+        }
         self.missions.handle_timeout(now);
         self.drain_missions(ctx);
         let due: Vec<u32> = self
@@ -486,12 +533,24 @@ impl Vehicle {
             ),
             MavMessage::SET_MODE(m) => {
                 if let Some(mode) = self.cfg.flavour.decode_mode(m.custom_mode, None) {
+                    self.intended_mode = mode;
                     self.set_mode(ctx, mode);
                 }
             }
             MavMessage::FILE_TRANSFER_PROTOCOL(f) => {
-                let nak = ftp_nak(from, f);
-                self.send(Some(from), nak);
+                let files = VehicleFiles {
+                    params: &self.params,
+                    flavour: self.cfg.flavour,
+                };
+                for payload in self.ftp.handle(ctx.sim_us, &f.payload, &files) {
+                    let m = MavMessage::FILE_TRANSFER_PROTOCOL(FILE_TRANSFER_PROTOCOL_DATA {
+                        target_network: 0,
+                        target_system: from.sysid,
+                        target_component: from.compid,
+                        payload,
+                    });
+                    self.send(Some(from), m);
+                }
             }
             _ => {}
         }

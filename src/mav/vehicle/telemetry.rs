@@ -79,6 +79,8 @@ impl Vehicle {
             }
             148 => self.autopilot_version(),
             242 => self.home_position(),
+            435 => self.available_mode(1)?,
+            436 => self.current_mode(),
             245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
                 vtol_state: MavVtolState::MAV_VTOL_STATE_UNDEFINED,
                 landed_state: if !self.in_air() {
@@ -160,6 +162,32 @@ impl Vehicle {
         })
     }
 
+    /// AVAILABLE_MODES entry `index` (1-based) of the flavour's modes.
+    pub(super) fn available_mode(&self, index: usize) -> Option<MavMessage> {
+        let modes = self.cfg.flavour.available_modes();
+        let &(m, standard, name) = modes.get(index.checked_sub(1)?)?;
+        let non_standard = standard == MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD;
+        Some(MavMessage::AVAILABLE_MODES(AVAILABLE_MODES_DATA {
+            custom_mode: self.cfg.flavour.encode_mode(m),
+            properties: Flavour::mode_properties(m),
+            number_modes: modes.len() as u8,
+            mode_index: index as u8,
+            standard_mode: standard,
+            // The name only for modes that are not standard, as the
+            // message asks.
+            mode_name: if non_standard { name } else { "" }.into(),
+        }))
+    }
+
+    /// CURRENT_MODE: the mode flown and the one last commanded.
+    pub(super) fn current_mode(&self) -> MavMessage {
+        MavMessage::CURRENT_MODE(CURRENT_MODE_DATA {
+            custom_mode: self.cfg.flavour.encode_mode(self.mode),
+            intended_custom_mode: self.cfg.flavour.encode_mode(self.intended_mode),
+            standard_mode: self.cfg.flavour.standard_mode(self.mode),
+        })
+    }
+
     pub(super) fn mission_current(&self) -> MavMessage {
         let n = self.missions.items.len() as u16;
         let auto = self.mode == Mode::Auto;
@@ -210,7 +238,8 @@ impl Vehicle {
             | C::MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
-            | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED;
+            | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+            | C::MAV_PROTOCOL_CAPABILITY_FTP;
         caps |= match self.params.encoding {
             Encoding::Bytewise => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
             Encoding::CCast => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,

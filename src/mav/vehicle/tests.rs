@@ -118,17 +118,20 @@ fn arm(b: &mut Bench) -> MavResult {
 #[test]
 fn takeoff_results_follow_the_flavour() {
     use MavResult::*;
-    // Disarmed: refused on both.
-    for f in [Flavour::ArduPilot, Flavour::Px4] {
+    // Disarmed: refused on both, each with its autopilot's code.
+    for (f, want) in [
+        (Flavour::ArduPilot, MAV_RESULT_FAILED),
+        (Flavour::Px4, MAV_RESULT_TEMPORARILY_REJECTED),
+    ] {
         let mut b = Bench::new(f);
         let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
-        assert_eq!(r, MAV_RESULT_DENIED, "{f:?}");
+        assert_eq!(r, want, "{f:?}");
     }
     // ArduPilot takes off in GUIDED only.
     let mut b = Bench::new(Flavour::ArduPilot);
     assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
     let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
-    assert_eq!(r, MAV_RESULT_DENIED);
+    assert_eq!(r, MAV_RESULT_FAILED);
     assert!(b.texts().iter().any(|t| t.contains("switch to GUIDED")));
     // PX4 climbs to MIS_TAKEOFF_ALT when param7 is NaN (as MAVSDK sends it).
     let mut b = Bench::new(Flavour::Px4);
@@ -148,7 +151,7 @@ fn arming_and_disarming_refusals() {
     use MavResult::*;
     let mut b = Bench::new(Flavour::ArduPilot);
     assert_eq!(b.mode(Mode::Land), MAV_RESULT_ACCEPTED);
-    assert_eq!(arm(&mut b), MAV_RESULT_DENIED, "LAND is not armable");
+    assert_eq!(arm(&mut b), MAV_RESULT_FAILED, "LAND is not armable");
     // Forced (param2 = 21196) arms anyway.
     let forced = b.cmd(
         MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
@@ -156,11 +159,11 @@ fn arming_and_disarming_refusals() {
     );
     assert_eq!(forced, MAV_RESULT_ACCEPTED);
     let nan = b.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [f32::NAN; 7]);
-    assert_eq!(nan, MAV_RESULT_DENIED);
+    assert_eq!(nan, MAV_RESULT_UNSUPPORTED);
     let mut b = Bench::new(Flavour::ArduPilot);
     b.airborne(8.0);
     let disarm = b.cmd(MavCmd::MAV_CMD_COMPONENT_ARM_DISARM, [0.; 7]);
-    assert_eq!(disarm, MAV_RESULT_DENIED, "no disarm in the air");
+    assert_eq!(disarm, MAV_RESULT_FAILED, "no disarm in the air");
     assert!(b.v.armed);
 }
 
@@ -184,14 +187,102 @@ fn unknown_commands_and_bad_arguments_get_their_result_codes() {
     assert_eq!(speed, MAV_RESULT_ACCEPTED);
     assert_eq!(b.v.speed(), 4.0);
     let start = b.cmd(MavCmd::MAV_CMD_MISSION_START, [0.; 7]);
-    assert_eq!(start, MAV_RESULT_DENIED, "disarmed");
+    assert_eq!(start, MAV_RESULT_DENIED, "no mission");
     let interval = b.cmd(
         MavCmd::MAV_CMD_SET_MESSAGE_INTERVAL,
         [9999., 1e5, 0., 0., 0., 0., 0.],
     );
-    assert_eq!(interval, MAV_RESULT_DENIED, "no such message");
+    assert_eq!(interval, MAV_RESULT_FAILED, "no such message");
     let mode = b.cmd(MavCmd::MAV_CMD_DO_SET_MODE, [1., 99., 0., 0., 0., 0., 0.]);
-    assert_eq!(mode, MAV_RESULT_DENIED);
+    assert_eq!(mode, MAV_RESULT_TEMPORARILY_REJECTED);
+}
+
+#[test]
+fn standard_modes_are_listed_reported_on_change_and_set() {
+    use MavResult::*;
+    for f in [Flavour::ArduPilot, Flavour::Px4] {
+        let mut b = Bench::new(f);
+        let all = b.cmd(
+            MavCmd::MAV_CMD_REQUEST_MESSAGE,
+            [435., 0., 0., 0., 0., 0., 0.],
+        );
+        assert_eq!(all, MAV_RESULT_ACCEPTED);
+        let mut listed = vec![];
+        while let Some((_, m)) = b.v.poll_transmit() {
+            if let MavMessage::AVAILABLE_MODES(a) = m {
+                listed.push(a);
+            }
+        }
+        let n = f.available_modes().len();
+        assert_eq!(listed.len(), n, "{f:?}");
+        for (i, a) in listed.iter().enumerate() {
+            assert_eq!((a.mode_index as usize, a.number_modes as usize), (i + 1, n));
+            // Every listed custom mode is one DO_SET_MODE takes back.
+            assert!(f.decode_mode(a.custom_mode, None).is_some(), "{f:?} {a:?}");
+            let named = !a.mode_name.to_str().unwrap_or("").is_empty();
+            let standard = a.standard_mode != MavStandardMode::MAV_STANDARD_MODE_NON_STANDARD;
+            assert!(
+                named != standard,
+                "a name exactly for the non-standard modes: {a:?}"
+            );
+        }
+        // One index only; an index past the end is a bad parameter.
+        assert_eq!(
+            b.cmd(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [435., 2., 0., 0., 0., 0., 0.]
+            ),
+            MAV_RESULT_ACCEPTED
+        );
+        assert_eq!(
+            b.cmd(
+                MavCmd::MAV_CMD_REQUEST_MESSAGE,
+                [435., 99., 0., 0., 0., 0., 0.]
+            ),
+            MAV_RESULT_DENIED
+        );
+        b.texts();
+        // POSITION_HOLD (standard mode 1) on the ground: LOITER / POSCTL.
+        let hold = MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD as u32 as f32;
+        assert_eq!(
+            b.cmd(
+                MavCmd::MAV_CMD_DO_SET_STANDARD_MODE,
+                [hold, 0., 0., 0., 0., 0., 0.]
+            ),
+            MAV_RESULT_ACCEPTED
+        );
+        let want = match f {
+            Flavour::ArduPilot => Mode::Loiter,
+            Flavour::Px4 => Mode::Guided,
+        };
+        assert_eq!(b.v.mode, want);
+        // ORBIT is a standard mode neither flavour has: FAILED.
+        let orbit = MavStandardMode::MAV_STANDARD_MODE_ORBIT as u32 as f32;
+        assert_eq!(
+            b.cmd(
+                MavCmd::MAV_CMD_DO_SET_STANDARD_MODE,
+                [orbit, 0., 0., 0., 0., 0., 0.]
+            ),
+            MAV_RESULT_FAILED
+        );
+        // CURRENT_MODE goes out once per change, with the mode commanded.
+        let ctx = ctx(&b.lib, &b.running, b.sim_us, b.gcs_hb);
+        b.v.handle_timeout(&ctx);
+        b.v.handle_timeout(&ctx);
+        let mut current = vec![];
+        while let Some((_, m)) = b.v.poll_transmit() {
+            if let MavMessage::CURRENT_MODE(c) = m {
+                current.push(c);
+            }
+        }
+        assert_eq!(current.len(), 1, "{f:?}: {current:?}");
+        assert_eq!(
+            current[0].standard_mode,
+            MavStandardMode::MAV_STANDARD_MODE_POSITION_HOLD
+        );
+        assert_eq!(current[0].custom_mode, f.encode_mode(want));
+        assert_eq!(current[0].intended_custom_mode, f.encode_mode(want));
+    }
 }
 
 #[test]
