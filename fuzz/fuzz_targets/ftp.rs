@@ -33,7 +33,7 @@ fuzz_target!(|data: &[u8]| {
         let n = chunk.len().min(PAYLOAD);
         req[..n].copy_from_slice(&chunk[..n]);
         // Steer a few bytes towards real paths so opens and reads happen.
-        if chunk.len() > 20 && chunk[20] % 2 == 0 {
+        if chunk.len() > 21 && chunk[20] % 2 == 0 {
             let name: &[u8] = [b"big" as &[u8], b"small", b"empty", b""][chunk[21] as usize % 4];
             req[12..12 + name.len()].copy_from_slice(name);
             req[4] = name.len() as u8;
