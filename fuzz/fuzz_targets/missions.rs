@@ -1,11 +1,13 @@
 //! The mission microservice fed arbitrary message sequences (well-formed
 //! frames with arbitrary payloads of the mission messages) and timeouts.
-//! Invariant: the stored mission is always one that validated, and an
-//! upload always ends within the retry bound once its peer falls silent.
+//! Invariants: the stored mission, fence and rally points are always ones
+//! that validated, and an upload always ends within the retry bound once
+//! its peer falls silent.
 #![no_main]
 use libfuzzer_sys::fuzz_target;
 use mavlink::MavHeader;
 use swarmgate::mav::codec::{encode_raw, parse_datagram, ParseStats};
+use swarmgate::mav::fence;
 use swarmgate::mav::mission::{self, Missions, Peer, ITEM_TIMEOUT_US, MAX_RETRIES};
 
 const IDS: [u32; 9] = [39, 40, 41, 43, 44, 45, 47, 51, 73];
@@ -52,6 +54,13 @@ fuzz_target!(|data: &[u8]| {
                 mission::validate(it).is_ok(),
                 "an invalid item was stored: {it:?}"
             );
+        }
+        for it in &m.fence {
+            assert!(fence::validate_fence_item(it).is_ok(), "an invalid fence item: {it:?}");
+        }
+        assert!(fence::validate_fence_plan(&m.fence).is_ok(), "an invalid fence plan");
+        for it in &m.rally {
+            assert!(fence::validate_rally_item(it).is_ok(), "an invalid rally point: {it:?}");
         }
     }
     // Silence: any upload ends within the bound.

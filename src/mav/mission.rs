@@ -1,4 +1,5 @@
-//! The mission microservice of one vehicle (sans-IO): upload with staging,
+//! The mission microservice of one vehicle (sans-IO), for the mission, the
+//! fence and the rally points (mission_type 0, 1, 2): upload with staging,
 //! download, clear, set-current, with the item timeouts and retries of
 //! <https://mavlink.io/en/services/mission.html>. An upload is kept in a
 //! staging area and swapped in only when the last item arrived and the
@@ -11,6 +12,7 @@
 
 use ::mavlink::dialects::common::*;
 
+use super::fence;
 pub use super::time::{Micros, Peer};
 
 /// How long the vehicle waits for the next item before asking again.
@@ -23,6 +25,13 @@ pub const MAX_RETRIES: u32 = 10;
 /// Longest mission accepted; longer uploads get MAV_MISSION_NO_SPACE.
 pub const MAX_ITEMS: u16 = 1000;
 
+/// The plan types a vehicle stores.
+const STORED: [MavMissionType; 3] = [
+    MavMissionType::MAV_MISSION_TYPE_MISSION,
+    MavMissionType::MAV_MISSION_TYPE_FENCE,
+    MavMissionType::MAV_MISSION_TYPE_RALLY,
+];
+
 #[derive(Debug, Clone)]
 struct Upload {
     peer: Peer,
@@ -33,6 +42,8 @@ struct Upload {
     retries: u32,
     /// The GCS speaks the float MISSION_ITEM protocol (answer in kind).
     legacy: bool,
+    /// MISSION, FENCE or RALLY.
+    kind: MavMissionType,
 }
 
 /// What the vehicle should do after an input.
@@ -42,6 +53,8 @@ pub enum Event {
     Stored(usize),
     Cleared,
     CurrentChanged(u16),
+    /// The fence or the rally points changed (stored or cleared).
+    GeoChanged(MavMissionType),
 }
 
 #[derive(Debug, Default)]
@@ -50,14 +63,18 @@ pub struct Missions {
     pub items: Vec<MISSION_ITEM_INT_DATA>,
     /// The active item.
     pub current: u16,
+    /// The stored fence (mission_type FENCE), validated as a plan.
+    pub fence: Vec<MISSION_ITEM_INT_DATA>,
+    /// The stored rally points (mission_type RALLY).
+    pub rally: Vec<MISSION_ITEM_INT_DATA>,
     upload: Option<Upload>,
     /// Bumped on every stored change, reported as MISSION_CURRENT.mission_id.
     pub plan_id: u32,
     out: Vec<(Peer, MavMessage)>,
     events: Vec<Event>,
-    /// The last upload stored, by whom and how long: its final item sent
-    /// again means the ACK was lost.
-    last_accepted: Option<(Peer, u16)>,
+    /// The last upload stored, by whom, of which type and how long: its
+    /// final item sent again means the ACK was lost.
+    last_accepted: Option<(Peer, MavMissionType, u16)>,
     /// Counters for the vehicle's status report.
     pub uploads_ok: u64,
     pub uploads_refused: u64,
@@ -283,14 +300,14 @@ impl Missions {
                 seq,
                 target_system: u.peer.sysid,
                 target_component: u.peer.compid,
-                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                mission_type: u.kind,
             })
         } else {
             MavMessage::MISSION_REQUEST_INT(MISSION_REQUEST_INT_DATA {
                 seq,
                 target_system: u.peer.sysid,
                 target_component: u.peer.compid,
-                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                mission_type: u.kind,
             })
         };
         let peer = u.peer;
@@ -305,7 +322,7 @@ impl Missions {
             return;
         }
         if u.retries >= MAX_RETRIES {
-            let peer = u.peer;
+            let (peer, kind) = (u.peer, u.kind);
             self.upload = None;
             self.uploads_timed_out += 1;
             self.out.push((
@@ -313,7 +330,7 @@ impl Missions {
                 ack(
                     peer,
                     MavMissionResult::MAV_MISSION_OPERATION_CANCELLED,
-                    MavMissionType::MAV_MISSION_TYPE_MISSION,
+                    kind,
                 ),
             ));
             return;
@@ -328,7 +345,7 @@ impl Missions {
         use MavMissionType::*;
         match msg {
             MavMessage::MISSION_COUNT(m) => {
-                if m.mission_type != MAV_MISSION_TYPE_MISSION {
+                if !STORED.contains(&m.mission_type) {
                     self.out.push((
                         from,
                         ack(
@@ -349,7 +366,7 @@ impl Missions {
                 }
                 if m.count == 0 {
                     self.upload = None;
-                    self.clear();
+                    self.clear(m.mission_type);
                     self.out.push((
                         from,
                         ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, m.mission_type),
@@ -364,6 +381,7 @@ impl Missions {
                     sent_at: now,
                     retries: 0,
                     legacy: false,
+                    kind: m.mission_type,
                 });
                 self.request(now);
                 true
@@ -377,11 +395,7 @@ impl Missions {
                 true
             }
             MavMessage::MISSION_REQUEST_LIST(m) => {
-                let count = if m.mission_type == MAV_MISSION_TYPE_MISSION {
-                    self.items.len() as u16
-                } else {
-                    0
-                };
+                let count = self.stored(m.mission_type).map_or(0, |v| v.len() as u16);
                 self.out.push((
                     from,
                     MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
@@ -404,25 +418,7 @@ impl Missions {
             }
             MavMessage::MISSION_ACK(_) => true, // end of a download: nothing to do
             MavMessage::MISSION_CLEAR_ALL(m) => {
-                if m.mission_type == MAV_MISSION_TYPE_MISSION
-                    || m.mission_type == MAV_MISSION_TYPE_ALL
-                {
-                    self.upload = None;
-                    self.clear();
-                    self.out.push((
-                        from,
-                        ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, m.mission_type),
-                    ));
-                } else {
-                    self.out.push((
-                        from,
-                        ack(
-                            from,
-                            MavMissionResult::MAV_MISSION_UNSUPPORTED,
-                            m.mission_type,
-                        ),
-                    ));
-                }
+                self.clear_all(from, m.mission_type);
                 true
             }
             MavMessage::MISSION_SET_CURRENT(m) => {
@@ -442,10 +438,33 @@ impl Missions {
         }
     }
 
+    /// MISSION_CLEAR_ALL of one type, or of all three.
+    fn clear_all(&mut self, from: Peer, t: MavMissionType) {
+        let code = if t == MavMissionType::MAV_MISSION_TYPE_ALL {
+            self.upload = None;
+            for k in STORED {
+                self.clear(k);
+            }
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        } else if STORED.contains(&t) {
+            self.upload = None;
+            self.clear(t);
+            MavMissionResult::MAV_MISSION_ACCEPTED
+        } else {
+            MavMissionResult::MAV_MISSION_UNSUPPORTED
+        };
+        self.out.push((from, ack(from, code, t)));
+    }
+
     /// An item that did not decode (unknown command or frame): refuse the
     /// upload it belongs to with the code the field calls for.
     pub fn handle_undecodable_item(&mut self, from: Peer, what: &str) {
-        if self.upload.as_ref().is_some_and(|u| u.peer == from) {
+        if let Some(kind) = self
+            .upload
+            .as_ref()
+            .filter(|u| u.peer == from)
+            .map(|u| u.kind)
+        {
             self.upload = None;
             self.uploads_refused += 1;
             let code = if what == "MavFrame" {
@@ -453,10 +472,17 @@ impl Missions {
             } else {
                 MavMissionResult::MAV_MISSION_UNSUPPORTED
             };
-            self.out.push((
-                from,
-                ack(from, code, MavMissionType::MAV_MISSION_TYPE_MISSION),
-            ));
+            self.out.push((from, ack(from, code, kind)));
+        }
+    }
+
+    /// The stored plan of a type, if the vehicle keeps that type.
+    pub fn stored(&self, t: MavMissionType) -> Option<&Vec<MISSION_ITEM_INT_DATA>> {
+        match t {
+            MavMissionType::MAV_MISSION_TYPE_MISSION => Some(&self.items),
+            MavMissionType::MAV_MISSION_TYPE_FENCE => Some(&self.fence),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => Some(&self.rally),
+            _ => None,
         }
     }
 
@@ -470,19 +496,27 @@ impl Missions {
         }
     }
 
-    fn clear(&mut self) {
-        self.items.clear();
-        self.current = 0;
-        self.plan_id = self.plan_id.wrapping_add(1);
-        self.events.push(Event::Cleared);
+    fn clear(&mut self, t: MavMissionType) {
+        match t {
+            MavMissionType::MAV_MISSION_TYPE_FENCE => self.fence.clear(),
+            MavMissionType::MAV_MISSION_TYPE_RALLY => self.rally.clear(),
+            _ => {
+                self.items.clear();
+                self.current = 0;
+                self.plan_id = self.plan_id.wrapping_add(1);
+                self.events.push(Event::Cleared);
+                return;
+            }
+        }
+        self.events.push(Event::GeoChanged(t));
     }
 
     fn on_item(&mut self, now: Micros, from: Peer, it: MISSION_ITEM_INT_DATA, legacy: bool) {
         let Some(u) = self.upload.as_mut() else {
             // The last item again, from the peer whose upload just ended:
             // our MISSION_ACK was lost and the GCS is retrying. Ack again.
-            if let Some((peer, count)) = self.last_accepted {
-                if peer == from && it.seq as u32 + 1 == count as u32 {
+            if let Some((peer, kind, count)) = self.last_accepted {
+                if peer == from && kind == it.mission_type && it.seq as u32 + 1 == count as u32 {
                     self.out.push((
                         from,
                         ack(
@@ -511,10 +545,18 @@ impl Missions {
             self.request(now);
             return;
         }
-        if let Err(code) = validate(&it) {
-            self.upload = None;
-            self.uploads_refused += 1;
-            self.out.push((from, ack(from, code, it.mission_type)));
+        let kind = u.kind;
+        let checked = if it.mission_type != kind {
+            Err(MavMissionResult::MAV_MISSION_INVALID_SEQUENCE)
+        } else {
+            match kind {
+                MavMissionType::MAV_MISSION_TYPE_FENCE => fence::validate_fence_item(&it),
+                MavMissionType::MAV_MISSION_TYPE_RALLY => fence::validate_rally_item(&it),
+                _ => validate(&it),
+            }
+        };
+        if let Err(code) = checked {
+            self.refuse(from, code, kind);
             return;
         }
         u.items.push(it);
@@ -525,34 +567,54 @@ impl Missions {
         }
         // Complete and valid: swap it in.
         let u = self.upload.take().expect("upload in progress");
-        self.last_accepted = Some((from, u.count));
-        self.items = u.items;
-        self.current = 0;
-        self.plan_id = self.plan_id.wrapping_add(1);
+        if kind == MavMissionType::MAV_MISSION_TYPE_FENCE {
+            if let Err(code) = fence::validate_fence_plan(&u.items) {
+                self.refuse(from, code, kind);
+                return;
+            }
+        }
+        self.last_accepted = Some((from, kind, u.count));
         self.uploads_ok += 1;
-        self.events.push(Event::Stored(self.items.len()));
+        match kind {
+            MavMissionType::MAV_MISSION_TYPE_FENCE => {
+                self.fence = u.items;
+                self.events.push(Event::GeoChanged(kind));
+            }
+            MavMissionType::MAV_MISSION_TYPE_RALLY => {
+                self.rally = u.items;
+                self.events.push(Event::GeoChanged(kind));
+            }
+            _ => {
+                self.items = u.items;
+                self.current = 0;
+                self.plan_id = self.plan_id.wrapping_add(1);
+                self.events.push(Event::Stored(self.items.len()));
+            }
+        }
         self.out.push((
             from,
-            ack(
-                from,
-                MavMissionResult::MAV_MISSION_ACCEPTED,
-                MavMissionType::MAV_MISSION_TYPE_MISSION,
-            ),
+            ack(from, MavMissionResult::MAV_MISSION_ACCEPTED, kind),
         ));
     }
 
+    /// Ends the upload in progress with a refusal; what is stored stays.
+    fn refuse(&mut self, from: Peer, code: MavMissionResult, kind: MavMissionType) {
+        self.upload = None;
+        self.uploads_refused += 1;
+        self.out.push((from, ack(from, code, kind)));
+    }
+
     fn send_item(&mut self, to: Peer, seq: u16, t: MavMissionType, legacy: bool) {
-        if t != MavMissionType::MAV_MISSION_TYPE_MISSION || seq as usize >= self.items.len() {
+        let Some(mut it) = self.stored(t).and_then(|v| v.get(seq as usize)).cloned() else {
             self.out.push((
                 to,
                 ack(to, MavMissionResult::MAV_MISSION_INVALID_SEQUENCE, t),
             ));
             return;
-        }
-        let mut it = self.items[seq as usize].clone();
+        };
         it.target_system = to.sysid;
         it.target_component = to.compid;
-        it.current = u8::from(seq == self.current);
+        it.current = u8::from(t == MavMissionType::MAV_MISSION_TYPE_MISSION && seq == self.current);
         let msg = if legacy {
             MavMessage::MISSION_ITEM(to_legacy(&it))
         } else {

@@ -7,6 +7,7 @@
 pub mod codec;
 pub mod companion;
 pub mod faults;
+pub mod fence;
 pub mod ftp;
 pub mod mission;
 pub mod params;

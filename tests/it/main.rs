@@ -3,6 +3,7 @@
 //! and stderr on failure.
 
 mod cli;
+mod fence;
 mod gateway;
 mod gcs_client;
 mod invariance;

@@ -49,12 +49,18 @@ impl Vehicle {
         // in a swarm spawned along a row, the end vehicles start hundreds
         // of metres from the swarm's origin.
         let from_home = (self.state.pos - self.cfg.spawn).norm();
+        // An uploaded fence's zones: ArduPilot keeps the vehicle inside
+        // every inclusion zone, PX4 inside at least one.
+        let combine = match self.cfg.flavour {
+            Flavour::ArduPilot => crate::mav::fence::Combine::Intersection,
+            Flavour::Px4 => crate::mav::fence::Combine::Union,
+        };
         let breach = if from_home > self.params.value(P::FENCE_RADIUS) {
             Some("circle")
         } else if self.alt > self.params.value(P::FENCE_ALT_MAX) {
             Some("altitude")
         } else {
-            None
+            self.uploaded_fence.breach(self.state.pos, combine)
         };
         match (breach, self.fence_breach) {
             (Some(b), None) => {

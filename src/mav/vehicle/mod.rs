@@ -31,6 +31,7 @@ use ::mavlink::dialects::common::*;
 use crate::core::formation::{Formation, FormationSet};
 use crate::core::sim::{self, Vec2, VehicleState};
 
+use crate::mav::fence::Fence;
 use crate::mav::ftp::{self, FtpServer};
 use crate::mav::mission::{self, Micros, Missions, Peer};
 use crate::mav::params::{self, Encoding, Params, P};
@@ -202,6 +203,8 @@ pub struct Vehicle {
     pub fence_breach: Option<&'static str>,
     /// The MAVLink FTP server.
     pub ftp: FtpServer,
+    /// The uploaded fence (mission_type FENCE) in local metres.
+    pub uploaded_fence: Fence,
     /// The mode last commanded (CURRENT_MODE's intended mode).
     intended_mode: Mode,
     /// The (mode, intended mode) CURRENT_MODE last announced.
@@ -261,6 +264,11 @@ pub struct VehicleSaved {
     /// Each item as its MAVLink 2 frame in hex.
     pub mission: Vec<String>,
     pub current: u16,
+    /// The fence and the rally points, the same way.
+    #[serde(default)]
+    pub fence: Vec<String>,
+    #[serde(default)]
+    pub rally: Vec<String>,
 }
 
 impl Vehicle {
@@ -323,6 +331,7 @@ impl Vehicle {
             gcs_failsafe: false,
             fence_breach: None,
             ftp: FtpServer::default(),
+            uploaded_fence: Fence::default(),
             intended_mode: cfg.flavour.initial_mode(),
             announced_mode: None,
             cfg,
@@ -340,6 +349,8 @@ impl Vehicle {
             params: self.params.saved(),
             mission: mission::items_to_hex(self.sysid, COMPID, &self.missions.items),
             current: self.missions.current,
+            fence: mission::items_to_hex(self.sysid, COMPID, &self.missions.fence),
+            rally: mission::items_to_hex(self.sysid, COMPID, &self.missions.rally),
         })
     }
 
@@ -359,10 +370,24 @@ impl Vehicle {
                 items.len()
             ));
         }
+        let fence = mission::items_from_hex(&s.fence)?;
+        let rally = mission::items_from_hex(&s.rally)?;
+        for it in &fence {
+            crate::mav::fence::validate_fence_item(it)
+                .map_err(|e| format!("fence item {}: {e:?}", it.seq))?;
+        }
+        crate::mav::fence::validate_fence_plan(&fence).map_err(|e| format!("fence: {e:?}"))?;
+        for it in &rally {
+            crate::mav::fence::validate_rally_item(it)
+                .map_err(|e| format!("rally item {}: {e:?}", it.seq))?;
+        }
         self.params.restore(&s.params)?;
         self.missions.items = items;
         self.missions.current = s.current;
         self.missions.plan_id = self.missions.plan_id.wrapping_add(1);
+        self.missions.fence = fence;
+        self.missions.rally = rally;
+        self.compile_fence();
         Ok(())
     }
 
@@ -586,6 +611,13 @@ impl Vehicle {
         }
     }
 
+    /// The uploaded fence in local metres, for the geofence check.
+    fn compile_fence(&mut self) {
+        let geo = self.geo;
+        self.uploaded_fence =
+            Fence::from_items(&self.missions.fence, |la, lo| geo.to_local(la, lo));
+    }
+
     fn drain_missions(&mut self, ctx: &Ctx<'_>) {
         while let Some((p, m)) = self.missions.poll_transmit() {
             self.out.push((Some(p), m));
@@ -616,6 +648,18 @@ impl Vehicle {
                     }
                     let m = self.mission_current();
                     self.send(None, m);
+                }
+                mission::Event::GeoChanged(t) => {
+                    self.compile_fence();
+                    let (what, n) = if t == MavMissionType::MAV_MISSION_TYPE_FENCE {
+                        ("Fence", self.missions.fence.len())
+                    } else {
+                        ("Rally", self.missions.rally.len())
+                    };
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_INFO,
+                        &format!("{what}: {n} items stored"),
+                    );
                 }
             }
         }
