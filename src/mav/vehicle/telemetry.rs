@@ -79,6 +79,15 @@ impl Vehicle {
             }
             148 => self.autopilot_version(),
             242 => self.home_position(),
+            // MAVLink 2 spoken and understood (QGroundControl asks a PX4
+            // vehicle, and falls back to MAVLink 1 without an answer).
+            300 => MavMessage::PROTOCOL_VERSION(PROTOCOL_VERSION_DATA {
+                version: 200,
+                min_version: 100,
+                max_version: 200,
+                spec_version_hash: [0; 8],
+                library_version_hash: [0; 8],
+            }),
             435 => self.available_mode(1)?,
             436 => self.current_mode(),
             245 => MavMessage::EXTENDED_SYS_STATE(EXTENDED_SYS_STATE_DATA {
@@ -239,7 +248,9 @@ impl Vehicle {
             | C::MAV_PROTOCOL_CAPABILITY_COMMAND_INT
             | C::MAV_PROTOCOL_CAPABILITY_MAVLINK2
             | C::MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-            | C::MAV_PROTOCOL_CAPABILITY_FTP;
+            | C::MAV_PROTOCOL_CAPABILITY_FTP
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+            | C::MAV_PROTOCOL_CAPABILITY_MISSION_RALLY;
         caps |= match self.params.encoding {
             Encoding::Bytewise => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE,
             Encoding::CCast => C::MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST,
