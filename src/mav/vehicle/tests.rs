@@ -332,6 +332,73 @@ fn gcs_loss_failsafe_fires_once_on_the_vehicle_clock_and_clears() {
     assert!(!b.v.gcs_failsafe);
 }
 
+/// Flies on from the moment a hold was commanded at speed `v0` north:
+/// the vehicle's own braking, then the position holder (the agent's
+/// tracking of its hold point, as the swarm does it). Returns the north
+/// positions and velocities over 30 s.
+fn after_hold(b: &mut Bench) -> (Vec<f64>, Vec<f64>) {
+    let (mut xs, mut vs) = (vec![], vec![]);
+    for _ in 0..300 {
+        let hold = b.v.target.at(b.sim_us);
+        let a = (hold - b.v.state.pos) * 1.5 - b.v.state.vel * 2.5;
+        b.fly(0.1, a);
+        xs.push(b.v.state.pos.x);
+        vs.push(b.v.state.vel.x);
+    }
+    (xs, vs)
+}
+
+#[test]
+fn gcs_loss_and_pilot_holds_brake_to_the_stopping_point_and_never_turn_back() {
+    let v0 = 5.0;
+    for flavour in [Flavour::ArduPilot, Flavour::Px4] {
+        for case in ["pilot hold", "GCS loss"] {
+            let mut b = Bench::new(flavour);
+            b.airborne(10.0);
+            b.gcs_hb = Some(b.sim_us);
+            // Cruising north at 5 m/s (the agent's doing), 40 m from home.
+            b.v.state.pos = Vec2::new(40.0, 0.0);
+            b.v.state.vel = Vec2::new(v0, 0.0);
+            if case == "pilot hold" {
+                assert_eq!(b.mode(Mode::Loiter), MavResult::MAV_RESULT_ACCEPTED);
+            } else {
+                b.v.params.set_internal(P::FS_GCS_ENABLE, 3.0);
+                b.v.params.set_internal(P::FS_GCS_TIMEOUT, 1.0);
+                // The agent keeps the speed until the failsafe fires.
+                while !b.v.gcs_failsafe {
+                    let a = (Vec2::new(v0, 0.0) - b.v.state.vel) * 10.0;
+                    b.fly(0.1, a);
+                }
+                assert_eq!(b.v.mode, Mode::Loiter, "{flavour:?}");
+            }
+            let x0 = b.v.state.pos.x;
+            let (xs, vs) = after_hold(&mut b);
+            let f = format!("{flavour:?}, {case}");
+            // Braking at a_max: v0^2 / (2 a_max) = 6.25 m, within a step.
+            let stop = v0 * v0 / (2.0 * b.v.cfg.a_max);
+            let peak = xs.iter().copied().fold(f64::MIN, f64::max);
+            assert!(
+                (peak - x0 - stop).abs() < v0 * 0.1,
+                "{f}: stopped {:.2} m on",
+                peak - x0
+            );
+            // Never turning back, and held there, damped.
+            assert!(vs.iter().all(|&v| v > -0.05), "{f}: flew back");
+            let low = xs
+                .iter()
+                .skip_while(|&&x| x < peak - 1e-9)
+                .copied()
+                .fold(f64::MAX, f64::min);
+            assert!(
+                low > peak - 0.2,
+                "{f}: swung back to {low:.2} from {peak:.2} (x0 {x0:.2}, first {:.2})",
+                xs[0]
+            );
+            assert!((xs[299] - peak).abs() < 0.2 && vs[299].abs() < 0.01, "{f}");
+        }
+    }
+}
+
 #[test]
 fn gcs_loss_failsafe_never_fires_on_the_ground_or_when_off() {
     let mut b = Bench::new(Flavour::ArduPilot);
