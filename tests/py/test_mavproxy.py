@@ -35,6 +35,8 @@ def test_mavproxy_session(tmp_path):
         (3, "mode AUTO"),
         (3, "vehicle 2"),
         (3, "param show SYSID_THISMAV"),
+        (1, "vehicle 3"),
+        (3, "param show SYSID_THISMAV"),
         (2, "exit"),
     ]
     try:
@@ -45,9 +47,9 @@ def test_mavproxy_session(tmp_path):
     print(out)
     assert sitl.returncode == 0, err
     # Parameters came by MAVLink FTP (@PARAM/param.pck), for vehicle 1 and
-    # again for vehicle 2 after `vehicle 2`.
+    # again for vehicles 2 and 3 after `vehicle N`: every vehicle's.
     got = re.findall(r"Received (\d+) parameters \(ftp\)", out)
-    assert len(got) >= 2 and int(got[0]) >= 10, out
+    assert len(got) >= 3 and int(got[0]) >= 10, out
     # Integers come as integers from param.pck.
     assert re.search(r"SYSID_THISMAV\s+1\s", out), out
     assert "MPC_XY_CRUISE    4.5" in out
@@ -59,5 +61,6 @@ def test_mavproxy_session(tmp_path):
     assert "FOLLOW> Mode FOLLOW" in out
     assert "AUTO>" in out
     assert re.search(r"SYSID_THISMAV\s+2\s", out), out
+    assert re.search(r"SYSID_THISMAV\s+3\s", out), out
     # The geofence sensor is healthy: MAVProxy reports no breach.
     assert "breach" not in out.lower()
