@@ -3,8 +3,8 @@ vehicle, by the parameter protocol (PARAM_REQUEST_LIST, then
 PARAM_REQUEST_READ for what was lost) and by MAVLink FTP
 (@PARAM/param.pck, one open + burst read per vehicle, all vehicles at
 once), side by side against one `swarmgate sitl` process; then pymavlink's
-own `mavftp` client downloading one vehicle's param.pck while it drops 0%,
-10% and 30% of what it receives.
+own `mavftp` client downloading one vehicle's param.pck ten times while it
+drops 0%, 10% and 30% of what it receives.
 
     scripts/py-venv.sh   # prints the venv's python
     cargo build --release
@@ -167,9 +167,11 @@ def main():
         if t and t2:
             print(f"ratio (parameter protocol / FTP): {t / t2:.1f}x")
         for loss in (0, 10, 30):
-            dt = pymavlink_ftp(gcs, loss)
-            print(f"pymavlink mavftp, one vehicle, {loss}% of replies dropped: "
-                  + (f"file in {dt:.2f} s" if dt else "failed"))
+            runs = [pymavlink_ftp(gcs, loss) for _ in range(10)]
+            ok = [t for t in runs if t is not None]
+            print(f"pymavlink mavftp, one vehicle's param.pck, {loss}% of replies dropped: "
+                  f"{len(ok)}/10 complete, mean {sum(ok) / max(1, len(ok)):.2f} s, "
+                  f"max {max(ok, default=0):.2f} s")
     finally:
         proc.terminate()
         proc.wait(10)
