@@ -205,6 +205,8 @@ pub struct Vehicle {
     pub ftp: FtpServer,
     /// The uploaded fence (mission_type FENCE) in local metres.
     pub uploaded_fence: Fence,
+    /// Why the formation cannot be flown, while that lasts (reported once).
+    formation_problem: Option<String>,
     /// The mode last commanded (CURRENT_MODE's intended mode).
     intended_mode: Mode,
     /// The (mode, intended mode) CURRENT_MODE last announced.
@@ -332,6 +334,7 @@ impl Vehicle {
             fence_breach: None,
             ftp: FtpServer::default(),
             uploaded_fence: Fence::default(),
+            formation_problem: None,
             intended_mode: cfg.flavour.initial_mode(),
             announced_mode: None,
             cfg,

@@ -109,21 +109,38 @@ impl Vehicle {
             ctx.library.formations.get(id as usize).cloned()
         };
         let Some(f) = f else {
-            self.statustext(
-                MavSeverity::MAV_SEVERITY_ERROR,
-                &format!("Formation: no FORM_ID {id}"),
-            );
+            self.formation_problem(Some(format!("Formation: no FORM_ID {id}")));
             return None;
         };
         let slot = self.params.value(P::FORM_SLOT) as usize;
         if slot >= f.vehicles {
-            self.statustext(
-                MavSeverity::MAV_SEVERITY_ERROR,
-                &format!("Formation: {} has {} slots", f.name, f.vehicles),
-            );
+            self.formation_problem(Some(format!(
+                "Formation: {} has {} slots, slot {slot}",
+                f.name, f.vehicles
+            )));
             return None;
         }
+        self.formation_problem(None);
         Some((f, slot))
+    }
+
+    /// A formation that cannot be flown is a condition that persists while
+    /// a pilot (or the demo) keeps asking: it is reported once when it
+    /// starts, again only if it changes, and once when it ends, never per
+    /// request (a 250-vehicle swarm would flood the link and the log).
+    fn formation_problem(&mut self, now: Option<String>) {
+        if now == self.formation_problem {
+            return;
+        }
+        match (&now, self.formation_problem.take()) {
+            (Some(text), _) => self.statustext(MavSeverity::MAV_SEVERITY_ERROR, text),
+            (None, Some(_)) => self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                "Formation: slot available again",
+            ),
+            (None, None) => {}
+        }
+        self.formation_problem = now;
     }
 
     /// Starts the stored mission at item `from`: the slot moves along the

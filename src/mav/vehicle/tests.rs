@@ -286,6 +286,35 @@ fn standard_modes_are_listed_reported_on_change_and_set() {
 }
 
 #[test]
+fn a_formation_that_does_not_fit_is_reported_once_not_per_request() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.airborne(6.0);
+    // figure-eight-5 has 5 slots; slot 7 cannot fly it.
+    b.v.params.set_internal(P::FORM_SLOT, 7.0);
+    for _ in 0..50 {
+        assert_eq!(b.mode(Mode::Formation), MavResult::MAV_RESULT_DENIED);
+    }
+    let texts = b.texts();
+    let errors: Vec<_> = texts
+        .iter()
+        .filter(|t| t.starts_with("Formation:"))
+        .collect();
+    assert_eq!(errors.len(), 1, "{texts:?}");
+    assert!(errors[0].contains("has 5 slots, slot 7"), "{texts:?}");
+    // Fixed: accepted, and the end of the condition is said once.
+    b.v.params.set_internal(P::FORM_SLOT, 2.0);
+    for _ in 0..5 {
+        assert_eq!(b.mode(Mode::Formation), MavResult::MAV_RESULT_ACCEPTED);
+    }
+    let texts = b.texts();
+    let ends = texts
+        .iter()
+        .filter(|t| t.contains("slot available again"))
+        .count();
+    assert_eq!(ends, 1, "{texts:?}");
+}
+
+#[test]
 fn formation_mode_needs_the_air_and_offboard_needs_setpoints() {
     use MavResult::*;
     let mut b = Bench::new(Flavour::Px4);
