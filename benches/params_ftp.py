@@ -14,7 +14,6 @@ Prints its figures; asserts nothing about time."""
 
 import argparse
 import os
-import socket
 import struct
 import subprocess
 import sys
@@ -23,16 +22,10 @@ import time
 from pymavlink import mavftp, mavutil
 
 ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+sys.path.insert(0, os.path.join(ROOT, "tests", "py"))
+from conftest import free_udp_port  # noqa: E402
 BIN = os.environ.get("SWARMGATE_BIN", os.path.join(ROOT, "target", "release", "swarmgate"))
 M = mavutil.mavlink
-
-
-def free_port():
-    s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-    s.bind(("127.0.0.1", 0))
-    p = s.getsockname()[1]
-    s.close()
-    return p
 
 
 def wait_heartbeats(gcs, n, timeout=30):
@@ -151,7 +144,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--vehicles", type=int, default=250)
     a = ap.parse_args()
-    port = free_port()
+    port = free_udp_port()
     gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{port}", source_system=255, source_component=190)
     proc = subprocess.Popen([BIN, "sitl", "--vehicles", str(a.vehicles), "--endpoint",
                              f"udpout:127.0.0.1:{port}"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)

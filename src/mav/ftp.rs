@@ -136,6 +136,14 @@ fn nak(h: &Header, e: FtpError) -> [u8; PAYLOAD] {
     reply(h, op::NAK, h.offset, &[e as u8], false)
 }
 
+/// Data bytes a read asks for: its size, or a full packet for size 0.
+fn packet_size(h: &Header) -> usize {
+    match h.size as usize {
+        0 => MAX_DATA,
+        n => n.min(MAX_DATA),
+    }
+}
+
 /// A path as clients send it: NUL-terminated or not, a leading slash or not.
 fn path_of(p: &[u8; PAYLOAD], h: &Header) -> Option<String> {
     let raw = &p[HEADER..HEADER + (h.size as usize).min(MAX_DATA)];
@@ -275,10 +283,7 @@ impl FtpServer {
 
     /// The chunk of the open file at the request's offset, or the NAK.
     fn chunk(&mut self, now_us: u64, h: &Header, offset: usize) -> Result<Vec<u8>, FtpError> {
-        let want = match h.size as usize {
-            0 => MAX_DATA,
-            n => n.min(MAX_DATA),
-        };
+        let want = packet_size(h);
         let s = self.session(h, now_us).ok_or(FtpError::InvalidSession)?;
         if offset >= s.data.len() {
             return Err(FtpError::EndOfFile);
@@ -304,12 +309,7 @@ impl FtpServer {
             match self.chunk(now_us, h, offset) {
                 Ok(d) => {
                     let n = d.len();
-                    let want = if h.size == 0 {
-                        MAX_DATA
-                    } else {
-                        (h.size as usize).min(MAX_DATA)
-                    };
-                    let last = i + 1 == BURST_PACKETS || n < want;
+                    let last = i + 1 == BURST_PACKETS || n < packet_size(h);
                     out.push(reply(h, op::ACK, offset as u32, &d, last));
                     offset += n;
                     if last {
@@ -317,9 +317,7 @@ impl FtpServer {
                     }
                 }
                 Err(e) => {
-                    let mut r = reply(h, op::NAK, offset as u32, &[e as u8], true);
-                    r[6] = 1;
-                    out.push(r);
+                    out.push(reply(h, op::NAK, offset as u32, &[e as u8], true));
                     break;
                 }
             }
