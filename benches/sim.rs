@@ -8,6 +8,7 @@ use std::hint::black_box;
 use swarmgate::core::env::SwarmEnv;
 use swarmgate::core::formation::{FormationSet, SetName};
 use swarmgate::core::policy::{
+    beam::{plan_episode, BeamSearch},
     Classical, ClassicalGains, Oracle, OracleSetting, Policy, VehicleView,
 };
 use swarmgate::core::sensors::{ObsSpec, SensorKind};
@@ -102,6 +103,17 @@ fn bench_baselines(c: &mut Criterion) {
             )
         });
     }
+    // The whole-episode beam plans 300 steps from step 100 in one call; it
+    // is paid once per vehicle and episode, not per step.
+    g.sample_size(10);
+    g.bench_function("beam2048_plan_300_steps", |b| {
+        let search = BeamSearch {
+            width: 2048,
+            gains: ClassicalGains::default(),
+            receding: None,
+        };
+        b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
+    });
     g.finish();
 }
 

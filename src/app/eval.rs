@@ -24,7 +24,8 @@ use crate::config::eval::{Config, EvalSettings};
 use crate::core::env::{prepare, PreparedFormation, SwarmEnv, TRACK_MARGIN_STEPS};
 use crate::core::formation::FormationSet;
 use crate::core::policy::{
-    Classical, ClassicalGains, Oracle, OracleSetting, Policy, RandomPolicy, VehicleView,
+    Beam, BeamSearch, Classical, ClassicalGains, Oracle, OracleSetting, Policy, RandomPolicy,
+    VehicleView,
 };
 use crate::core::rng;
 use crate::core::sensors::ObsSpec;
@@ -66,14 +67,23 @@ impl PolicyFactory for ClassicalFactory {
     }
 }
 
-/// The oracle at one grid setting, warm-started with the classical gains.
+/// The oracle at one grid setting, warm-started (or anchored, for a beam)
+/// with the classical gains.
 pub struct OracleFactory(pub OracleSetting, pub ClassicalGains);
 impl PolicyFactory for OracleFactory {
     fn label(&self) -> String {
         format!("oracle {}", self.0.name)
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(Oracle::warm(self.0.clone(), self.1))
+        if self.0.beam > 0 {
+            Box::new(Beam::new(BeamSearch {
+                width: self.0.beam,
+                gains: self.1,
+                receding: (!self.0.anchor.is_empty()).then(|| OracleSetting::new(&self.0.anchor)),
+            }))
+        } else {
+            Box::new(Oracle::warm(self.0.clone(), self.1))
+        }
     }
 }
 
@@ -302,8 +312,9 @@ fn unit_row(
     pf: &PreparedFormation,
     unit: &Unit,
     eps: Vec<EpisodeStats>,
-    dt: f64,
+    params: &SimParams,
 ) -> (Row, Option<Vec<Vec<Vec2>>>) {
+    let dt = params.dt;
     let seeds = eps.len();
     let returns: Vec<f64> = eps.iter().map(|e| e.mean_return).collect();
     let (m, sd) = mean_std(&returns);
@@ -324,7 +335,10 @@ fn unit_row(
             label
         },
         setting: unit.oracle.as_ref().map(|s| s.name.clone()),
-        horizon_s: unit.oracle.as_ref().map(|s| s.horizon_steps() as f64 * dt),
+        horizon_s: unit
+            .oracle
+            .as_ref()
+            .map(|s| s.horizon_steps(params) as f64 * dt),
         episodes: seeds,
         mean_return: m,
         std_return: sd,
@@ -390,7 +404,7 @@ pub fn run(plan: &EvalPlan) -> (Report, Vec<Trajectory>) {
             let eps: Vec<EpisodeStats> = (0..seeds)
                 .map(|s| results[base + s].take().expect("every job ran"))
                 .collect();
-            let (row, flown) = unit_row(pf, unit, eps, dt);
+            let (row, flown) = unit_row(pf, unit, eps, params);
             if let Some(f) = flown {
                 trajectories.push((pf.formation.name.clone(), row_label(unit), f));
             }

@@ -57,21 +57,45 @@ impl SensorConfig {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct OracleConfig {
-    /// Hold schedules searched; the oracle's figure is the best of them.
+    /// Hold schedules searched; the oracle's figure is the best of them
+    /// and of the beam searches.
     pub grid: Vec<Vec<usize>>,
+    /// Widths of the whole-episode beam searches (none: `[]`).
+    pub beam: Vec<usize>,
+    /// Hold schedule of the receding-horizon oracle whose rollout anchors
+    /// every beam (`[]`: the classical rollout alone).
+    pub beam_anchor: Vec<usize>,
 }
+
+/// The largest beam width accepted: a million-state beam already takes
+/// minutes per vehicle.
+pub const MAX_BEAM: usize = 1 << 20;
 
 impl Default for OracleConfig {
     fn default() -> Self {
         OracleConfig {
             grid: default_grid().into_iter().map(|s| s.holds).collect(),
+            beam: vec![DEFAULT_BEAM],
+            beam_anchor: DEFAULT_BEAM_ANCHOR.to_vec(),
         }
     }
 }
 
+/// The shipped beam width and anchor (config/eval.toml).
+pub const DEFAULT_BEAM: usize = 2048;
+pub const DEFAULT_BEAM_ANCHOR: [usize; 0] = [];
+
 impl OracleConfig {
     pub fn settings(&self) -> Vec<OracleSetting> {
-        self.grid.iter().map(|h| OracleSetting::new(h)).collect()
+        self.grid
+            .iter()
+            .map(|h| OracleSetting::new(h))
+            .chain(
+                self.beam
+                    .iter()
+                    .map(|&w| OracleSetting::beam(w, &self.beam_anchor)),
+            )
+            .collect()
     }
 }
 
@@ -176,8 +200,32 @@ impl Config {
                 );
             }
         }
-        if cfg.oracle.grid.is_empty() {
-            bad("oracle", "grid", "needs at least one hold schedule".into());
+        if cfg.oracle.grid.is_empty() && cfg.oracle.beam.is_empty() {
+            bad(
+                "oracle",
+                "grid",
+                "needs at least one hold schedule (or a beam width)".into(),
+            );
+        }
+        if !cfg.oracle.beam_anchor.is_empty() {
+            let text: Vec<String> = cfg
+                .oracle
+                .beam_anchor
+                .iter()
+                .map(|x| x.to_string())
+                .collect();
+            if let Err(m) = OracleSetting::parse(&text.join(",")) {
+                bad("oracle", "beam_anchor", m);
+            }
+        }
+        for &w in &cfg.oracle.beam {
+            if !(1..=MAX_BEAM).contains(&w) {
+                bad(
+                    "oracle",
+                    "beam",
+                    format!("a beam width is 1 to {MAX_BEAM}, got {w}"),
+                );
+            }
         }
         for h in &cfg.oracle.grid {
             let text: Vec<String> = h.iter().map(|x| x.to_string()).collect();
@@ -242,6 +290,26 @@ mod tests {
         let square =
             "[sensors]\nlandmarks = [[0.0, 0.0], [10.0, 0.0], [0.0, 10.0], [10.0, 10.0]]\n";
         assert!(Config::from_toml_str("c.toml", square).is_ok());
+    }
+
+    #[test]
+    fn bad_beam_settings_are_refused_at_their_line() {
+        let e = Config::from_toml_str("c.toml", "[oracle]\nbeam = [0]\n").unwrap_err();
+        assert_eq!((e.0[0].line, e.0[0].key.as_str()), (2, "oracle.beam"));
+        let e = Config::from_toml_str("c.toml", "[oracle]\n\nbeam_anchor = [0, 2]\n").unwrap_err();
+        assert_eq!(
+            (e.0[0].line, e.0[0].key.as_str()),
+            (3, "oracle.beam_anchor")
+        );
+        let e = Config::from_toml_str("c.toml", "[oracle]\ngrid = []\nbeam = []\n").unwrap_err();
+        assert_eq!(e.0[0].key.as_str(), "oracle.grid");
+        let c = Config::from_toml_str(
+            "c.toml",
+            "[oracle]\ngrid = []\nbeam = [16]\nbeam_anchor = [1, 2]\n",
+        )
+        .unwrap();
+        let names: Vec<String> = c.oracle.settings().into_iter().map(|s| s.name).collect();
+        assert_eq!(names, ["beam16+H3[1-2]"]);
     }
 
     #[test]

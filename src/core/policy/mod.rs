@@ -7,6 +7,7 @@
 //! and the slot track, which is what makes them references, not competitors
 //! on equal terms (the oracle in particular knows the whole future).
 
+pub mod beam;
 pub mod classical;
 pub mod oracle;
 pub mod random;
@@ -14,6 +15,7 @@ pub mod random;
 use crate::core::formation::SlotTrack;
 use crate::core::sim::{Action, SimParams, VehicleState};
 
+pub use beam::{Beam, BeamSearch};
 pub use classical::{Classical, ClassicalGains};
 pub use oracle::{Oracle, OracleSetting};
 pub use random::RandomPolicy;

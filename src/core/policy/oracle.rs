@@ -36,7 +36,14 @@ use crate::core::sim::{self, Action, SimParams, VehicleState};
 pub struct OracleSetting {
     pub name: String,
     /// Segment lengths in control steps; one action is held per segment.
+    /// Empty for a beam setting.
     pub holds: Vec<usize>,
+    /// Beam width of the whole-episode search ([`super::beam`]); 0 for a
+    /// receding-horizon hold schedule.
+    pub beam: usize,
+    /// For a beam: the hold schedule of the receding-horizon oracle whose
+    /// rollout anchors it (empty: the classical rollout alone).
+    pub anchor: Vec<usize>,
 }
 
 impl OracleSetting {
@@ -55,11 +62,35 @@ impl OracleSetting {
         OracleSetting {
             name,
             holds: holds.to_vec(),
+            beam: 0,
+            anchor: Vec::new(),
         }
     }
 
-    pub fn horizon_steps(&self) -> usize {
-        self.holds.iter().sum()
+    /// The whole-episode beam search of this width, anchored on the
+    /// classical rollout and on the receding-horizon oracle at `anchor`
+    /// (none if empty).
+    pub fn beam(width: usize, anchor: &[usize]) -> OracleSetting {
+        let name = if anchor.is_empty() {
+            format!("beam{width}")
+        } else {
+            format!("beam{width}+{}", OracleSetting::new(anchor).name)
+        };
+        OracleSetting {
+            name,
+            holds: Vec::new(),
+            beam: width,
+            anchor: anchor.to_vec(),
+        }
+    }
+
+    /// Planning horizon in steps; a beam plans to the episode's end.
+    pub fn horizon_steps(&self, p: &SimParams) -> usize {
+        if self.beam > 0 {
+            p.episode_steps
+        } else {
+            self.holds.iter().sum()
+        }
     }
 
     /// Parses `1,1,2,4` into a setting.
@@ -200,7 +231,9 @@ impl Oracle {
         };
         let steps = self
             .setting
-            .horizon_steps()
+            .holds
+            .iter()
+            .sum::<usize>()
             .min(params.episode_steps.saturating_sub(k));
         if steps > 0 && !self.previous.is_empty() {
             let mut plan: Vec<Action> = self.previous.iter().skip(1).copied().collect();
@@ -217,7 +250,7 @@ impl Oracle {
 }
 
 /// The classical controller's actions over `steps` steps from `s` at `k`.
-fn classical_rollout(
+pub(super) fn classical_rollout(
     g: ClassicalGains,
     s: &VehicleState,
     track: &SlotTrack,
@@ -406,7 +439,7 @@ mod tests {
         for k in 0..150 {
             let (a, got, plan) = warm.plan_full(&s, &tr, 0, k, &p);
             let search = brute(s, &tr, k, &setting.holds, &p);
-            let steps = setting.horizon_steps();
+            let steps = setting.horizon_steps(&p);
             let classical = classical_rollout(g, &s, &tr, 0, k, steps, &p);
             let mut st = s;
             let mut rc = 0.0;
@@ -459,7 +492,9 @@ mod tests {
 
     #[test]
     fn parse_settings() {
-        assert_eq!(OracleSetting::parse("1,1,2").unwrap().horizon_steps(), 4);
+        let p = SimParams::default();
+        assert_eq!(OracleSetting::parse("1,1,2").unwrap().horizon_steps(&p), 4);
+        assert_eq!(OracleSetting::beam(64, &[]).horizon_steps(&p), 400);
         assert!(OracleSetting::parse("0,1").is_err());
         assert!(OracleSetting::parse("").is_err());
         assert!(OracleSetting::parse("1,1,1,1,1,1,1,1,1").is_err());
