@@ -5,7 +5,7 @@ use std::{env, fs, path::Path};
 fn main() {
     let root = env::var("CARGO_MANIFEST_DIR").unwrap();
     let mut out = String::from("pub static EMBEDDED_FORMATIONS: &[(&str, &str, &str)] = &[\n");
-    for set in ["train", "test"] {
+    for set in ["train", "test", "swarm"] {
         let dir = Path::new(&root).join("formations").join(set);
         println!("cargo:rerun-if-changed={}", dir.display());
         let mut files: Vec<_> = fs::read_dir(&dir)

@@ -94,6 +94,9 @@ pub struct EpisodeStats {
     pub vehicle_returns: Vec<f64>,
     pub tracking_error: f64,
     pub reach_times: Vec<Option<f64>>,
+    /// Closest two vehicles came from `settle_time` on, m (NaN for one
+    /// vehicle or an episode shorter than that).
+    pub min_separation: f64,
     /// Positions of every vehicle at every step (k = 0 ..= steps), if recorded.
     pub flown: Option<Vec<Vec<Vec2>>>,
 }
@@ -121,6 +124,7 @@ pub fn run_episode(
         record.then(|| env.states().iter().map(|s| vec![s.pos]).collect());
     let settle_step = (settings.settle_time / params.dt).ceil() as usize;
     let mut actions = vec![Action::Idle; n];
+    let (mut pos, mut min_sep) = (Vec::with_capacity(n), f64::INFINITY);
     while !env.done() {
         let k = env.step_index();
         for (i, a) in actions.iter_mut().enumerate() {
@@ -154,6 +158,11 @@ pub fn run_episode(
         }
         if k1 >= settle_step {
             err_count += 1;
+            pos.clear();
+            pos.extend(env.states().iter().map(|s| s.pos));
+            if let Some((d, _, _)) = crate::core::sim::closest_pair(&pos) {
+                min_sep = min_sep.min(d);
+            }
         }
     }
     let mean_return = returns.iter().sum::<f64>() / n as f64;
@@ -167,6 +176,11 @@ pub fn run_episode(
         vehicle_returns: returns,
         tracking_error,
         reach_times: reach,
+        min_separation: if min_sep.is_finite() {
+            min_sep
+        } else {
+            f64::NAN
+        },
         flown,
     }
 }
@@ -189,6 +203,8 @@ pub struct Row {
     pub tracking_error_m: f64,
     pub time_to_reach_s: Option<f64>,
     pub reached_fraction: f64,
+    /// Closest two vehicles came after `settle_time`, over every episode, m.
+    pub min_separation_m: Option<f64>,
 }
 
 #[derive(Debug, Clone, Serialize)]
@@ -325,6 +341,11 @@ fn unit_row(
         .collect();
     let total: usize = eps.iter().map(|e| e.reach_times.len()).sum();
     let label = unit.factory.label();
+    let seps: Vec<f64> = eps
+        .iter()
+        .map(|e| e.min_separation)
+        .filter(|d| !d.is_nan())
+        .collect();
     let flown = eps.into_iter().next().and_then(|e| e.flown);
     let row = Row {
         formation: pf.formation.name.clone(),
@@ -350,6 +371,10 @@ fn unit_row(
             Some(times.iter().sum::<f64>() / times.len() as f64)
         },
         reached_fraction: times.len() as f64 / total.max(1) as f64,
+        min_separation_m: {
+            let m = seps.iter().copied().fold(f64::INFINITY, f64::min);
+            m.is_finite().then_some(m)
+        },
     };
     (row, flown)
 }
@@ -524,6 +549,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
         "tracking_error_m",
         "time_to_reach_s",
         "reached_fraction",
+        "min_separation_m",
     ])?;
     for r in rows {
         let o = |v: Option<f64>| v.map(|x| x.to_string()).unwrap_or_default();
@@ -540,6 +566,7 @@ fn write_csv(path: &Path, rows: &[Row]) -> anyhow::Result<()> {
             r.tracking_error_m.to_string(),
             o(r.time_to_reach_s),
             r.reached_fraction.to_string(),
+            o(r.min_separation_m),
         ])?;
     }
     let bytes = w.into_inner().map_err(|e| anyhow::anyhow!("{e}"))?;
@@ -558,8 +585,8 @@ pub fn markdown_table(report: &Report) -> String {
         report.episode_steps,
         report.dt
     );
-    s += "| formation | feasible | policy | return (mean ± std) | S | tracking error (m) | time to 1 m (s) | reached |\n";
-    s += "|---|---|---|---|---|---|---|---|\n";
+    s += "| formation | feasible | policy | return (mean ± std) | S | tracking error (m) | time to 1 m (s) | reached | min separation (m) |\n";
+    s += "|---|---|---|---|---|---|---|---|---|\n";
     for r in &report.rows {
         let name = row_name(r, "`");
         let feas = match r.feasible {
@@ -568,7 +595,7 @@ pub fn markdown_table(report: &Report) -> String {
             None => "?",
         };
         s += &format!(
-            "| {} | {} | {} | {:.1} ± {:.1} | {} | {:.2} | {} | {:.0}% |\n",
+            "| {} | {} | {} | {:.1} ± {:.1} | {} | {:.2} | {} | {:.0}% | {} |\n",
             r.formation,
             feas,
             name,
@@ -577,7 +604,8 @@ pub fn markdown_table(report: &Report) -> String {
             opt(r.score, 3),
             r.tracking_error_m,
             opt(r.time_to_reach_s, 1),
-            r.reached_fraction * 100.0
+            r.reached_fraction * 100.0,
+            opt(r.min_separation_m, 2)
         );
     }
     s

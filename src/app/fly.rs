@@ -94,15 +94,8 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
         }
     };
     if let Some(l) = &library {
-        if l.get(&cfg.swarm.formation).is_none() {
-            errs.push(plan.error(
-                "swarm.formation",
-                format!(
-                    "formation `{}` is not in the library (known: {})",
-                    cfg.swarm.formation,
-                    l.names().join(", ")
-                ),
-            ));
+        if let Err(e) = cfg.seats(l) {
+            errs.extend(e.into_iter().map(|(key, msg)| plan.error(&key, msg)));
         }
     }
     let state_dir = match &a.state {

@@ -24,10 +24,11 @@ pub(super) fn formations(a: FormationsArgs) -> Result<(), CliError> {
     match a.action {
         FormationsAction::List { set, source } => {
             let sets: Vec<(String, FormationSet)> = if set == "all" {
-                vec![
-                    ("train".into(), source.load("train")?),
-                    ("test".into(), source.load("test")?),
-                ]
+                let mut v = Vec::new();
+                for s in files::library_sets(source.formations.as_deref()) {
+                    v.push((s.dir().to_string(), source.load(s.dir())?));
+                }
+                v
             } else {
                 vec![(set.clone(), source.load(&set)?)]
             };
@@ -65,14 +66,15 @@ pub(super) fn formations(a: FormationsArgs) -> Result<(), CliError> {
             if paths.is_empty() {
                 check_set(FormationSet::embedded(SetName::Train));
                 check_set(FormationSet::embedded(SetName::Test));
+                check_set(FormationSet::embedded(SetName::Swarm));
             }
             for p in &paths {
                 if p.is_dir() {
                     check_set(files::load_formation_dir(p));
                 } else {
-                    check_set(files::load_formation(p).map(|f| FormationSet {
-                        formations: vec![Arc::new(f)],
-                    }));
+                    check_set(
+                        files::load_formation(p).map(|f| FormationSet::new(vec![Arc::new(f)])),
+                    );
                 }
             }
             if errs.is_empty() {
@@ -103,23 +105,13 @@ pub(super) fn formations(a: FormationsArgs) -> Result<(), CliError> {
             let f: Arc<Formation> = if Path::new(&formation).is_file() {
                 Arc::new(files::load_formation(Path::new(&formation))?)
             } else {
-                let train = source.load("train")?;
-                let test = source.load("test")?;
-                train
-                    .get(&formation)
-                    .or_else(|| test.get(&formation))
-                    .cloned()
-                    .ok_or_else(|| {
-                        CliError::Usage(format!(
-                            "no formation `{formation}`; available: {}",
-                            train
-                                .names()
-                                .into_iter()
-                                .chain(test.names())
-                                .collect::<Vec<_>>()
-                                .join(", ")
-                        ))
-                    })?
+                let lib = files::sitl_library(source.formations.as_deref())?;
+                lib.get(&formation).cloned().ok_or_else(|| {
+                    CliError::Usage(format!(
+                        "no formation `{formation}`; available: {}",
+                        lib.names().join(", ")
+                    ))
+                })?
             };
             let out = out.unwrap_or_else(|| PathBuf::from(format!("{}.png", eval::slug(&f.name))));
             let dt = 0.05;

@@ -31,6 +31,8 @@ struct Cached {
     vehicle_returns: Vec<f64>,
     tracking_error: Option<f64>,
     reach_times: Vec<Option<f64>>,
+    #[serde(default)]
+    min_separation: Option<f64>,
 }
 
 #[derive(Debug, Default, Serialize, Deserialize)]
@@ -110,6 +112,7 @@ impl OracleCache {
                 vehicle_returns: e.vehicle_returns.clone(),
                 tracking_error: e.tracking_error.unwrap_or(f64::NAN),
                 reach_times: e.reach_times.clone(),
+                min_separation: e.min_separation.unwrap_or(f64::NAN),
                 flown: None,
             })
         })
@@ -126,6 +129,7 @@ impl OracleCache {
                     vehicle_returns: st.vehicle_returns.clone(),
                     tracking_error: st.tracking_error.is_finite().then_some(st.tracking_error),
                     reach_times: st.reach_times.clone(),
+                    min_separation: st.min_separation.is_finite().then_some(st.min_separation),
                 },
             );
             *dirty = true;

@@ -184,6 +184,7 @@ mod tests {
             tracking_error_m: err,
             time_to_reach_s: None,
             reached_fraction: 1.0,
+            min_separation_m: None,
         }
     }
 

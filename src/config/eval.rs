@@ -99,6 +99,38 @@ impl OracleConfig {
     }
 }
 
+impl OracleConfig {
+    /// What is wrong with the oracle table, as (key, why).
+    fn problems(&self) -> Vec<(&'static str, String)> {
+        let mut out = Vec::new();
+        let mut bad = |key: &'static str, msg: String| out.push((key, msg));
+        if self.grid.is_empty() && self.beam.is_empty() {
+            bad(
+                "grid",
+                "needs at least one hold schedule (or a beam width)".into(),
+            );
+        }
+        if !self.beam_anchor.is_empty() {
+            let text: Vec<String> = self.beam_anchor.iter().map(|x| x.to_string()).collect();
+            if let Err(m) = OracleSetting::parse(&text.join(",")) {
+                bad("beam_anchor", m);
+            }
+        }
+        for &w in &self.beam {
+            if !(1..=MAX_BEAM).contains(&w) {
+                bad("beam", format!("a beam width is 1 to {MAX_BEAM}, got {w}"));
+            }
+        }
+        for h in &self.grid {
+            let text: Vec<String> = h.iter().map(|x| x.to_string()).collect();
+            if let Err(m) = OracleSetting::parse(&text.join(",")) {
+                bad("grid", m);
+            }
+        }
+        out
+    }
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct EvalSettings {
@@ -200,38 +232,8 @@ impl Config {
                 );
             }
         }
-        if cfg.oracle.grid.is_empty() && cfg.oracle.beam.is_empty() {
-            bad(
-                "oracle",
-                "grid",
-                "needs at least one hold schedule (or a beam width)".into(),
-            );
-        }
-        if !cfg.oracle.beam_anchor.is_empty() {
-            let text: Vec<String> = cfg
-                .oracle
-                .beam_anchor
-                .iter()
-                .map(|x| x.to_string())
-                .collect();
-            if let Err(m) = OracleSetting::parse(&text.join(",")) {
-                bad("oracle", "beam_anchor", m);
-            }
-        }
-        for &w in &cfg.oracle.beam {
-            if !(1..=MAX_BEAM).contains(&w) {
-                bad(
-                    "oracle",
-                    "beam",
-                    format!("a beam width is 1 to {MAX_BEAM}, got {w}"),
-                );
-            }
-        }
-        for h in &cfg.oracle.grid {
-            let text: Vec<String> = h.iter().map(|x| x.to_string()).collect();
-            if let Err(m) = OracleSetting::parse(&text.join(",")) {
-                bad("oracle", "grid", m);
-            }
+        for (key, msg) in cfg.oracle.problems() {
+            bad("oracle", key, msg);
         }
         let e = &cfg.eval;
         if e.seeds == 0 {

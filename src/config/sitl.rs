@@ -7,7 +7,9 @@ use std::collections::BTreeMap;
 use serde::{Deserialize, Serialize};
 
 use crate::core::diag::{Source, SourceError, SourceErrors};
+use crate::core::formation::FormationSet;
 use crate::core::sensors::SensorKind;
+use crate::mav::params::Seat;
 use crate::mav::url::EndpointUrl;
 use crate::mav::vehicle::{Flavour, STREAMS};
 
@@ -24,6 +26,57 @@ pub enum Control {
     External,
 }
 
+/// A problem with a value: (`table.key`, why).
+pub type KeyProblem = (String, String);
+
+/// Where vehicles start on the ground.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Spawn {
+    /// A row for up to [`ROW_SPAWN_MAX`] vehicles, a grid beyond.
+    Auto,
+    /// One row east of home, centred on it.
+    Row,
+    /// A square grid centred on home (as many columns as rows).
+    Grid,
+}
+
+/// The most vehicles `spawn = "auto"` puts in a row: a row of 250 at 3 m
+/// is 750 m long, minutes of flight from one end to the formation.
+pub const ROW_SPAWN_MAX: usize = 10;
+
+impl Spawn {
+    /// Start point of vehicle `i` of `n`, north and east of home, m.
+    pub fn place(self, i: usize, n: usize, spacing: f64) -> [f64; 2] {
+        let grid = match self {
+            Spawn::Auto => n > ROW_SPAWN_MAX,
+            Spawn::Row => false,
+            Spawn::Grid => true,
+        };
+        if !grid {
+            return [0.0, (i as f64 - (n as f64 - 1.0) / 2.0) * spacing];
+        }
+        let cols = (n as f64).sqrt().ceil().max(1.0) as usize;
+        let rows = n.div_ceil(cols);
+        [
+            ((i / cols) as f64 - (rows as f64 - 1.0) / 2.0) * spacing,
+            ((i % cols) as f64 - (cols as f64 - 1.0) / 2.0) * spacing,
+        ]
+    }
+}
+
+/// One `[[group]]`: consecutive vehicles that fly one formation together.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct GroupSection {
+    /// A library formation that allows `vehicles`.
+    pub formation: String,
+    pub vehicles: usize,
+    /// Formation origin, north and east of home, m.
+    #[serde(default)]
+    pub origin: [f64; 2],
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwarmSection {
@@ -34,6 +87,7 @@ pub struct SwarmSection {
     pub model: String,
     pub formation: String,
     pub home: [f64; 3],
+    pub spawn: Spawn,
     pub spacing: f64,
     pub takeoff_alt: f64,
     pub mission_speed: f64,
@@ -48,8 +102,9 @@ impl Default for SwarmSection {
             flavour: Flavour::ArduPilot,
             sensor: SensorKind::Localization,
             model: String::new(),
-            formation: "figure-eight-5".into(),
+            formation: "figure-eight".into(),
             home: [47.397742, 8.545594, 488.0],
+            spawn: Spawn::Auto,
             spacing: 3.0,
             takeoff_alt: 10.0,
             mission_speed: 3.0,
@@ -117,11 +172,15 @@ pub struct SitlConfig {
     pub clock: ClockSection,
     pub link: LinkSection,
     pub streams: BTreeMap<String, f64>,
+    /// `[[group]]` tables; none: the whole swarm is one group flying
+    /// `swarm.formation`.
+    pub group: Vec<GroupSection>,
 }
 
 impl Default for SitlConfig {
     fn default() -> Self {
         SitlConfig {
+            group: Vec::new(),
             swarm: SwarmSection::default(),
             clock: ClockSection::default(),
             link: LinkSection::default(),
@@ -354,6 +413,30 @@ impl SitlConfig {
                 bad(k, format!("must be in [{lo}, {hi}], got {v}"));
             }
         }
+        for (k, g) in self.group.iter().enumerate() {
+            if g.vehicles == 0 {
+                bad(
+                    &format!("group[{k}].vehicles"),
+                    "a group needs at least one vehicle".into(),
+                );
+            }
+            if !g.origin.iter().all(|x| x.is_finite() && x.abs() <= 1e5) {
+                bad(
+                    &format!("group[{k}].origin"),
+                    format!("not a north, east offset within 100 km: {:?}", g.origin),
+                );
+            }
+        }
+        let total: usize = self.group.iter().map(|g| g.vehicles).sum();
+        if !self.group.is_empty() && total != s.vehicles {
+            bad(
+                "group[0].vehicles",
+                format!(
+                    "the groups hold {total} vehicles but the swarm has {} (swarm.vehicles or --vehicles)",
+                    s.vehicles
+                ),
+            );
+        }
         let sp = self.clock.speedup;
         if !(sp.is_finite() && sp > 0.0 && sp <= 1000.0) {
             bad("clock.speedup", format!("must be in (0, 1000], got {sp}"));
@@ -385,6 +468,80 @@ impl SitlConfig {
             }
         }
         out
+    }
+
+    /// Each vehicle's formation (by name) and seat in it, in vehicle
+    /// order, or what is wrong as (`key`, why). Without `[[group]]` tables
+    /// the swarm is one group flying `swarm.formation`: a formation that
+    /// scales is flown with every vehicle; a fixed one with its own count
+    /// (vehicles beyond its slots report that they do not fit, once). A
+    /// group's formation must allow the group's count.
+    pub fn seats(&self, library: &FormationSet) -> Result<Vec<(String, Seat)>, Vec<KeyProblem>> {
+        let s = &self.swarm;
+        let groups: Vec<(&str, usize, [f64; 2], String)> = if self.group.is_empty() {
+            vec![(&s.formation, s.vehicles, [0.0, 0.0], "swarm".into())]
+        } else {
+            self.group
+                .iter()
+                .enumerate()
+                .map(|(k, g)| {
+                    (
+                        g.formation.as_str(),
+                        g.vehicles,
+                        g.origin,
+                        format!("group[{k}]"),
+                    )
+                })
+                .collect()
+        };
+        let (mut seats, mut errs) = (Vec::new(), Vec::new());
+        for (name, n, origin, table) in groups {
+            let Some(idx) = library.index_of(name) else {
+                errs.push((
+                    format!("{table}.formation"),
+                    format!(
+                        "formation `{name}` is not in the library (known: {})",
+                        library.names().join(", ")
+                    ),
+                ));
+                continue;
+            };
+            let f = &library.formations[idx];
+            let scales = f.counts.0 != f.counts.1;
+            let explicit = table != "swarm";
+            if (scales || explicit) && !f.allows(n) {
+                let key = if explicit {
+                    format!("{table}.vehicles")
+                } else {
+                    "swarm.formation".into()
+                };
+                errs.push((
+                    key,
+                    format!("{name} is for {} vehicles, not {n}", f.counts_text()),
+                ));
+                continue;
+            }
+            if let Err(m) = library.instance(idx, n.max(f.counts.0)) {
+                errs.push((format!("{table}.formation"), m));
+                continue;
+            }
+            let count = if scales { n } else { 0 };
+            seats.extend((0..n).map(|slot| {
+                (
+                    name.to_string(),
+                    Seat {
+                        slot,
+                        count,
+                        origin,
+                    },
+                )
+            }));
+        }
+        if errs.is_empty() {
+            Ok(seats)
+        } else {
+            Err(errs)
+        }
     }
 
     /// Stream rates by message id.

@@ -180,13 +180,22 @@ impl Source<'_> {
     /// Span of `key = ...` inside `[table]` (or at top level for an empty
     /// table name), for errors found after deserialisation.
     pub fn span_of_key(&self, table: &str, key: &str) -> Option<Range<usize>> {
+        // `name[k]` is the k-th `[[name]]` table of an array.
+        let (table, nth) = match table.strip_suffix(']').and_then(|t| t.split_once('[')) {
+            Some((t, k)) => (t, k.parse::<usize>().ok()),
+            None => (table, None),
+        };
         let mut current = String::new();
+        let mut seen: Option<usize> = None;
         let mut offset = 0;
         for line in self.text.split_inclusive('\n') {
             let t = line.trim_start();
             if let Some(h) = header_name(t) {
+                if h == table && t.starts_with("[[") {
+                    seen = Some(seen.map_or(0, |k| k + 1));
+                }
                 current = h;
-            } else if current == table {
+            } else if current == table && (nth.is_none() || nth == seen) {
                 if let Some((k, _)) = t.split_once('=') {
                     if k.trim().trim_matches('"') == key {
                         let start = offset + (line.len() - t.len());
@@ -212,6 +221,9 @@ mod tests {
         assert_eq!(s.key_at(text.find("dt").unwrap()), "sim.dt");
         assert_eq!(s.key_at(text.rfind("t = 1").unwrap()), "keyframe[1].t");
         assert_eq!(s.line_of(text.find("dt").unwrap()), 3);
+        let t1 = s.span_of_key("keyframe[1]", "t").unwrap();
+        assert_eq!(s.line_of(t1.start), 7);
+        assert_eq!(s.line_of(s.span_of_key("keyframe", "t").unwrap().start), 5);
     }
 
     #[test]

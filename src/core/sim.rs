@@ -191,6 +191,37 @@ pub fn reward_from_distance(d: f64) -> f64 {
     (1.0 - d).clamp(-1.0, 1.0)
 }
 
+/// The two closest points and their distance (None for fewer than two).
+/// Points are swept in order of x, so a call costs n log n, not n^2; a
+/// non-finite point gives a NaN distance.
+pub fn closest_pair(points: &[Vec2]) -> Option<(f64, usize, usize)> {
+    if points.len() < 2 {
+        return None;
+    }
+    if let Some(i) = points
+        .iter()
+        .position(|p| !(p.x.is_finite() && p.y.is_finite()))
+    {
+        return Some((f64::NAN, i, i));
+    }
+    let mut order: Vec<usize> = (0..points.len()).collect();
+    order.sort_by(|&a, &b| points[a].x.total_cmp(&points[b].x));
+    let mut best = (f64::INFINITY, 0, 1);
+    for (a, &i) in order.iter().enumerate() {
+        for &j in &order[a + 1..] {
+            let dx = points[j].x - points[i].x;
+            if dx >= best.0 {
+                break;
+            }
+            let d = dx.hypot(points[j].y - points[i].y);
+            if d < best.0 {
+                best = (d, i.min(j), i.max(j));
+            }
+        }
+    }
+    Some(best)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -250,6 +281,29 @@ mod tests {
             clamp_accel(Vec2::new(f64::INFINITY, 1.0), 2.0),
             Vec2::zeros()
         );
+    }
+
+    #[test]
+    fn closest_pair_matches_all_pairs() {
+        let pts: Vec<Vec2> = (0..40)
+            .map(|i| {
+                let t = i as f64;
+                Vec2::new((t * 1.7).sin() * 9.0, (t * 0.9).cos() * 7.0)
+            })
+            .collect();
+        let (d, i, j) = closest_pair(&pts).unwrap();
+        let mut want = f64::INFINITY;
+        for a in 0..pts.len() {
+            for b in a + 1..pts.len() {
+                want = want.min((pts[a] - pts[b]).norm());
+            }
+        }
+        assert!((d - want).abs() < 1e-12 && ((pts[i] - pts[j]).norm() - d).abs() < 1e-12);
+        assert!(closest_pair(&pts[..1]).is_none());
+        assert!(closest_pair(&[Vec2::zeros(), Vec2::new(f64::NAN, 0.0)])
+            .unwrap()
+            .0
+            .is_nan());
     }
 
     #[test]

@@ -46,6 +46,7 @@ param_ids!(
     SYSID_THISMAV,
     FORM_ID,
     FORM_SLOT,
+    FORM_N,
     FORM_ORIG_N,
     FORM_ORIG_E,
     FORM_ASSEMBLE,
@@ -113,7 +114,19 @@ fn p(id: P, kind: MavParamType, value: f64, min: f64, max: f64, doc: &'static st
 
 /// Names of the parameters every vehicle has, with their meaning, for the
 /// README table (`swarmgate sitl --list-params`).
-pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Param> {
+/// Where the configuration seats a vehicle in its group's formation: the
+/// start values of FORM_SLOT, FORM_N and FORM_ORIG_N/E.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Seat {
+    pub slot: usize,
+    /// Vehicles the formation is flown with (0: the formation's own count).
+    pub count: usize,
+    /// Formation origin, north and east of home, m.
+    pub origin: [f64; 2],
+}
+
+pub fn defaults(sysid: u8, seat: &Seat, takeoff_alt: f64, speed: f64) -> Vec<Param> {
+    let slot = seat.slot;
     use MavParamType::*;
     let i32t = MAV_PARAM_TYPE_INT32;
     let f = MAV_PARAM_TYPE_REAL32;
@@ -124,8 +137,9 @@ pub fn defaults(sysid: u8, slot: usize, takeoff_alt: f64, speed: f64) -> Vec<Par
         },
         p(P::FORM_ID, i32t, -1.0, -1.0, 1000.0, "library formation flown in the formation mode: index in `swarmgate formations list` order (-1 = the configured one)"),
         p(P::FORM_SLOT, i32t, slot as f64, 0.0, 253.0, "this vehicle's slot in the formation"),
-        p(P::FORM_ORIG_N, f, 0.0, -1e5, 1e5, "formation origin north of home, m"),
-        p(P::FORM_ORIG_E, f, 0.0, -1e5, 1e5, "formation origin east of home, m"),
+        p(P::FORM_N, i32t, seat.count as f64, 0.0, 254.0, "vehicles the formation is flown with, for formations that scale (0 = the formation's own count); the vehicles of one group share it"),
+        p(P::FORM_ORIG_N, f, seat.origin[0], -1e5, 1e5, "formation origin north of home, m"),
+        p(P::FORM_ORIG_E, f, seat.origin[1], -1e5, 1e5, "formation origin east of home, m"),
         p(P::FORM_ASSEMBLE, f, 10.0, 0.0, 600.0, "after MISSION_START, slots wait this long at their first waypoint before moving, s (the same for every vehicle, so they still set off together)"),
         p(P::FORM_CENTRE, i32t, 0.0, 0.0, 1.0, "1: the uploaded mission is the formation centre's path, flown with the FORM_ID shape"),
         p(P::WPNAV_SPEED, f, speed * 100.0, 10.0, 2000.0, "mission speed, cm/s (ArduPilot name; DO_CHANGE_SPEED overrides)"),
@@ -382,7 +396,18 @@ mod tests {
 
     #[test]
     fn every_typed_handle_is_in_the_table_exactly_once() {
-        let table = Params::new(defaults(3, 2, 5.0, 4.0), Encoding::CCast);
+        let table = Params::new(
+            defaults(
+                3,
+                &Seat {
+                    slot: 2,
+                    ..Seat::default()
+                },
+                5.0,
+                4.0,
+            ),
+            Encoding::CCast,
+        );
         assert_eq!(P::ALL.len(), table.len(), "a parameter without a handle");
         for &id in P::ALL {
             assert!(!table.value(id).is_nan(), "{} missing", id.name());
@@ -396,7 +421,18 @@ mod tests {
     }
 
     fn params(e: Encoding) -> Params {
-        Params::new(defaults(3, 2, 10.0, 3.0), e)
+        Params::new(
+            defaults(
+                3,
+                &Seat {
+                    slot: 2,
+                    ..Seat::default()
+                },
+                10.0,
+                3.0,
+            ),
+            e,
+        )
     }
 
     #[test]

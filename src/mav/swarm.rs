@@ -76,7 +76,8 @@ pub struct Swarm {
     spec: ObsSpec,
     obs: Vec<f32>,
     pub library: Arc<FormationSet>,
-    /// Formations being flown and their epochs (sim µs).
+    /// Groups being flown ([`crate::mav::vehicle::group_key`]) and their
+    /// epochs (sim µs).
     running: BTreeMap<String, u64>,
     pub router: Router,
     seq: Vec<u8>,
@@ -376,8 +377,16 @@ impl Swarm {
         self.running.clear();
         for v in &self.vehicles {
             if v.mode == Mode::Formation {
-                if let crate::mav::vehicle::Target::Formation { f, epoch_us, .. } = &v.target {
-                    self.running.entry(f.name.clone()).or_insert(*epoch_us);
+                if let crate::mav::vehicle::Target::Formation {
+                    f,
+                    epoch_us,
+                    origin,
+                    ..
+                } = &v.target
+                {
+                    self.running
+                        .entry(crate::mav::vehicle::group_key(f, *origin))
+                        .or_insert(*epoch_us);
                 }
             }
         }

@@ -107,16 +107,34 @@ impl DemoPilot {
     }
 }
 
-/// One log line with every vehicle's distance to its slot.
+/// Up to this many vehicles the progress line lists each one's distance.
+const LIST_VEHICLES_MAX: usize = 20;
+
+/// One log line: the mean and largest distance to the slot, the closest two
+/// airborne vehicles, and each vehicle's distance for a small swarm.
 pub fn log_progress(swarm: &Swarm) {
     let errs = swarm.slot_errors();
     let mean = errs.iter().sum::<f64>() / errs.len().max(1) as f64;
-    let per: Vec<String> = swarm
+    let worst = errs.iter().copied().fold(0.0, f64::max);
+    let airborne: Vec<crate::core::sim::Vec2> = swarm
         .vehicles
         .iter()
-        .zip(&errs)
-        .map(|(v, e)| format!("{}:{:.2}", v.sysid, e))
+        .filter(|v| v.in_air())
+        .map(|v| v.state.pos)
         .collect();
+    let sep = crate::core::sim::closest_pair(&airborne)
+        .map(|(d, _, _)| format!("{d:.2}"))
+        .unwrap_or_else(|| "-".into());
+    let per: Vec<String> = if errs.len() <= LIST_VEHICLES_MAX {
+        swarm
+            .vehicles
+            .iter()
+            .zip(&errs)
+            .map(|(v, e)| format!("{}:{:.2}", v.sysid, e))
+            .collect()
+    } else {
+        vec![format!("({} vehicles)", errs.len())]
+    };
     let mode = swarm
         .vehicles
         .first()
@@ -126,6 +144,8 @@ pub fn log_progress(swarm: &Swarm) {
         t = format!("{:.1}s", swarm.sim_us as f64 * 1e-6),
         mode,
         mean_m = format!("{mean:.2}"),
+        max_m = format!("{worst:.2}"),
+        min_separation_m = sep,
         "distance to slot (sysid:m) {}",
         per.join(" ")
     );

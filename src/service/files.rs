@@ -186,20 +186,31 @@ pub fn formation_set(library: Option<&Path>, set: &str) -> Result<FormationSet, 
     }
 }
 
-/// The formation library the SITL flies: the training set, then the test
-/// set (FORM_ID indexes this order, as `formations list --set all` prints
-/// it). `library` may also be a plain folder of formation files.
+/// The formation library the SITL flies: the training set, the test set,
+/// then the shapes for any number of vehicles (FORM_ID indexes this order,
+/// as `formations list --set all` prints it; the swarm set comes last so
+/// the older indices stay). `library` may also be a plain folder of
+/// formation files, and a library folder without `swarm/` has no swarm set.
 pub fn sitl_library(library: Option<&Path>) -> Result<FormationSet, LoadError> {
     if let Some(dir) = library {
         if !dir.join("train").is_dir() && !dir.join("test").is_dir() {
             return Ok(load_formation_dir(dir)?);
         }
     }
-    let train = formation_set(library, "train")?;
-    let test = formation_set(library, "test")?;
-    let mut all = train.formations.clone();
-    all.extend(test.formations.iter().cloned());
-    Ok(FormationSet { formations: all })
+    let mut all = Vec::new();
+    for set in library_sets(library) {
+        all.extend(formation_set(library, set.dir())?.formations);
+    }
+    Ok(FormationSet::new(all))
+}
+
+/// The sets a library holds, in FORM_ID order.
+pub fn library_sets(library: Option<&Path>) -> Vec<SetName> {
+    let mut sets = vec![SetName::Train, SetName::Test];
+    if library.is_none_or(|d| d.join(SetName::Swarm.dir()).is_dir()) {
+        sets.push(SetName::Swarm);
+    }
+    sets
 }
 
 /// An endpoint URL with its `key_file` read: the one way flags and config

@@ -22,7 +22,6 @@ use tokio::sync::{broadcast, mpsc, oneshot};
 use tokio::time::Instant;
 
 use crate::core::formation::FormationSet;
-use crate::core::sim::Vec2;
 use crate::learn::model::Model;
 use crate::mav::codec::ParseStats;
 use crate::mav::router::LinkId;
@@ -108,25 +107,38 @@ pub type Ready = oneshot::Sender<Vec<SocketAddr>>;
 /// Builds the vehicles of a swarm from the configuration.
 pub fn vehicle_configs(
     cfg: &SitlConfig,
+    library: &FormationSet,
     dt: f64,
     a_max: f64,
     boot_unix_us: u64,
 ) -> Vec<VehicleConfig> {
     let s = &cfg.swarm;
     let rates = cfg.rates_by_id();
-    (0..s.vehicles)
-        .map(|i| VehicleConfig {
+    // Checked when the options were made; a configuration that skipped the
+    // check (tests, benchmarks) seats vehicle i in slot i.
+    let seats = cfg.seats(library).unwrap_or_else(|_| {
+        (0..s.vehicles)
+            .map(|slot| {
+                let seat = crate::mav::params::Seat {
+                    slot,
+                    ..Default::default()
+                };
+                (s.formation.clone(), seat)
+            })
+            .collect()
+    });
+    seats
+        .into_iter()
+        .enumerate()
+        .map(|(i, (formation, seat))| VehicleConfig {
             flavour: s.flavour,
             home: s.home,
-            // A row east of home, centred on it.
-            spawn: Vec2::new(
-                0.0,
-                (i as f64 - (s.vehicles as f64 - 1.0) / 2.0) * s.spacing,
-            ),
+            spawn: s.spawn.place(i, s.vehicles, s.spacing).into(),
             takeoff_alt: s.takeoff_alt,
             mission_speed: s.mission_speed,
             rates: rates.clone(),
-            formation: s.formation.clone(),
+            formation,
+            seat,
             dt,
             a_max,
             external: s.control == crate::config::sitl::Control::External,
@@ -144,7 +156,7 @@ pub fn build_swarm(o: &SitlOptions) -> Swarm {
             .map(|d| d.as_micros() as u64)
             .unwrap_or(0)
     });
-    let cfgs = vehicle_configs(&o.config, info.dt, info.a_max, boot_unix_us);
+    let cfgs = vehicle_configs(&o.config, &o.library, info.dt, info.a_max, boot_unix_us);
     Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
 }
 

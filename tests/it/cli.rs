@@ -1,7 +1,8 @@
 use super::*;
 
 /// A small oracle grid so end-to-end evaluations stay quick in tests.
-const QUICK: &str = "[oracle]\ngrid = [[1, 1, 2], [1, 1, 2, 4, 8, 8]]\n[eval]\nseeds = 2\n";
+const QUICK: &str =
+    "[oracle]\ngrid = [[1, 1, 2], [1, 1, 2, 4, 8, 8]]\nbeam = [64]\n[eval]\nseeds = 2\n";
 
 #[test]
 fn shipped_formations_check_and_list() {
@@ -125,7 +126,9 @@ fn eval_writes_tables_and_figures_with_consistent_scores() {
     assert!(rand["tracking_error_m"].as_f64().unwrap() > 5.0);
     let winner = orac["setting"].as_str().unwrap();
     let grid = j["oracle_grid"].as_array().unwrap();
-    assert_eq!(grid.len(), 2);
+    // Two hold schedules and one beam.
+    assert_eq!(grid.len(), 3);
+    assert!(grid.iter().any(|r| r["setting"] == "beam64"));
     let best = grid
         .iter()
         .map(|r| r["mean_return"].as_f64().unwrap())

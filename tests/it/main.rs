@@ -6,6 +6,7 @@ mod cli;
 mod fence;
 mod gateway;
 mod gcs_client;
+mod groups;
 mod invariance;
 mod lossy;
 mod props;

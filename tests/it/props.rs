@@ -158,10 +158,11 @@ fn op() -> impl Strategy<Value = Op> {
 /// Every parameter a vehicle has, then names it must refuse (unknown, a
 /// near miss, empty).
 static PARAM_NAMES: std::sync::LazyLock<Vec<&'static str>> = std::sync::LazyLock::new(|| {
-    let mut v: Vec<&'static str> = swarmgate::mav::params::defaults(1, 0, 10.0, 5.0)
-        .iter()
-        .map(|p| p.name)
-        .collect();
+    let mut v: Vec<&'static str> =
+        swarmgate::mav::params::defaults(1, &Default::default(), 10.0, 5.0)
+            .iter()
+            .map(|p| p.name)
+            .collect();
     v.extend(["NO_SUCH_PARAM", "FORM_IDX", ""]);
     v
 });

@@ -189,30 +189,7 @@ pub fn plan_episode(
             let b = bound(&c.st, track, slot, k, ahead, params);
             c.score = (c.ret.0 + b.0, c.ret.1 + b.1);
         }
-        if cand.len() > width {
-            // Anchors survive whatever their rank: pull them out, keep the
-            // best of the rest, put them back.
-            let mut kept = Vec::new();
-            let mut i = 0;
-            while i < cand.len() {
-                if cand[i].anchor != 0 {
-                    kept.push(cand.swap_remove(i));
-                } else {
-                    i += 1;
-                }
-            }
-            let keep = width - kept.len();
-            if keep > 0 && cand.len() > keep {
-                cand.select_nth_unstable_by(keep - 1, |a, b| {
-                    b.score
-                        .0
-                        .total_cmp(&a.score.0)
-                        .then(b.score.1.total_cmp(&a.score.1))
-                });
-            }
-            cand.truncate(keep);
-            cand.extend(kept);
-        }
+        keep_best(&mut cand, width);
         layers.push(cand.iter().map(|c| (c.parent, c.action)).collect());
         std::mem::swap(&mut beam, &mut cand);
     }
@@ -236,6 +213,35 @@ pub fn plan_episode(
         idx = parent as usize;
     }
     (plan, best)
+}
+
+/// Cuts `cand` to the `width` best by score, anchors always kept.
+fn keep_best(cand: &mut Vec<Node>, width: usize) {
+    if cand.len() <= width {
+        return;
+    }
+    // Anchors survive whatever their rank: pull them out, keep the
+    // best of the rest, put them back.
+    let mut kept = Vec::new();
+    let mut i = 0;
+    while i < cand.len() {
+        if cand[i].anchor != 0 {
+            kept.push(cand.swap_remove(i));
+        } else {
+            i += 1;
+        }
+    }
+    let keep = width - kept.len();
+    if keep > 0 && cand.len() > keep {
+        cand.select_nth_unstable_by(keep - 1, |a, b| {
+            b.score
+                .0
+                .total_cmp(&a.score.0)
+                .then(b.score.1.total_cmp(&a.score.1))
+        });
+    }
+    cand.truncate(keep);
+    cand.extend(kept);
 }
 
 /// Optimistic (clipped, raw) reward over steps k+1 ..= k+m, sampled every

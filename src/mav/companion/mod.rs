@@ -173,10 +173,18 @@ impl AgentLink {
         model: &Model,
         start_now: bool,
     ) -> AgentLink {
-        let table = params::defaults(sysid, slot, 10.0, 3.0)
-            .into_iter()
-            .filter(|p| PARAMS.contains(&p.name))
-            .collect();
+        let table = params::defaults(
+            sysid,
+            &params::Seat {
+                slot,
+                ..params::Seat::default()
+            },
+            10.0,
+            3.0,
+        )
+        .into_iter()
+        .filter(|p| PARAMS.contains(&p.name))
+        .collect();
         AgentLink {
             sysid,
             library,

@@ -40,7 +40,7 @@ pub use commands::{Command, RAW_ACK_MARK};
 pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
-pub use path::{plan_path, PathPlan, Target};
+pub use path::{group_key, plan_path, PathPlan, Target};
 
 /// A waypoint is reached when the vehicle is this close to its slot after
 /// the slot passed the waypoint, m.
@@ -78,6 +78,8 @@ pub struct VehicleConfig {
     pub rates: BTreeMap<u32, f64>,
     /// Formation flown in the formation mode while FORM_ID is -1.
     pub formation: String,
+    /// The vehicle's start place in its group's formation.
+    pub seat: params::Seat,
     pub dt: f64,
     pub a_max: f64,
     /// No in-process agent: the vehicle flies external acceleration
@@ -128,8 +130,9 @@ pub struct Ctx<'a> {
     /// Simulation time of the last ground-station HEARTBEAT, if any.
     pub gcs_heartbeat_us: Option<u64>,
     pub library: &'a FormationSet,
-    /// Formations being flown, by name, with their epoch: a vehicle that
-    /// enters the formation mode joins in phase.
+    /// Groups being flown ([`group_key`]: formation, count, origin) with
+    /// their epoch: a vehicle that enters the formation mode joins its
+    /// group in phase.
     pub running: &'a BTreeMap<String, u64>,
 }
 
@@ -280,7 +283,7 @@ impl Vehicle {
             Flavour::Px4 => Encoding::Bytewise,
         };
         let params = Params::new(
-            params::defaults(sysid, index, cfg.takeoff_alt, cfg.mission_speed),
+            params::defaults(sysid, &cfg.seat, cfg.takeoff_alt, cfg.mission_speed),
             encoding,
         );
         let mut streams = BTreeMap::new();

@@ -27,11 +27,15 @@ impl Vehicle {
                     );
                     return MavResult::MAV_RESULT_TEMPORARILY_REJECTED;
                 }
-                let epoch_us = ctx.running.get(&f.name).copied().unwrap_or(ctx.sim_us);
                 let origin = Vec2::new(
                     self.params.value(P::FORM_ORIG_N),
                     self.params.value(P::FORM_ORIG_E),
                 );
+                let epoch_us = ctx
+                    .running
+                    .get(&group_key(&f, origin))
+                    .copied()
+                    .unwrap_or(ctx.sim_us);
                 self.target = Target::Formation {
                     f,
                     slot,
@@ -100,17 +104,31 @@ impl Vehicle {
         MavResult::MAV_RESULT_ACCEPTED
     }
 
-    /// The formation and slot this vehicle would fly now.
+    /// The formation and slot this vehicle would fly now: FORM_ID's
+    /// formation (the configured one at -1), for FORM_N vehicles when it
+    /// scales (a fixed formation keeps its own count).
     pub(super) fn formation(&mut self, ctx: &Ctx<'_>) -> Option<(Arc<Formation>, usize)> {
         let id = self.params.value(P::FORM_ID);
-        let f = if id < 0.0 {
-            ctx.library.get(&self.cfg.formation).cloned()
+        let idx = if id < 0.0 {
+            ctx.library.index_of(&self.cfg.formation)
         } else {
-            ctx.library.formations.get(id as usize).cloned()
+            Some(id as usize).filter(|&i| i < ctx.library.len())
         };
-        let Some(f) = f else {
+        let Some(idx) = idx else {
             self.formation_problem(Some(format!("Formation: no FORM_ID {id}")));
             return None;
+        };
+        let base = &ctx.library.formations[idx];
+        let n = match self.params.value(P::FORM_N) as usize {
+            n if n > 0 && base.counts.0 != base.counts.1 => n,
+            _ => base.vehicles,
+        };
+        let f = match ctx.library.instance(idx, n) {
+            Ok(f) => f,
+            Err(m) => {
+                self.formation_problem(Some(format!("Formation: {m}")));
+                return None;
+            }
         };
         let slot = self.params.value(P::FORM_SLOT) as usize;
         if slot >= f.vehicles {

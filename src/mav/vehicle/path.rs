@@ -29,6 +29,14 @@ pub enum Target {
     },
 }
 
+/// What makes vehicles one group in phase: the same formation, flown with
+/// the same count, around the same origin. A vehicle entering the formation
+/// mode joins the running group it belongs to at that group's epoch; two
+/// groups flying one shape at two origins keep their own starts.
+pub fn group_key(f: &Formation, origin: Vec2) -> String {
+    format!("{}/{}@{},{}", f.name, f.vehicles, origin.x, origin.y)
+}
+
 impl Target {
     pub fn path(
         points: Vec<Vec2>,

@@ -45,6 +45,7 @@ impl Bench {
             mission_speed: 3.0,
             rates: BTreeMap::new(),
             formation: "figure-eight-5".into(),
+            seat: Default::default(),
             dt: 0.1,
             a_max: 2.0,
             external: false,

@@ -30,6 +30,12 @@ use toml::Spanned;
 use crate::core::diag::{Source, SourceError, SourceErrors};
 use crate::core::sim::Vec2;
 
+mod scale;
+mod track;
+
+pub use scale::MIN_SLOT_SEPARATION;
+pub use track::SlotTrack;
+
 /// At most this many slots: MAVLink system ids 1..=254.
 pub const MAX_SLOTS: usize = 254;
 
@@ -43,7 +49,7 @@ struct RawFormation {
     name: Option<Spanned<String>>,
     #[serde(default)]
     description: String,
-    vehicles: Spanned<i64>,
+    vehicles: Spanned<scale::RawCount>,
     /// The author's statement of whether bounded-acceleration vehicles can
     /// follow it; shown in tables, not used by any controller.
     feasible: Option<bool>,
@@ -180,7 +186,12 @@ pub struct Formation {
     pub description: String,
     /// Where it was loaded from (for messages).
     pub origin: String,
+    /// The count this instance is flown with (for a range, its low end
+    /// until [`Formation::with_vehicles`] picks another).
     pub vehicles: usize,
+    /// The counts it may be flown with, inclusive; one count unless the
+    /// file gives a range.
+    pub counts: (usize, usize),
     pub feasible: Option<bool>,
     kind: Kind,
 }
@@ -376,15 +387,8 @@ impl Formation {
         let mut errs = Vec::new();
         let span = |s: &std::ops::Range<usize>| Some(s.clone());
 
-        let vehicles = *raw.vehicles.get_ref();
-        if vehicles < 1 || vehicles as usize > MAX_SLOTS {
-            errs.push(src.error(
-                span(&raw.vehicles.span()),
-                "vehicles",
-                format!("must be between 1 and {MAX_SLOTS} (one MAVLink system id each), got {vehicles}"),
-            ));
-        }
-        let n = vehicles.clamp(1, MAX_SLOTS as i64) as usize;
+        let counts = scale::counts(&raw, &src, &mut errs);
+        let n = counts.0;
 
         let constants = compile_constants(&raw, &src, &mut errs);
 
@@ -473,11 +477,20 @@ impl Formation {
             description: raw.description.clone(),
             origin: origin.to_string(),
             vehicles: n,
+            counts,
             feasible: raw.feasible,
             kind: kind.expect("exactly one kind validated above"),
         };
         f.check_finite(check_duration)
             .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
+        if counts.1 != n {
+            let top = Formation {
+                vehicles: counts.1,
+                ..f.clone()
+            };
+            top.check_finite(check_duration)
+                .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
+        }
         Ok(f)
     }
 
@@ -573,107 +586,14 @@ fn keyframe_position(
     slots[k - 1][i] * (1.0 - s) + slots[k][i] * s
 }
 
-/// Slot trajectories of one formation sampled on the control grid, with
-/// velocity and acceleration by central differences on that grid. Built
-/// once per formation and shared (read-only) by every episode, policy and
-/// thread that uses it, so the expression evaluator never runs in a loop.
-#[derive(Debug, Clone)]
-pub struct SlotTrack {
-    pub dt: f64,
-    pub t0: f64,
-    pub slots: usize,
-    /// Samples per slot: k = 0..len.
-    pub len: usize,
-    pos: Vec<Vec2>,
-    vel: Vec<Vec2>,
-    acc: Vec<Vec2>,
-}
-
-impl SlotTrack {
-    pub fn new(f: &Formation, t0: f64, dt: f64, len: usize) -> SlotTrack {
-        let n = f.vehicles;
-        let mut pos = Vec::with_capacity(n * len);
-        let mut vel = Vec::with_capacity(n * len);
-        let mut acc = Vec::with_capacity(n * len);
-        for i in 0..n {
-            // Samples k = -1 ..= len so that every k in 0..len has both neighbours.
-            let p: Vec<Vec2> = (0..len + 2)
-                .map(|j| f.position(i, t0 + (j as f64 - 1.0) * dt))
-                .collect();
-            for k in 0..len {
-                let (a, b, c) = (p[k], p[k + 1], p[k + 2]);
-                pos.push(b);
-                vel.push((c - a) / (2.0 * dt));
-                acc.push((c - 2.0 * b + a) / (dt * dt));
-            }
-        }
-        SlotTrack {
-            dt,
-            t0,
-            slots: n,
-            len,
-            pos,
-            vel,
-            acc,
-        }
-    }
-
-    #[inline]
-    fn idx(&self, slot: usize, k: usize) -> usize {
-        slot * self.len + k.min(self.len - 1)
-    }
-    /// Slot position at step `k` (held at the last sample beyond the end).
-    #[inline]
-    pub fn pos(&self, slot: usize, k: usize) -> Vec2 {
-        self.pos[self.idx(slot, k)]
-    }
-    #[inline]
-    pub fn vel(&self, slot: usize, k: usize) -> Vec2 {
-        self.vel[self.idx(slot, k)]
-    }
-    #[inline]
-    pub fn acc(&self, slot: usize, k: usize) -> Vec2 {
-        self.acc[self.idx(slot, k)]
-    }
-    /// All positions of one slot, k = 0..len.
-    pub fn path(&self, slot: usize) -> &[Vec2] {
-        &self.pos[slot * self.len..(slot + 1) * self.len]
-    }
-    /// The same track turned by `quarter_turns` x 90 degrees about the
-    /// origin and then shifted by `shift`. Quarter turns are exact (no
-    /// rounding) and map the five actions onto themselves, so they are a
-    /// symmetry of the dynamics; any other angle is not.
-    pub fn moved(&self, quarter_turns: u8, shift: Vec2) -> SlotTrack {
-        let turn = |v: Vec2| match quarter_turns % 4 {
-            0 => v,
-            1 => Vec2::new(-v.y, v.x),
-            2 => -v,
-            _ => Vec2::new(v.y, -v.x),
-        };
-        SlotTrack {
-            pos: self.pos.iter().map(|&p| turn(p) + shift).collect(),
-            vel: self.vel.iter().map(|&v| turn(v)).collect(),
-            acc: self.acc.iter().map(|&a| turn(a)).collect(),
-            ..*self
-        }
-    }
-
-    /// Mean slot position at step k.
-    pub fn centre(&self, k: usize) -> Vec2 {
-        let mut c = Vec2::zeros();
-        for i in 0..self.slots {
-            c += self.pos(i, k);
-        }
-        c / self.slots as f64
-    }
-}
-
-/// Which formation set a file belongs to (the paper's F_training and F_test).
+/// Which formation set a file belongs to: the paper's F_training and
+/// F_test, and the shapes for any number of vehicles.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, serde::Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum SetName {
     Train,
     Test,
+    Swarm,
 }
 
 impl SetName {
@@ -681,6 +601,7 @@ impl SetName {
         match self {
             SetName::Train => "train",
             SetName::Test => "test",
+            SetName::Swarm => "swarm",
         }
     }
 }
@@ -691,15 +612,24 @@ impl std::str::FromStr for SetName {
         match s {
             "train" | "training" => Ok(SetName::Train),
             "test" => Ok(SetName::Test),
-            o => Err(format!("unknown formation set `{o}` (use train or test)")),
+            "swarm" => Ok(SetName::Swarm),
+            o => Err(format!(
+                "unknown formation set `{o}` (use train, test or swarm)"
+            )),
         }
     }
 }
+
+/// Built instances by (formation index, count).
+type Instances = BTreeMap<(usize, usize), Arc<Formation>>;
 
 /// A named collection of formations, in file-name order (deterministic).
 #[derive(Debug, Clone, Default)]
 pub struct FormationSet {
     pub formations: Vec<Arc<Formation>>,
+    /// Instances of formations for other counts, built once each: checking
+    /// a 250-slot instance takes longer than a control step.
+    instances: Arc<std::sync::Mutex<Instances>>,
 }
 
 // The shipped library, compiled in by build.rs so the binary works from any
@@ -762,7 +692,38 @@ impl FormationSet {
         if !errs.is_empty() {
             return Err(SourceErrors(errs));
         }
-        Ok(FormationSet { formations })
+        Ok(FormationSet::new(formations))
+    }
+
+    /// A set of these formations, in this order.
+    pub fn new(formations: Vec<Arc<Formation>>) -> FormationSet {
+        FormationSet {
+            formations,
+            instances: Default::default(),
+        }
+    }
+
+    /// Formation `index` for `n` vehicles (the formation itself when that
+    /// is its count), or why it cannot be flown by that many.
+    pub fn instance(&self, index: usize, n: usize) -> Result<Arc<Formation>, String> {
+        let f = self
+            .formations
+            .get(index)
+            .ok_or_else(|| format!("no formation {index}"))?;
+        if n == f.vehicles {
+            return Ok(f.clone());
+        }
+        let mut cache = self.instances.lock().unwrap_or_else(|e| e.into_inner());
+        if let Some(g) = cache.get(&(index, n)) {
+            return Ok(g.clone());
+        }
+        let g = Arc::new(f.with_vehicles(n)?);
+        cache.insert((index, n), g.clone());
+        Ok(g)
+    }
+
+    pub fn index_of(&self, name: &str) -> Option<usize> {
+        self.formations.iter().position(|f| f.name == name)
     }
 
     pub fn get(&self, name: &str) -> Option<&Arc<Formation>> {
@@ -784,9 +745,7 @@ impl FormationSet {
     /// Keeps only the named formation; errors list the available names.
     pub fn select(&self, name: &str) -> Result<FormationSet, String> {
         match self.get(name) {
-            Some(f) => Ok(FormationSet {
-                formations: vec![f.clone()],
-            }),
+            Some(f) => Ok(FormationSet::new(vec![f.clone()])),
             None => Err(format!(
                 "no formation named `{name}`; available: {}",
                 self.names().join(", ")
