@@ -170,6 +170,12 @@ pub struct SitlArgs {
     /// Library formation flown in the formation mode (while FORM_ID = -1).
     #[arg(long)]
     pub formation: Option<String>,
+    /// A group of consecutive vehicles flying one formation around its own
+    /// origin (north, east of home, m), repeatable, in vehicle order;
+    /// replaces the config's [[group]] tables. Without --vehicles the
+    /// groups give the count.
+    #[arg(long = "group", value_name = "FORMATION:COUNT[@NORTH,EAST]")]
+    pub groups: Vec<String>,
     /// Swarm home: LAT,LON,ALT (degrees, degrees, metres AMSL).
     #[arg(long, value_name = "LAT,LON,ALT")]
     pub home: Option<String>,

@@ -35,6 +35,7 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
         rates: a.rates.clone(),
         model: a.model.as_ref().map(|p| p.display().to_string()),
         duration: a.duration,
+        groups: a.groups.clone(),
     };
     let (plan, mut errs) = SitlConfig::compile_partial(&origin, &text, &flags)?;
     let cfg = &plan.config;

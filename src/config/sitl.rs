@@ -211,6 +211,33 @@ pub struct SitlFlags {
     pub model: Option<String>,
     /// Simulation seconds to run (flag only).
     pub duration: Option<f64>,
+    /// `FORMATION:COUNT[@NORTH,EAST]`, replacing the `[[group]]` tables
+    /// when not empty.
+    pub groups: Vec<String>,
+}
+
+/// A `--group FORMATION:COUNT[@NORTH,EAST]` flag's value.
+fn parse_group(text: &str) -> Result<GroupSection, String> {
+    let usage = || format!("`{text}`: expected FORMATION:COUNT or FORMATION:COUNT@NORTH,EAST");
+    let (head, origin) = match text.split_once('@') {
+        Some((h, o)) => {
+            let (n, e) = o.split_once(',').ok_or_else(usage)?;
+            let n: f64 = n.trim().parse().map_err(|_| usage())?;
+            let e: f64 = e.trim().parse().map_err(|_| usage())?;
+            (h, [n, e])
+        }
+        None => (text, [0.0, 0.0]),
+    };
+    let (formation, count) = head.rsplit_once(':').ok_or_else(usage)?;
+    let vehicles = count.trim().parse().map_err(|_| usage())?;
+    if formation.trim().is_empty() {
+        return Err(usage());
+    }
+    Ok(GroupSection {
+        formation: formation.trim().to_string(),
+        vehicles,
+        origin,
+    })
 }
 
 /// A compiled SITL configuration and where each value came from, so checks
@@ -278,6 +305,24 @@ impl SitlPlan {
         if let Some(v) = &f.formation {
             c.swarm.formation = v.clone();
             set.insert("swarm.formation".into(), "--formation");
+        }
+        if !f.groups.is_empty() {
+            c.group.clear();
+            for (k, g) in f.groups.iter().enumerate() {
+                match parse_group(g) {
+                    Ok(g) => c.group.push(g),
+                    Err(m) => errs.push(flag_error("--group", m)),
+                }
+                for key in ["formation", "vehicles", "origin"] {
+                    set.insert(format!("group[{k}].{key}"), "--group");
+                }
+            }
+            // The groups say how many vehicles there are, unless
+            // --vehicles says it too (then the two must agree).
+            if f.vehicles.is_none() {
+                c.swarm.vehicles = c.group.iter().map(|g| g.vehicles).sum();
+                set.insert("swarm.vehicles".into(), "--group");
+            }
         }
         if let Some(h) = &f.home {
             let v: Vec<f64> = h.split(',').filter_map(|x| x.trim().parse().ok()).collect();

@@ -225,6 +225,11 @@ pub async fn run(
         logs.due(Instant::now().duration_since(start), &o, &hub, &swarm);
         // 5. Wait for input or the next deadline.
         let deadline = pacing.deadline(&swarm, now);
+        // A deadline already due (lockstep) must not go through the timer:
+        // tokio's timer wheel rounds up to the next millisecond, which made
+        // a lockstep run wait more than half its wall time. Yielding lets
+        // the endpoint tasks run and comes straight back.
+        let due = deadline <= us(Instant::now());
         let sleep = tokio::time::sleep_until(start + Duration::from_micros(deadline));
         tokio::select! {
             biased;
@@ -243,7 +248,8 @@ pub async fn run(
                     }
                 }
             }
-            _ = sleep => {}
+            _ = sleep, if !due => {}
+            _ = tokio::task::yield_now(), if due => {}
             _ = async {
                 #[cfg(unix)]
                 if let Some(u) = usr1.as_mut() {

@@ -223,6 +223,36 @@ fn sitl_runs_stops_and_says_where_to_connect() {
 }
 
 #[test]
+fn sitl_groups_from_flags_fly_and_bad_ones_are_refused() {
+    run(&[
+        "sitl",
+        "--group",
+        "figure-eight-5:5",
+        "--group",
+        "ring:12@0,80",
+        "--lockstep",
+        "--duration",
+        "60",
+        "--demo",
+        "--endpoint",
+        "udpout:127.0.0.1:9",
+    ])
+    .ok()
+    .stderr_has("17 vehicles, system ids 1..=17")
+    .stderr_has("stopped after 60.0 s");
+    run(&["sitl", "--group", "figure-eight-5:6"])
+        .fails_with(2)
+        .stderr_has("--group")
+        .stderr_has("figure-eight-5 is for 5 vehicles, not 6");
+    run(&["sitl", "--group", "ring"])
+        .fails_with(2)
+        .stderr_has("FORMATION:COUNT");
+    run(&["sitl", "--vehicles", "4", "--group", "ring:3"])
+        .fails_with(2)
+        .stderr_has("the groups hold 3 vehicles but the swarm has 4");
+}
+
+#[test]
 fn sitl_refuses_bad_settings_before_starting() {
     run(&["sitl", "--endpoint", "serial:/dev/ttyS0"])
         .fails_with(2)

@@ -111,3 +111,47 @@ fn a_group_its_formation_does_not_allow_is_refused_at_its_line() {
     assert_eq!((err.line, err.key.as_str()), (10, "group[1].vehicles"));
     assert!(err.message.contains("for 5 vehicles, not 6"), "{err}");
 }
+
+#[test]
+fn a_count_the_formation_does_not_allow_is_refused_over_mavlink_once() {
+    let mut g = Gcs::new(3, "ardupilot");
+    let ring = g.swarm.library.index_of("ring").unwrap();
+    g.launch();
+    g.set_param(1, "FORM_ID", ring as f32);
+    g.set_param(1, "FORM_N", 1.0);
+    g.take();
+    for _ in 0..3 {
+        g.send(swarmgate::mav::command_long(
+            (1, 1),
+            MavCmd::MAV_CMD_DO_SET_MODE,
+            [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+            0,
+        ));
+    }
+    // ArduCopter answers a mode change it refuses with FAILED.
+    let acks: Vec<_> =
+        g.rx.iter()
+            .filter_map(|(_, m)| match m {
+                MavMessage::COMMAND_ACK(a) => Some(a.result),
+                _ => None,
+            })
+            .collect();
+    assert_eq!(
+        acks,
+        [mavlink::dialects::common::MavResult::MAV_RESULT_FAILED; 3]
+    );
+    let texts = statustexts(&g);
+    let said: Vec<_> = texts.iter().filter(|t| t.contains("not 1")).collect();
+    assert_eq!(said.len(), 1, "{texts:?}");
+    // The same vehicle flies the ring with a count it allows.
+    g.set_param(1, "FORM_N", 3.0);
+    let acks = g.command(
+        1,
+        MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    assert_eq!(
+        acks[0].1.result,
+        mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED
+    );
+}

@@ -43,6 +43,9 @@ pub const MAX_SLOTS: usize = 254;
 /// Covers a paper episode (400 steps of 0.1 s) with margin for previews.
 pub const DEFAULT_CHECK_DURATION: f64 = 60.0;
 
+/// Sampling step of that check, s.
+const CHECK_STEP: f64 = 0.05;
+
 #[derive(Debug, Deserialize)]
 #[serde(deny_unknown_fields)]
 struct RawFormation {
@@ -481,24 +484,27 @@ impl Formation {
             feasible: raw.feasible,
             kind: kind.expect("exactly one kind validated above"),
         };
-        f.check_finite(check_duration)
+        f.check_finite(check_duration, CHECK_STEP)
             .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
         if counts.1 != n {
             let top = Formation {
                 vehicles: counts.1,
                 ..f.clone()
             };
-            top.check_finite(check_duration)
+            // Coarser at the top of a range: 250 slots at 0.05 s would make
+            // every start of the CLI half a second slower; each count a
+            // swarm flies is checked at the full rate when it is built.
+            top.check_finite(check_duration, 1.0)
                 .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
         }
         Ok(f)
     }
 
-    fn check_finite(&self, duration: f64) -> Result<(), (usize, f64, String)> {
-        let steps = (duration / 0.05).ceil() as usize;
+    fn check_finite(&self, duration: f64, step: f64) -> Result<(), (usize, f64, String)> {
+        let steps = (duration / step).ceil() as usize;
         for i in 0..self.vehicles {
             for k in 0..=steps {
-                let t = k as f64 * 0.05;
+                let t = k as f64 * step;
                 let p = self.position(i, t);
                 if !p.x.is_finite() {
                     return Err((i, t, self.expr_key(i, 'x')));

@@ -116,7 +116,7 @@ impl Formation {
             vehicles: n,
             ..self.clone()
         };
-        f.check_finite(super::DEFAULT_CHECK_DURATION)
+        f.check_finite(super::DEFAULT_CHECK_DURATION, super::CHECK_STEP)
             .map_err(|(i, t, key)| {
                 format!(
                     "{} for {n} vehicles: `{key}` is not finite for slot {i} at t = {t} s",
