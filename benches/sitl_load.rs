@@ -9,7 +9,13 @@
 //! 3. how long a GCS on loopback needs to know all 250 vehicles
 //!    (heartbeat, full parameter list, mission download);
 //! 4. COMMAND_LONG -> COMMAND_ACK round trip, p50 and p99, while all 250
-//!    stream telemetry.
+//!    stream telemetry;
+//! 5. `swarmgate sitl --lockstep` itself (the binary, not the in-process
+//!    loop) at 5 and 250 vehicles: vehicle-steps per wall and per CPU second;
+//! 6. 250 vehicles all flying a formation with their agents (`--demo
+//!    --formation disc`) in real time: CPU, RSS, frames/s, and from the
+//!    demo's log the mean and largest distance to the slot and the closest
+//!    two vehicles.
 //!
 //! `SITL_LOAD_SECS` sets the real-time measurement window (default 20 s).
 
@@ -96,6 +102,20 @@ fn hb(seq: u8) -> Vec<u8> {
             ..Default::default()
         }),
     )
+}
+
+/// Closes a measurement window on the child: (wall s, CPU s, RSS MB) since
+/// `w0` / `cpu0`, then stops it by SIGINT (the graceful path).
+fn end_window(child: &mut std::process::Child, cpu0: Duration, w0: Instant) -> (f64, f64, f64) {
+    let pid = child.id();
+    let wall = w0.elapsed().as_secs_f64();
+    let cpu = (cpu_time(pid) - cpu0).as_secs_f64();
+    let rss = rss_mb(pid);
+    let _ = std::process::Command::new("kill")
+        .args(["-INT", &pid.to_string()])
+        .status();
+    let _ = child.wait();
+    (wall, cpu, rss)
 }
 
 async fn realtime(n: usize, secs: f64) {
@@ -265,14 +285,7 @@ async fn realtime(n: usize, secs: f64) {
             }
         }
     }
-    let wall = w0.elapsed().as_secs_f64();
-    let cpu = (cpu_time(pid) - cpu0).as_secs_f64();
-    let rss = rss_mb(pid);
-    // SIGINT: the graceful path.
-    let _ = std::process::Command::new("kill")
-        .args(["-INT", &pid.to_string()])
-        .status();
-    let _ = child.wait();
+    let (wall, cpu, rss) = end_window(&mut child, cpu0, w0);
     rtts.sort_by(|a, b| a.partial_cmp(b).unwrap());
     let pct = |p: f64| {
         rtts.get(((rtts.len() as f64 - 1.0) * p) as usize)
@@ -294,6 +307,103 @@ async fn realtime(n: usize, secs: f64) {
     );
 }
 
+/// `swarmgate sitl --lockstep` run to the end under bash's `time`, which
+/// reports the child's own CPU.
+fn sitl_lockstep(n: usize, sim_secs: f64) {
+    let bin = env!("CARGO_BIN_EXE_swarmgate");
+    let cmd = format!(
+        "TIMEFORMAT='%R %U %S'; time {bin} sitl --vehicles {n} --demo --lockstep --duration {sim_secs} --endpoint udpout:127.0.0.1:9 --log-level error"
+    );
+    let out = std::process::Command::new("bash")
+        .args(["-c", &cmd])
+        .output()
+        .expect("bash");
+    let text = String::from_utf8_lossy(&out.stderr);
+    let Some(t) = text.lines().rev().find_map(|l| {
+        let v: Vec<f64> = l
+            .split_whitespace()
+            .filter_map(|x| x.parse().ok())
+            .collect();
+        (v.len() == 3).then_some(v)
+    }) else {
+        println!("sitl --lockstep {n} vehicles: no timing ({text})");
+        return;
+    };
+    let steps = n as f64 * sim_secs * 10.0;
+    println!(
+        "sitl --lockstep, {n:>3} vehicles, {sim_secs} s simulated: {:.2} s wall, {:.2} s CPU: {:.0} vehicle-steps per wall second, {:.0} per CPU second (start-up included)",
+        t[0],
+        t[1] + t[2],
+        steps / t[0],
+        steps / (t[1] + t[2])
+    );
+}
+
+/// The last value of `key="..."` in the demo's progress lines.
+fn last_field(log: &str, key: &str) -> String {
+    log.lines()
+        .rev()
+        .filter(|l| l.contains("distance to slot"))
+        .find_map(|l| {
+            let at = l.find(&format!("{key}=\""))? + key.len() + 2;
+            l[at..].split('"').next().map(str::to_string)
+        })
+        .unwrap_or_else(|| "-".into())
+}
+
+async fn flying(n: usize, secs: f64) {
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    let log_path =
+        std::env::temp_dir().join(format!("sitl-load-flying-{}.log", std::process::id()));
+    let log = std::fs::File::create(&log_path).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_swarmgate"))
+        .args([
+            "sitl",
+            "--vehicles",
+            &n.to_string(),
+            "--demo",
+            "--formation",
+            "disc",
+        ])
+        .arg("--endpoint")
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .stderr(log)
+        .spawn()
+        .expect("start swarmgate sitl");
+    let pid = child.id();
+    let mut buf = vec![0u8; 65536];
+    // Take-off and assembly (not measured), then the window.
+    let settle = Instant::now();
+    while settle.elapsed() < Duration::from_secs(45) {
+        let _ = tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await;
+    }
+    let cpu0 = cpu_time(pid);
+    let w0 = Instant::now();
+    let mut frames = 0u64;
+    while w0.elapsed() < Duration::from_secs_f64(secs) {
+        let Ok(Ok((len, _))) =
+            tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await
+        else {
+            continue;
+        };
+        let mut st = ParseStats::default();
+        frames += parse_datagram(&buf[..len], &mut st).len() as u64;
+    }
+    let (wall, cpu, rss) = end_window(&mut child, cpu0, w0);
+    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let _ = std::fs::remove_file(&log_path);
+    println!(
+        "real time, {n} vehicles flying `disc` with their agents: {:.1}% of one core, RSS {:.0} MB, {:.0} frames/s received; at the last progress line: mean distance to slot {} m, largest {} m, closest two vehicles {} m apart",
+        cpu / wall * 100.0,
+        rss,
+        frames as f64 / wall,
+        last_field(&text, "mean_m"),
+        last_field(&text, "max_m"),
+        last_field(&text, "min_separation_m")
+    );
+}
+
 fn main() {
     // `cargo bench` passes --bench; nothing else to parse.
     let secs: f64 = std::env::var("SITL_LOAD_SECS")
@@ -310,4 +420,8 @@ fn main() {
         .build()
         .unwrap();
     rt.block_on(realtime(250, secs));
+    for n in [5, 250] {
+        sitl_lockstep(n, 600.0);
+    }
+    rt.block_on(flying(250, secs));
 }

@@ -21,12 +21,7 @@ fn fly_formation(g: &mut Gcs, steps: usize) {
 }
 
 fn statustexts(g: &Gcs) -> Vec<String> {
-    g.rx.iter()
-        .filter_map(|(_, m)| match m {
-            MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
-            _ => None,
-        })
-        .collect()
+    crate::swarm_flight::statustexts(&g.rx)
 }
 
 #[test]

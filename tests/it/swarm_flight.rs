@@ -193,7 +193,7 @@ fn gcs_heartbeat() -> MavMessage {
     })
 }
 
-fn statustexts(rx: &[(u8, MavMessage)]) -> Vec<String> {
+pub fn statustexts(rx: &[(u8, MavMessage)]) -> Vec<String> {
     rx.iter()
         .filter_map(|(_, m)| match m {
             MavMessage::STATUSTEXT(t) => Some(t.text.to_str().unwrap_or("").to_string()),
