@@ -266,11 +266,13 @@ def test_mavproxy_signing_headless(tmp_path):
     print(out)
     # The parameters arrived only after the second (right) key was set.
     assert out.count("Setup signing key") == 2, out
-    assert "Received 23 parameters" in out, out
-    assert out.find("Received 23 parameters") > out.rfind("Setup signing key"), out
+    # The whole table, as many as the vehicle says it has.
+    assert v is not None and v.param_value == 3.0
+    full = f"Received {v.param_count} parameters"
+    assert full in out, out
+    assert out.find(full) > out.rfind("Setup signing key"), out
     assert "FORM_ORIG_N      3.0" in out, out
     assert "COMPONENT_ARM_DISARM: ACCEPTED" not in out
-    assert v is not None and v.param_value == 3.0
     assert not hb.base_mode & M.MAV_MODE_FLAG_SAFETY_ARMED
     c = refusals(log, "udpout:")
     assert c["unsigned_rejected"] >= 1 and c["bad_signature"] >= 1, c
