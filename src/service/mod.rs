@@ -225,10 +225,8 @@ pub async fn run(
         logs.due(Instant::now().duration_since(start), &o, &hub, &swarm);
         // 5. Wait for input or the next deadline.
         let deadline = pacing.deadline(&swarm, now);
-        // A deadline already due (lockstep) must not go through the timer:
-        // tokio's timer wheel rounds up to the next millisecond, which made
-        // a lockstep run wait more than half its wall time. Yielding lets
-        // the endpoint tasks run and comes straight back.
+        // A deadline already due (lockstep) skips the timer, whose wheel
+        // rounds up to the next millisecond: yielding lets the endpoints run.
         let due = deadline <= us(Instant::now());
         let sleep = tokio::time::sleep_until(start + Duration::from_micros(deadline));
         tokio::select! {
