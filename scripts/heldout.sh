@@ -6,7 +6,7 @@
 # on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
 # eval.json, score_distribution.png). The oracle's episodes are cached in
 # target/oracle-cache, so a second run (new models, same settings) costs
-# seconds; a cold run takes about 15 minutes on two cores.
+# seconds; a cold run takes about 13 minutes on two cores (763 s measured).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
