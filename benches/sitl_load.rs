@@ -11,15 +11,19 @@
 //! 4. COMMAND_LONG -> COMMAND_ACK round trip, p50 and p99, while all 250
 //!    stream telemetry;
 //! 5. `swarmgate sitl --lockstep` itself (the binary, not the in-process
-//!    loop) at 5 and 250 vehicles: vehicle-steps per wall and per CPU second;
+//!    loop) at 5, 250 and 1,000 vehicles: vehicle-steps per wall and per CPU second;
 //! 6. 250 vehicles all flying a formation with their agents (`--demo
 //!    --formation disc`) in real time: CPU, RSS, frames/s, and from the
 //!    demo's log the mean and largest distance to the slot and the closest
-//!    two vehicles.
+//!    two vehicles;
+//! 7. 1,000 vehicles on 4 MAVLink networks flying with `--demo`, one
+//!    ground station per network: how long each needs to know its 250
+//!    vehicles, then CPU, RSS, frames/s and the demo's figures.
 //!
 //! `SITL_LOAD_SECS` sets the real-time measurement window (default 20 s).
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use mavlink::dialects::common::*;
@@ -118,17 +122,37 @@ fn end_window(child: &mut std::process::Child, cpu0: Duration, w0: Instant) -> (
     (wall, cpu, rss)
 }
 
-async fn realtime(n: usize, secs: f64) {
-    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
-    let port = gcs.local_addr().unwrap().port();
-    // The service in its own process (release build), so its CPU is its own.
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_swarmgate"))
-        .args(["sitl", "--vehicles", &n.to_string(), "--endpoint"])
-        .arg(format!("udpout:127.0.0.1:{port}"))
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .expect("start swarmgate sitl");
-    let pid = child.id();
+/// What a ground station learnt of its vehicles.
+struct Discovery {
+    server: Option<std::net::SocketAddr>,
+    heartbeats: usize,
+    full_params: usize,
+    missions: usize,
+    t_heartbeats: Option<Duration>,
+    t_all: Option<Duration>,
+    retries: u64,
+}
+
+impl Discovery {
+    fn line(&self, n: usize, limit: u64) -> String {
+        format!(
+            "all heartbeats after {:.2} s; heartbeat + full parameter list + mission download of all after {} ({} re-requests for lost frames)",
+            self.t_heartbeats.map(|d| d.as_secs_f64()).unwrap_or(f64::NAN),
+            self.t_all
+                .map(|d| format!("{:.2} s", d.as_secs_f64()))
+                .unwrap_or_else(|| format!(
+                    "(incomplete after {limit} s: {} of {n} heartbeats, {} parameter lists, {} missions)",
+                    self.heartbeats, self.full_params, self.missions
+                )),
+            self.retries
+        )
+    }
+}
+
+/// A ground station on `gcs` discovering `n` vehicles: every heartbeat,
+/// every parameter list and every mission, re-asking for what got lost as
+/// a GCS does (UDP bursts lose frames), for at most `limit` s.
+async fn discover(gcs: &UdpSocket, n: usize, limit: u64) -> Discovery {
     let mut buf = vec![0u8; 65536];
     let mut seq = 0u8;
     let t0 = Instant::now();
@@ -141,9 +165,7 @@ async fn realtime(n: usize, secs: f64) {
     let mut requested_params = BTreeSet::new();
     let mut next_retry = Instant::now() + Duration::from_secs(1);
     let mut retries = 0u64;
-    // Phase A: discover every vehicle, its parameters and its mission,
-    // re-asking for what got lost as a GCS does (UDP bursts lose frames).
-    while t_all.is_none() && t0.elapsed() < Duration::from_secs(60) {
+    while t_all.is_none() && t0.elapsed() < Duration::from_secs(limit) {
         if let (Some(to), true) = (server, Instant::now() >= next_retry) {
             next_retry = Instant::now() + Duration::from_secs(1);
             let mut asks = Vec::new();
@@ -232,19 +254,36 @@ async fn realtime(n: usize, secs: f64) {
             t_all = Some(t0.elapsed());
         }
     }
-    let server = server.expect("the swarm sent something");
-    println!(
-        "GCS on loopback, {n} vehicles: all heartbeats after {:.2} s; heartbeat + full parameter list + mission download of all after {} ({retries} re-requests for lost frames)",
-        t_heartbeats.map(|d| d.as_secs_f64()).unwrap_or(f64::NAN),
-        t_all
-            .map(|d| format!("{:.2} s", d.as_secs_f64()))
-            .unwrap_or_else(|| format!(
-                "(incomplete after 60 s: {} heartbeats, {} parameter lists, {} missions)",
-                hb_seen.len(),
-                params.values().filter(|(c, s)| *c > 0 && s.len() == *c).count(),
-                missions.len()
-            ))
-    );
+    Discovery {
+        server,
+        heartbeats: hb_seen.len(),
+        full_params: params
+            .values()
+            .filter(|(c, s)| *c > 0 && s.len() == *c)
+            .count(),
+        missions: missions.len(),
+        t_heartbeats,
+        t_all,
+        retries,
+    }
+}
+
+async fn realtime(n: usize, secs: f64) {
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let port = gcs.local_addr().unwrap().port();
+    // The service in its own process (release build), so its CPU is its own.
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_swarmgate"))
+        .args(["sitl", "--vehicles", &n.to_string(), "--endpoint"])
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .expect("start swarmgate sitl");
+    let pid = child.id();
+    let mut buf = vec![0u8; 65536];
+    let mut seq = 100u8;
+    let d = discover(&gcs, n, 60).await;
+    println!("GCS on loopback, {n} vehicles: {}", d.line(n, 60));
+    let server = d.server.expect("the swarm sent something");
     // Phase B: CPU over a window of steady streaming, with command round trips.
     let cpu0 = cpu_time(pid);
     let w0 = Instant::now();
@@ -404,6 +443,106 @@ async fn flying(n: usize, secs: f64) {
     );
 }
 
+/// `count` UDP sockets on consecutive loopback ports (network k's ground
+/// station listens on the first port plus k).
+async fn consecutive_sockets(count: u16) -> Vec<Arc<UdpSocket>> {
+    for attempt in 0..200u16 {
+        let base = 20_000 + (std::process::id() as u16 % 2_000) * 8 + attempt * 17;
+        let mut v = vec![];
+        for k in 0..count {
+            match UdpSocket::bind(("127.0.0.1", base + k)).await {
+                Ok(s) => v.push(Arc::new(s)),
+                Err(_) => break,
+            }
+        }
+        if v.len() == count as usize {
+            return v;
+        }
+    }
+    panic!("no {count} consecutive free UDP ports");
+}
+
+/// 1,000 vehicles (the default split: 4 networks of 250, network k on the
+/// endpoint's port plus k) flying the default formation with `--demo`, one
+/// ground station per network: how long each needs to know its 250
+/// vehicles, then CPU, RSS and frames/s over the window.
+async fn networks(n: usize, secs: f64) {
+    let count = n.div_ceil(250) as u16;
+    let gcss = consecutive_sockets(count).await;
+    let port = gcss[0].local_addr().unwrap().port();
+    let log_path =
+        std::env::temp_dir().join(format!("sitl-load-networks-{}.log", std::process::id()));
+    let log = std::fs::File::create(&log_path).unwrap();
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_swarmgate"))
+        .args(["sitl", "--vehicles", &n.to_string(), "--demo", "--endpoint"])
+        .arg(format!("udpout:127.0.0.1:{port}"))
+        .stderr(log)
+        .spawn()
+        .expect("start swarmgate sitl");
+    let pid = child.id();
+    let found = discover_all(&gcss, n).await;
+    for (k, (d, per)) in found.iter().enumerate() {
+        println!(
+            "{n} vehicles on {count} networks, GCS of network {k} ({per} vehicles): {}",
+            d.line(*per, 90)
+        );
+    }
+    // Take-off and assembly (not measured), then the window.
+    let settle = Instant::now();
+    let mut buf = vec![0u8; 65536];
+    while settle.elapsed() < Duration::from_secs(45) {
+        for g in &gcss {
+            while let Ok(Ok(_)) =
+                tokio::time::timeout(Duration::from_millis(1), g.recv_from(&mut buf)).await
+            {
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(20)).await;
+    }
+    let cpu0 = cpu_time(pid);
+    let w0 = Instant::now();
+    let mut frames = 0u64;
+    while w0.elapsed() < Duration::from_secs_f64(secs) {
+        for g in &gcss {
+            while let Ok(Ok((len, _))) =
+                tokio::time::timeout(Duration::from_millis(1), g.recv_from(&mut buf)).await
+            {
+                let mut st = ParseStats::default();
+                frames += parse_datagram(&buf[..len], &mut st).len() as u64;
+            }
+        }
+        tokio::time::sleep(Duration::from_millis(5)).await;
+    }
+    let (wall, cpu, rss) = end_window(&mut child, cpu0, w0);
+    let text = std::fs::read_to_string(&log_path).unwrap_or_default();
+    let _ = std::fs::remove_file(&log_path);
+    println!(
+        "real time, {n} vehicles on {count} networks flying the default formation: {:.1}% of one core, RSS {:.0} MB, {:.0} frames/s received by the {count} ground stations; at the last progress line: mean distance to slot {} m, largest {} m, closest two vehicles {} m apart",
+        cpu / wall * 100.0,
+        rss,
+        frames as f64 / wall,
+        last_field(&text, "mean_m"),
+        last_field(&text, "max_m"),
+        last_field(&text, "min_separation_m")
+    );
+}
+
+/// Every network's ground station discovering its vehicles at once.
+async fn discover_all(gcss: &[Arc<UdpSocket>], n: usize) -> Vec<(Discovery, usize)> {
+    let mut tasks = vec![];
+    for (k, g) in gcss.iter().enumerate() {
+        let (g, per) = (g.clone(), 250.min(n - k * 250));
+        tasks.push(tokio::spawn(
+            async move { (discover(&g, per, 90).await, per) },
+        ));
+    }
+    let mut out = vec![];
+    for t in tasks {
+        out.push(t.await.expect("discovery task"));
+    }
+    out
+}
+
 fn main() {
     // `cargo bench` passes --bench; nothing else to parse.
     let secs: f64 = std::env::var("SITL_LOAD_SECS")
@@ -420,8 +559,9 @@ fn main() {
         .build()
         .unwrap();
     rt.block_on(realtime(250, secs));
-    for n in [5, 250] {
+    for n in [5, 250, 1000] {
         sitl_lockstep(n, 600.0);
     }
     rt.block_on(flying(250, secs));
+    rt.block_on(networks(1000, secs));
 }

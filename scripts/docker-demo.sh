@@ -10,6 +10,7 @@
 #
 #   scripts/docker-demo.sh                 # the decentralised demo (5 agent containers)
 #   DEMO_VARIANT=inprocess scripts/docker-demo.sh
+#   DEMO_VARIANT=shards scripts/docker-demo.sh   # 2 SITL shards, a mission container each
 set -euo pipefail
 cd "$(dirname "$0")/.."
 t_start=$(date +%s)
@@ -17,6 +18,7 @@ project=swarmgate-demo-$$
 variant=${DEMO_VARIANT:-gateway}
 files=(-f docker/compose.yml)
 [ "$variant" = inprocess ] && files+=(-f docker/compose.inprocess.yml)
+[ "$variant" = shards ] && files=(-f docker/compose.shards.yml)
 compose() { docker-compose -p "$project" "${files[@]}" "$@"; }
 # The host-side check needs pymavlink: the project's pinned virtualenv,
 # made here if this script runs on its own on a fresh machine.
@@ -51,10 +53,40 @@ cargo build --release --quiet
 mkdir -p target/docker-bin
 strip -o target/docker-bin/swarmgate target/release/swarmgate
 t0=$(date +%s)
-SWARMGATE_BUILD_TARGET=prebuilt SWARMGATE_PREBUILT=target/docker-bin/swarmgate compose build --quiet sitl mission
+if [ "$variant" = shards ]; then built=(sitl-0 mission-0); else built=(sitl mission); fi
+SWARMGATE_BUILD_TARGET=prebuilt SWARMGATE_PREBUILT=target/docker-bin/swarmgate compose build --quiet "${built[@]}"
 t_build=$(( $(date +%s) - t0 ))
 echo "== images built in ${t_build} s"
 docker image ls --format '   {{.Repository}}:{{.Tag}} {{.Size}}' | grep -E '^   (swarmgate|swarmgate-tools|debian):' || true
+
+# 3s. The shards: every shard's mission container must reach its formation.
+if [ "$variant" = shards ]; then
+  log=target/docker-demo
+  mkdir -p "$log"
+  cleanup() { compose down -v --remove-orphans >/dev/null 2>&1 || true; }
+  trap cleanup EXIT
+  t0=$(date +%s)
+  SWARMGATE_SHARD0_PORT=0 SWARMGATE_SHARD1_PORT=0 compose up -d --no-build >"$log/shards-up.log" 2>&1 \
+    || { cat "$log/shards-up.log"; exit 1; }
+  failed=0
+  for k in 0 1; do
+    id=$(compose ps -q "mission-$k")
+    rc=$(timeout 420 docker wait "$id" || echo 124)
+    t_k=$(( $(date +%s) - t0 ))
+    docker logs "$id" >"$log/mission-$k.log" 2>&1 || true
+    tail -3 "$log/mission-$k.log"
+    if [ "$rc" != 0 ] || ! grep -q "formation reached\|the formation flew the centre path" "$log/mission-$k.log"; then
+      echo "shard $k FAILED (mission exit $rc)"
+      compose logs "sitl-$k" | tail -20
+      failed=1
+    else
+      echo "   shard $k: its formation mission done ${t_k} s after up"
+    fi
+  done
+  [ "$failed" = 0 ] || exit 1
+  echo "== docker demo (shards) passed: up to every shard's formation reached $(( $(date +%s) - t0 )) s, whole run $(( $(date +%s) - t_start )) s"
+  exit 0
+fi
 
 # 3. A ground station on the host's UDP port, as QGroundControl would listen.
 gcs_port=${GCS_PORT:-14550}

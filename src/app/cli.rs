@@ -123,6 +123,10 @@ pub struct TrainArgs {
     /// Also write every validated checkpoint to this directory.
     #[arg(long, value_name = "DIR")]
     pub checkpoints: Option<PathBuf>,
+    /// Threads that fly the demonstrations, when the preset has them
+    /// (default: all cores; the result is the same for any count).
+    #[arg(long)]
+    pub jobs: Option<usize>,
     /// TOML configuration (simulation and sensor settings).
     #[arg(long)]
     pub config: Option<PathBuf>,

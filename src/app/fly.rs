@@ -39,17 +39,11 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
     };
     let (plan, mut errs) = SitlConfig::compile_partial(&origin, &text, &flags)?;
     let cfg = &plan.config;
-    let mut endpoints = vec![];
-    for e in &cfg.link.endpoints {
-        match files::endpoint(e) {
-            Ok(u) => endpoints.push(u),
-            // Syntax errors were reported by the plan; this is the key file.
-            Err(x) if e.parse::<crate::mav::url::EndpointUrl>().is_ok() => {
-                errs.push(plan.error("link.endpoints", x.to_string()))
-            }
-            Err(_) => {}
-        }
-    }
+    let networks = network_options(&plan, &mut errs);
+    let endpoints = networks
+        .first()
+        .map(|n| n.endpoints.clone())
+        .unwrap_or_default();
     let sensor = cfg.swarm.sensor;
     let model = if cfg.swarm.model.is_empty() {
         Some(crate::learn::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?)
@@ -115,6 +109,7 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
     Ok(crate::service::SitlOptions {
         config: plan.config,
         endpoints,
+        networks,
         epoch_unix_us: None,
         model,
         library: Arc::new(library),
@@ -125,17 +120,60 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
     })
 }
 
+/// The plan's networks with their endpoints opened as files (key files
+/// read); what cannot be read joins `errs` at its key.
+fn network_options(
+    plan: &crate::config::sitl::SitlPlan,
+    errs: &mut Vec<crate::core::diag::SourceError>,
+) -> Vec<crate::service::NetworkOptions> {
+    let endpoint = |e: &str, key: &str, errs: &mut Vec<_>| match files::endpoint(e) {
+        Ok(u) => Some(u),
+        // Syntax errors were reported by the plan; this is the key file.
+        Err(x) if e.parse::<crate::mav::url::EndpointUrl>().is_ok() => {
+            errs.push(plan.error(key, x.to_string()));
+            None
+        }
+        Err(_) => None,
+    };
+    let Ok(nets) = crate::config::network::plan(&plan.config) else {
+        return vec![];
+    };
+    nets.into_iter()
+        .map(|n| crate::service::NetworkOptions {
+            first: n.first,
+            vehicles: n.vehicles,
+            sysid_base: n.sysid_base,
+            endpoints: (n.endpoints.iter())
+                .filter_map(|e| endpoint(e, &n.endpoints_key, errs))
+                .collect(),
+        })
+        .collect()
+}
+
 pub(super) fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
     let o = sitl_options(&a)?;
     let s = &o.config.swarm;
-    let last = s.sysid_base as usize + s.vehicles - 1;
-    let eps: Vec<String> = o.endpoints.iter().map(|e| e.to_string()).collect();
+    let nets = o.network_options();
     eprintln!(
-        "swarmgate sitl: {} vehicles, system ids {}..={}, {:?} flavour, {} sensor, formation mode flies `{}`",
-        s.vehicles, s.sysid_base, last, s.flavour, s.sensor, s.formation
+        "swarmgate sitl: {} vehicles on {} MAVLink network{}, {:?} flavour, {} sensor, formation mode flies `{}`",
+        s.vehicles,
+        nets.len(),
+        if nets.len() == 1 { "" } else { "s" },
+        s.flavour,
+        s.sensor,
+        s.formation
     );
-    for e in &o.endpoints {
-        eprintln!("  endpoint {e}: {}", crate::mav::url::connect_hint(e));
+    for (k, n) in nets.iter().enumerate() {
+        eprintln!(
+            "  network {k}: vehicles {}..={} of the swarm, system ids {}..={}",
+            n.first + 1,
+            n.first + n.vehicles,
+            n.sysid_base,
+            n.sysid_base as usize + n.vehicles - 1
+        );
+        for e in &n.endpoints {
+            eprintln!("    endpoint {e}: {}", crate::mav::url::connect_hint(e));
+        }
     }
     let clock = if o.config.clock.lockstep {
         "lockstep (as fast as possible)".to_string()
@@ -143,7 +181,6 @@ pub(super) fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
         format!("{}x real time", o.config.clock.speedup)
     };
     eprintln!("  clock: {clock}; stop with Ctrl-C");
-    let _ = eps;
     let rt = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

@@ -285,6 +285,7 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
             None => None,
         },
         checkpoints: a.checkpoints.clone(),
+        jobs: a.jobs,
         progress: true,
         command,
     };

@@ -13,12 +13,13 @@ use crate::app::eval::{run_episode, PolicyFactory};
 use crate::config::eval::Config;
 use crate::core::env::SwarmEnv;
 use crate::core::formation::FormationSet;
-use crate::core::policy::Policy;
+use crate::core::policy::{Beam, BeamSearch, Policy, VehicleView};
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
-use crate::learn::dqn::{Dqn, QNet};
+use crate::learn::dqn::{Demo, Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
+use crate::learn::replay::Replay;
 use crate::learn::{AgentPolicy, Preset};
 
 pub struct TrainOptions {
@@ -45,6 +46,8 @@ pub struct TrainOptions {
     /// `episode-NNNNN.safetensors`, for looking at how the greedy policy
     /// moves between checkpoints (None: only the kept one is written).
     pub checkpoints: Option<PathBuf>,
+    /// Threads for the demonstrations (None: all cores).
+    pub jobs: Option<usize>,
     pub progress: bool,
     /// The command line, recorded in the model's metadata.
     pub command: String,
@@ -119,8 +122,11 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut env = SwarmEnv::new(&o.set, params.clone(), spec.clone());
     env.randomise = o.randomise;
     let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
+    let started = Instant::now(); // demonstrations included: they are training
+    if let Some(d) = o.preset.dqn.demo {
+        learn_from_demonstrations(o, &env, &spec, d, &mut dqn);
+    }
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
-    let started = Instant::now();
     let bar = progress_bar(o);
     let mut records = Vec::with_capacity(o.episodes);
     let (mut env_steps, mut transitions) = (0u64, 0u64);
@@ -413,6 +419,16 @@ fn flush_one(
     gamma: f32,
     s2: &[f32],
 ) -> (f64, u32) {
+    let (s, a, ret, disc) = n_step_return(p, gamma);
+    dqn.observe(&s, a, ret, disc, s2)
+}
+
+/// Takes the oldest pending transition as (state, action, m-step return,
+/// bootstrap discount gamma^m), m being what is pending.
+fn n_step_return(
+    p: &mut VecDeque<(Vec<f32>, Action, f32)>,
+    gamma: f32,
+) -> (Vec<f32>, Action, f32, f32) {
     let mut ret = 0.0;
     let mut disc = 1.0;
     for (_, _, r) in p.iter() {
@@ -420,7 +436,144 @@ fn flush_one(
         disc *= gamma;
     }
     let (s, a, _) = p.pop_front().expect("non-empty");
-    dqn.observe(&s, a, ret, disc, s2)
+    (s, a, ret, disc)
+}
+
+/// Gathers the demonstrations, hands them to the learner and pre-trains
+/// on them alone.
+fn learn_from_demonstrations(
+    o: &TrainOptions,
+    env: &SwarmEnv,
+    spec: &ObsSpec,
+    d: Demo,
+    dqn: &mut Dqn,
+) {
+    dqn.set_demonstrations(demonstrations(o, env, spec, d));
+    let loss = dqn.pretrain(d.pretrain_updates);
+    tracing::info!(
+        transitions = dqn.demonstrations(),
+        updates = d.pretrain_updates,
+        loss = format!("{loss:.4}"),
+        "pre-trained on demonstrations"
+    );
+}
+
+/// One demonstration transition: ((state, action, n-step return,
+/// bootstrap discount), bootstrap state).
+type DemoRow = ((Vec<f32>, Action, f32, f32), Vec<f32>);
+
+/// The demonstrator's transitions: `d.episodes` training episodes (seeds
+/// of their own, randomised as training is) flown by the whole-episode
+/// beam-search oracle, one per vehicle. States are the learner's, in its
+/// canonical frame, with the expert's action turned into that frame, and
+/// returns are n-step like the learner's own. The expert reads the true
+/// state and the whole track; the learner only ever sees its own sensor.
+/// Episodes are shared out over the machine's cores and put back in
+/// episode order, so the result does not depend on the thread count.
+fn demonstrations(o: &TrainOptions, env: &SwarmEnv, spec: &ObsSpec, d: Demo) -> Replay {
+    let bar = crate::app::progress_bar(
+        o.progress,
+        d.episodes,
+        "{prefix} [{bar:30}] {pos}/{len} ep ({elapsed}, eta {eta})",
+        format!("demonstrations {}", o.sensor),
+    );
+    let threads = (o.jobs)
+        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
+        .clamp(1, d.episodes.max(1));
+    let mut per_episode: Vec<(usize, Vec<DemoRow>)> = std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..threads)
+            .map(|t| {
+                let bar = bar.clone();
+                scope.spawn(move || {
+                    let mut env = SwarmEnv::from_prepared(
+                        env.formations().to_vec(),
+                        env.params.clone(),
+                        env.obs_spec.clone(),
+                    );
+                    env.randomise = o.randomise;
+                    (t..d.episodes)
+                        .step_by(threads)
+                        .map(|ep| {
+                            let rows = demo_episode(o, &mut env, spec, d, ep);
+                            bar.inc(1);
+                            (ep, rows)
+                        })
+                        .collect::<Vec<_>>()
+                })
+            })
+            .collect();
+        workers
+            .into_iter()
+            .flat_map(|w| w.join().expect("a demonstration thread panicked"))
+            .collect()
+    });
+    bar.finish_and_clear();
+    per_episode.sort_by_key(|(ep, _)| *ep);
+    let rows: Vec<DemoRow> = per_episode.into_iter().flat_map(|(_, r)| r).collect();
+    let mut replay = Replay::new(rows.len().max(1), spec.dim());
+    for ((s, a, r, disc), s2) in &rows {
+        replay.push(s, a.index() as u8, *r, *disc, s2);
+    }
+    replay
+}
+
+/// One demonstration episode's transitions, every vehicle's.
+fn demo_episode(
+    o: &TrainOptions,
+    env: &mut SwarmEnv,
+    spec: &ObsSpec,
+    d: Demo,
+    ep: usize,
+) -> Vec<DemoRow> {
+    let (n_step, gamma) = (o.preset.dqn.n_step.max(1), o.preset.dqn.gamma);
+    let search = BeamSearch {
+        width: d.beam_width,
+        gains: o.config.classical,
+        receding: None,
+    };
+    let canonical = |obs: &[f32]| {
+        let mut v = obs.to_vec();
+        let g = spec.canonicalise(&mut v);
+        (v, g)
+    };
+    let mut rows = Vec::new();
+    env.reset(rng::derive(o.seed, "demo-episode", ep as u64));
+    let n = env.vehicles();
+    let track = env.current().track.clone();
+    let mut experts: Vec<Beam> = (0..n).map(|_| Beam::new(search.clone())).collect();
+    let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
+    let mut cur: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
+    while !env.done() {
+        let k = env.step_index();
+        let actions: Vec<Action> = (0..n)
+            .map(|i| {
+                experts[i].act(&VehicleView {
+                    state: &env.states()[i],
+                    slot: i,
+                    k,
+                    track: &track,
+                    obs: env.observation(i),
+                    params: &env.params,
+                })
+            })
+            .collect();
+        let rewards: Vec<f32> = env.step(&actions).0.iter().map(|r| *r as f32).collect();
+        let next: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
+        for i in 0..n {
+            let a = cur[i].1.to_canonical(actions[i]);
+            pending[i].push_back((std::mem::take(&mut cur[i].0), a, rewards[i]));
+            if pending[i].len() == n_step {
+                rows.push((n_step_return(&mut pending[i], gamma), next[i].0.clone()));
+            }
+        }
+        cur = next;
+    }
+    for (p, (last, _)) in pending.iter_mut().zip(&cur) {
+        while !p.is_empty() {
+            rows.push((n_step_return(p, gamma), last.clone()));
+        }
+    }
+    rows
 }
 
 fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {

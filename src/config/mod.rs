@@ -3,4 +3,5 @@
 //! or every error at once out; reading the files is the caller's job.
 
 pub mod eval;
+pub mod network;
 pub mod sitl;

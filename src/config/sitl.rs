@@ -6,6 +6,7 @@ use std::collections::BTreeMap;
 
 use serde::{Deserialize, Serialize};
 
+use super::network::{NetworkSection, NETWORK_MAX};
 use crate::core::diag::{Source, SourceError, SourceErrors};
 use crate::core::formation::FormationSet;
 use crate::core::sensors::SensorKind;
@@ -175,12 +176,16 @@ pub struct SitlConfig {
     /// `[[group]]` tables; none: the whole swarm is one group flying
     /// `swarm.formation`.
     pub group: Vec<GroupSection>,
+    /// `[[network]]` tables; none: one network, or networks of 250 on
+    /// shifted ports for a larger swarm (see `config::network`).
+    pub network: Vec<NetworkSection>,
 }
 
 impl Default for SitlConfig {
     fn default() -> Self {
         SitlConfig {
             group: Vec::new(),
+            network: Vec::new(),
             swarm: SwarmSection::default(),
             clock: ClockSection::default(),
             link: LinkSection::default(),
@@ -238,6 +243,45 @@ fn parse_group(text: &str) -> Result<GroupSection, String> {
         vehicles,
         origin,
     })
+}
+
+/// The swarm's own groups when no `[[group]]` tables are given: one group
+/// flying `formation` with every vehicle, or, for more vehicles than a
+/// scaling formation allows, groups of its largest count side by side east
+/// of home (one formation's width and 20 m apart), so every vehicle flies.
+/// Returns (vehicles, origin) per group.
+fn split_swarm(library: &FormationSet, formation: &str, n: usize) -> Vec<(usize, [f64; 2])> {
+    let whole = vec![(n, [0.0, 0.0])];
+    let Some(idx) = library.index_of(formation) else {
+        return whole;
+    };
+    let (lo, hi) = library.formations[idx].counts;
+    if lo == hi || n <= hi {
+        return whole;
+    }
+    let Ok(f) = library.instance(idx, hi) else {
+        return whole;
+    };
+    // The east extent over a minute of flight, sampled each second.
+    let (mut west, mut east) = (f64::INFINITY, f64::NEG_INFINITY);
+    for i in 0..f.vehicles {
+        for t in 0..=60 {
+            let p = f.position(i, t as f64);
+            west = west.min(p.y);
+            east = east.max(p.y);
+        }
+    }
+    let pitch = if east > west { east - west } else { 0.0 } + 20.0;
+    let groups = n.div_ceil(hi);
+    (0..groups)
+        .map(|k| {
+            let count = hi.min(n - k * hi);
+            (
+                count,
+                [0.0, (k as f64 - (groups as f64 - 1.0) / 2.0) * pitch],
+            )
+        })
+        .collect()
 }
 
 /// A compiled SITL configuration and where each value came from, so checks
@@ -437,12 +481,24 @@ impl SitlConfig {
         let mut out = vec![];
         let mut bad = |key: &str, msg: String| out.push((key.to_string(), msg));
         let s = &self.swarm;
-        if s.vehicles == 0 || s.sysid_base == 0 || s.sysid_base as usize + s.vehicles - 1 > 254 {
+        // Without `[[network]]` tables a network holds up to 250 vehicles
+        // from `sysid_base`; the tables give their own system ids.
+        let per_network = s.vehicles.min(NETWORK_MAX);
+        if s.vehicles == 0
+            || (self.network.is_empty()
+                && (s.sysid_base == 0 || s.sysid_base as usize + per_network - 1 > 254))
+        {
             bad(
                 "swarm.vehicles",
                 format!(
-                    "{} vehicles from system id {} do not fit in 1..=254",
-                    s.vehicles, s.sysid_base
+                    "{} vehicles from system id {} do not fit in 1..=254{}",
+                    per_network,
+                    s.sysid_base,
+                    if s.vehicles > NETWORK_MAX {
+                        " (each network of the split swarm)"
+                    } else {
+                        ""
+                    }
                 ),
             );
         }
@@ -498,6 +554,13 @@ impl SitlConfig {
         if !(self.link.stats_interval.is_finite() && self.link.stats_interval >= 0.0) {
             bad("link.stats_interval", "must be >= 0 s".into());
         }
+        if s.vehicles > 0 {
+            if let Err(e) = super::network::plan(self) {
+                for (k, m) in e {
+                    bad(&k, m);
+                }
+            }
+        }
         for (k, &v) in &self.streams {
             if !STREAMS.iter().any(|(_, n)| n == k) {
                 let names: Vec<&str> = STREAMS.iter().map(|(_, n)| *n).collect();
@@ -524,7 +587,10 @@ impl SitlConfig {
     pub fn seats(&self, library: &FormationSet) -> Result<Vec<(String, Seat)>, Vec<KeyProblem>> {
         let s = &self.swarm;
         let groups: Vec<(&str, usize, [f64; 2], String)> = if self.group.is_empty() {
-            vec![(&s.formation, s.vehicles, [0.0, 0.0], "swarm".into())]
+            split_swarm(library, &s.formation, s.vehicles)
+                .into_iter()
+                .map(|(n, origin)| (s.formation.as_str(), n, origin, "swarm".to_string()))
+                .collect()
         } else {
             self.group
                 .iter()
@@ -611,7 +677,7 @@ mod tests {
     fn errors_name_line_and_key() {
         let e = SitlConfig::from_toml_str(
             "x.toml",
-            "[swarm]\nvehicles = 300\n[link]\nendpoints = [\"serial:/dev/x\"]\n[streams]\nBOGUS = 1.0\n",
+            "[swarm]\nvehicles = 300\nsysid_base = 10\n[link]\nendpoints = [\"serial:/dev/x\"]\n[streams]\nBOGUS = 1.0\n",
         )
         .unwrap_err()
         .to_string();
@@ -620,10 +686,11 @@ mod tests {
             "{e}"
         );
         assert!(
-            e.contains("x.toml:4") && e.contains("link.endpoints"),
+            e.contains("x.toml:5") && e.contains("link.endpoints"),
             "{e}"
         );
-        assert!(e.contains("x.toml:6") && e.contains("streams.BOGUS"), "{e}");
+        assert!(e.contains("x.toml:7") && e.contains("streams.BOGUS"), "{e}");
+        assert_eq!(e.matches("serial:/dev/x").count(), 1, "reported once: {e}");
         let e = SitlConfig::from_toml_str("y.toml", "[swarm]\nflavor = \"px4\"\n")
             .unwrap_err()
             .to_string();

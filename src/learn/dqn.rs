@@ -16,6 +16,13 @@
 //!    Huber; dLoss/dQ = (Q - y) / B (clipped to +-delta for Huber).
 //! 4. Backward through the network and one optimiser step.
 //!
+//! With demonstrations (`demo`, after DQfD: Hester et al., "Deep
+//! Q-learning from Demonstrations", AAAI 2018), a second, fixed memory
+//! holds an expert's transitions; a share of every minibatch comes from it,
+//! and on those rows a large-margin loss
+//! max_a [Q(s, a) + m (a != a_E)] - Q(s, a_E), weighted by lambda, joins the
+//! TD loss, so the expert's action must lead every other by m.
+//!
 //! Episodes end on a time limit and time is not in the state, so the last
 //! transition is bootstrapped like any other (no terminal mask), which is
 //! also what the paper's loss says.
@@ -106,6 +113,29 @@ pub struct DqnConfig {
     /// what is validated, kept and shipped.
     #[serde(default)]
     pub polyak: Option<f32>,
+    /// Learning from an expert's demonstrations (None: none, the paper).
+    #[serde(default)]
+    pub demo: Option<Demo>,
+}
+
+/// How demonstrations are gathered and used (the module doc says how the
+/// loss uses them).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Demo {
+    /// Episodes the demonstrator flies before training, every vehicle of
+    /// each one contributing its transitions.
+    pub episodes: usize,
+    /// The demonstrator: the whole-episode beam-search oracle at this width.
+    pub beam_width: usize,
+    /// Updates on demonstrations alone before the first training episode.
+    pub pretrain_updates: usize,
+    /// Share of each minibatch drawn from the demonstrations afterwards.
+    pub fraction: f32,
+    /// The margin m by which the expert's action must lead.
+    pub margin: f32,
+    /// The weight lambda of the margin loss against the TD loss.
+    pub weight: f32,
 }
 
 impl DqnConfig {
@@ -135,6 +165,7 @@ impl DqnConfig {
             updates_per_transition: 1.0,
             n_step: 1,
             polyak: None,
+            demo: None,
         }
     }
 
@@ -227,6 +258,8 @@ pub struct Dqn {
     averaged: Option<QNet>,
     opt: Optimizer,
     pub replay: Replay,
+    /// The demonstrations, when given: fixed for the whole run.
+    demos: Option<Replay>,
     rng: ChaCha8Rng,
     batch: Batch,
     sc_target: QScratch,
@@ -256,6 +289,7 @@ impl Dqn {
             averaged,
             opt,
             replay,
+            demos: None,
             rng: crate::core::rng::stream(seed, "dqn-sample", 0),
             batch: Batch::default(),
             sc_target: QScratch::default(),
@@ -298,10 +332,56 @@ impl Dqn {
         (loss, n)
     }
 
+    /// Hands the learner its demonstrations (see `DqnConfig::demo`).
+    pub fn set_demonstrations(&mut self, demos: Replay) {
+        self.demos = (!demos.is_empty()).then_some(demos);
+    }
+
+    /// Demonstration transitions held.
+    pub fn demonstrations(&self) -> usize {
+        self.demos.as_ref().map_or(0, Replay::len)
+    }
+
+    /// Updates on the demonstrations alone (DQfD's pre-training phase);
+    /// returns the mean loss.
+    pub fn pretrain(&mut self, updates: usize) -> f64 {
+        if self.demos.is_none() || updates == 0 {
+            return 0.0;
+        }
+        let b = self.cfg.batch;
+        (0..updates)
+            .map(|_| self.update_with(b) as f64)
+            .sum::<f64>()
+            / updates as f64
+    }
+
     /// One minibatch update (steps 1-4 of the module doc); returns the loss.
     pub fn update(&mut self) -> f32 {
         let b = self.cfg.batch;
-        self.replay.sample(b, &mut self.rng, &mut self.batch);
+        let from_demos = match (&self.demos, self.cfg.demo) {
+            (Some(_), Some(d)) => ((d.fraction * b as f32).round() as usize).min(b),
+            _ => 0,
+        };
+        self.update_with(from_demos)
+    }
+
+    /// An update whose last `from_demos` rows are demonstrations.
+    fn update_with(&mut self, from_demos: usize) -> f32 {
+        let b = self.cfg.batch;
+        self.batch.s.clear();
+        self.batch.s2.clear();
+        self.batch.a.clear();
+        self.batch.r.clear();
+        self.batch.disc.clear();
+        let demos = self.demos.as_ref().filter(|_| from_demos > 0);
+        let from_demos = if demos.is_some() { from_demos } else { 0 };
+        if from_demos < b {
+            self.replay
+                .sample_more(b - from_demos, &mut self.rng, &mut self.batch);
+        }
+        if let Some(d) = demos {
+            d.sample_more(from_demos, &mut self.rng, &mut self.batch);
+        }
         // 1. targets
         let tnet = self.target.as_ref().unwrap_or(&self.online);
         tnet.q_all(&self.batch.s2, b, &mut self.sc_target);
@@ -350,6 +430,9 @@ impl Dqn {
                     loss += l;
                     self.d_out[j * A + a] = g / b as f32;
                 }
+                if let Some(demo) = self.cfg.demo.filter(|_| from_demos > 0) {
+                    loss += margin_loss(q, &self.batch.a, b - from_demos..b, demo, &mut self.d_out);
+                }
             }
         }
         // 3-4. backward and optimiser step
@@ -382,6 +465,38 @@ impl Dqn {
     pub fn learning_rate(&self) -> f32 {
         self.opt.learning_rate()
     }
+}
+
+/// DQfD's large-margin loss on rows `rows` of a multi-head output `q`
+/// (the expert's actions in `expert`), its gradient added to `d_out`;
+/// returns the summed loss, scaled like the TD loss (by 1 / batch).
+fn margin_loss(
+    q: &[f32],
+    expert: &[u8],
+    rows: std::ops::Range<usize>,
+    demo: Demo,
+    d_out: &mut [f32],
+) -> f32 {
+    let b = expert.len() as f32;
+    let mut loss = 0.0;
+    for j in rows {
+        let ae = expert[j] as usize;
+        let row = &q[j * A..(j + 1) * A];
+        let (mut best, mut best_v) = (ae, row[ae]);
+        for (a, &v) in row.iter().enumerate() {
+            let v = if a == ae { v } else { v + demo.margin };
+            if v > best_v {
+                best = a;
+                best_v = v;
+            }
+        }
+        loss += demo.weight * (best_v - row[ae]);
+        if best != ae {
+            d_out[j * A + best] += demo.weight / b;
+            d_out[j * A + ae] -= demo.weight / b;
+        }
+    }
+    loss
 }
 
 /// (loss, dLoss/dQ) for the error e = Q - y.
@@ -476,6 +591,60 @@ mod tests {
             dist(avg, online) < dist(&init, online),
             "the average moved towards the online network"
         );
+    }
+
+    #[test]
+    fn demonstrations_make_the_experts_action_lead_by_the_margin() {
+        // Every reward is 0, so TD alone has no reason to prefer any
+        // action; the margin loss must make the expert's (PosY) greedy.
+        let mut cfg = one_step_cfg();
+        cfg.head = Head::Multi;
+        cfg.demo = Some(Demo {
+            episodes: 1,
+            beam_width: 1,
+            pretrain_updates: 0,
+            fraction: 0.5,
+            margin: 0.5,
+            weight: 1.0,
+        });
+        cfg.optim = OptimConfig::Adam {
+            lr: 1e-3,
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            lr_decay: 1.0,
+            lr_min: 0.0,
+        };
+        let mut dqn = Dqn::new(cfg, 2, 5);
+        let mut rng = crate::core::rng::stream(0, "demo", 0);
+        let mut demos = Replay::new(500, 2);
+        for _ in 0..500 {
+            let s = [rng.random::<f32>(), rng.random::<f32>()];
+            demos.push(&s, Action::PosY.index() as u8, 0.0, 0.0, &s);
+        }
+        dqn.set_demonstrations(demos);
+        assert_eq!(dqn.demonstrations(), 500);
+        dqn.pretrain(1500);
+        let mut sc = QScratch::default();
+        for s in [[0.2, 0.7], [0.9, 0.1]] {
+            assert_eq!(dqn.online.greedy(&s, &mut sc), Action::PosY, "{:?}", sc.q);
+            let lead = sc.q[2]
+                - (0..5)
+                    .filter(|&a| a != 2)
+                    .map(|a| sc.q[a])
+                    .fold(f32::MIN, f32::max);
+            assert!(
+                lead > 0.3,
+                "the expert's action leads by {lead}: {:?}",
+                sc.q
+            );
+        }
+        // Mixed batches afterwards: agent transitions with reward 0 too.
+        for _ in 0..200 {
+            let s = [rng.random::<f32>(), rng.random::<f32>()];
+            dqn.observe(&s, Action::Idle, 0.0, 0.0, &s);
+        }
+        assert_eq!(dqn.online.greedy(&[0.5, 0.5], &mut sc), Action::PosY);
     }
 
     #[test]

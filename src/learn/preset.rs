@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::dqn::{DqnConfig, Epsilon, Head, Init, Loss};
+use super::dqn::{Demo, DqnConfig, Epsilon, Head, Init, Loss};
 use super::optim::OptimConfig;
 use crate::core::diag::{SourceError, SourceErrors};
 use crate::core::sensors::{Frame, ObsSpec, SensorKind};
@@ -84,6 +84,20 @@ impl Preset {
         // validating and shipping a slow average of the weights (a window
         // of about 5000 updates) steadies it.
         d.polyak = Some(2e-4);
+        // Demonstrations by the whole-episode beam-search oracle on the
+        // training formations (DQfD): on infeasible formations the best
+        // way to cut a corner is hard to find by exploration alone. Chosen
+        // on validation (the learner's own validation set, seed 2000,
+        // then the generated validation set, seed 3000). Width 512: 1,024
+        // plans better but costs twice as long, past the 10-minute budget.
+        d.demo = Some(Demo {
+            episodes: 100,
+            beam_width: 512,
+            pretrain_updates: 20_000,
+            fraction: 0.25,
+            margin: 0.8,
+            weight: 1.0,
+        });
         Preset {
             name: "tuned".into(),
             dqn: d,
@@ -150,6 +164,43 @@ impl Preset {
     }
 }
 
+/// What is wrong with a preset's demonstrations, as (key, why).
+fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
+    let mut out = vec![];
+    let mut bad = |ok: bool, key: &str, why: &str| {
+        if !ok {
+            out.push((key.to_string(), why.to_string()));
+        }
+    };
+    bad(
+        demo.episodes >= 1,
+        "dqn.demo.episodes",
+        "must be at least 1",
+    );
+    bad(
+        demo.beam_width >= 1,
+        "dqn.demo.beam_width",
+        "must be at least 1",
+    );
+    bad(
+        demo.fraction.is_finite() && (0.0..=1.0).contains(&demo.fraction),
+        "dqn.demo.fraction",
+        "must be in [0, 1]",
+    );
+    for (v, k) in [
+        (demo.margin, "dqn.demo.margin"),
+        (demo.weight, "dqn.demo.weight"),
+    ] {
+        bad(v.is_finite() && v >= 0.0, k, "must be a number >= 0");
+    }
+    bad(
+        head == Head::Multi,
+        "dqn.demo",
+        "needs the multi-output head (\"head\": \"multi\")",
+    );
+    out
+}
+
 impl Preset {
     /// A preset file's text: every problem at once, each naming the key
     /// (a dotted path such as `dqn.batch`) and its line.
@@ -185,7 +236,7 @@ impl Preset {
     /// Values a learner cannot run with, as (key, why).
     pub fn problems(&self) -> Vec<(String, String)> {
         let d = &self.dqn;
-        let mut out = vec![];
+        let mut out = (d.demo).map_or(vec![], |x| demo_problems(x, d.head));
         let mut bad = |ok: bool, key: &str, why: &str| {
             if !ok {
                 out.push((key.to_string(), why.to_string()));

@@ -73,13 +73,18 @@ impl Replay {
 
     /// Draws `n` transitions uniformly (with replacement) into `out`.
     pub fn sample(&self, n: usize, rng: &mut impl Rng, out: &mut Batch) {
-        assert!(self.len > 0, "sampling an empty replay memory");
-        let d = self.dim;
         out.s.clear();
         out.s2.clear();
         out.a.clear();
         out.r.clear();
         out.disc.clear();
+        self.sample_more(n, rng, out);
+    }
+
+    /// Draws `n` more transitions, appended after the rows `out` holds.
+    pub fn sample_more(&self, n: usize, rng: &mut impl Rng, out: &mut Batch) {
+        assert!(self.len > 0, "sampling an empty replay memory");
+        let d = self.dim;
         for _ in 0..n {
             let i = rng.random_range(0..self.len);
             out.s.extend_from_slice(&self.s[i * d..(i + 1) * d]);

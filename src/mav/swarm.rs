@@ -79,6 +79,11 @@ pub struct Swarm {
     /// Groups being flown ([`crate::mav::vehicle::group_key`]) and their
     /// epochs (sim µs).
     running: BTreeMap<String, u64>,
+    /// The groups this swarm's own vehicles fly, and those the process's
+    /// other MAVLink networks fly (a group may span networks: it keeps one
+    /// formation clock).
+    own_running: BTreeMap<String, u64>,
+    others_running: BTreeMap<String, u64>,
     pub router: Router,
     seq: Vec<u8>,
     /// Simulation time, µs, and the control period.
@@ -128,6 +133,8 @@ impl Swarm {
             vehicles,
             library,
             running: BTreeMap::new(),
+            own_running: BTreeMap::new(),
+            others_running: BTreeMap::new(),
             sim_us: 0,
             step_us,
             last_step_link_us: None,
@@ -373,8 +380,38 @@ impl Swarm {
         self.update_running();
     }
 
+    /// Names this swarm's MAVLink network in everything its vehicles log
+    /// (system ids repeat across the networks of one process).
+    pub fn name_network(&mut self, network: usize) {
+        self.spans = (self.vehicles.iter())
+            .map(|v| tracing::info_span!("vehicle", network, sysid = v.sysid))
+            .collect();
+    }
+
+    /// The groups this swarm's vehicles fly, by key, with their epochs.
+    pub fn running_groups(&self) -> &BTreeMap<String, u64> {
+        &self.own_running
+    }
+
+    /// Tells the swarm which groups the process's other networks fly, so
+    /// a vehicle joining one here joins it in phase.
+    pub fn set_others_running(&mut self, groups: BTreeMap<String, u64>) {
+        self.others_running = groups;
+        self.merge_running();
+    }
+
+    fn merge_running(&mut self) {
+        self.running.clone_from(&self.own_running);
+        for (k, &e) in &self.others_running {
+            // Two networks that start a group in the same step give it the
+            // same epoch; otherwise the first to start sets the clock.
+            let r = self.running.entry(k.clone()).or_insert(e);
+            *r = (*r).min(e);
+        }
+    }
+
     fn update_running(&mut self) {
-        self.running.clear();
+        self.own_running.clear();
         for v in &self.vehicles {
             if v.mode == Mode::Formation {
                 if let crate::mav::vehicle::Target::Formation {
@@ -384,12 +421,13 @@ impl Swarm {
                     ..
                 } = &v.target
                 {
-                    self.running
+                    self.own_running
                         .entry(crate::mav::vehicle::group_key(f, *origin))
                         .or_insert(*epoch_us);
                 }
             }
         }
+        self.merge_running();
     }
 
     /// Runs a command on vehicle `i` from inside the process (the demo

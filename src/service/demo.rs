@@ -111,42 +111,52 @@ impl DemoPilot {
 const LIST_VEHICLES_MAX: usize = 20;
 
 /// One log line: the mean and largest distance to the slot, the closest two
-/// airborne vehicles, and each vehicle's distance for a small swarm.
-pub fn log_progress(swarm: &Swarm) {
-    let errs = swarm.slot_errors();
+/// airborne vehicles (across networks: they share the sky), and each
+/// vehicle's distance for a small swarm (`NET/SYSID` when there are
+/// several networks).
+pub fn log_progress(swarms: &[&Swarm]) {
+    let several = swarms.len() > 1;
+    let (mut errs, mut labels, mut airborne) = (vec![], vec![], vec![]);
+    for (k, s) in swarms.iter().enumerate() {
+        for (v, e) in s.vehicles.iter().zip(s.slot_errors()) {
+            errs.push(e);
+            labels.push(if several {
+                format!("{k}/{}", v.sysid)
+            } else {
+                v.sysid.to_string()
+            });
+            if v.in_air() {
+                airborne.push(v.state.pos);
+            }
+        }
+    }
     let mean = errs.iter().sum::<f64>() / errs.len().max(1) as f64;
     let worst = errs.iter().copied().fold(0.0, f64::max);
-    let airborne: Vec<crate::core::sim::Vec2> = swarm
-        .vehicles
-        .iter()
-        .filter(|v| v.in_air())
-        .map(|v| v.state.pos)
-        .collect();
     let sep = crate::core::sim::closest_pair(&airborne)
         .map(|(d, _, _)| format!("{d:.2}"))
         .unwrap_or_else(|| "-".into());
     let per: Vec<String> = if errs.len() <= LIST_VEHICLES_MAX {
-        swarm
-            .vehicles
+        labels
             .iter()
             .zip(&errs)
-            .map(|(v, e)| format!("{}:{:.2}", v.sysid, e))
+            .map(|(l, e)| format!("{l}:{e:.2}"))
             .collect()
     } else {
         vec![format!("({} vehicles)", errs.len())]
     };
-    let mode = swarm
-        .vehicles
-        .first()
+    let first = swarms.first();
+    let mode = first
+        .and_then(|s| s.vehicles.first())
         .map(|v| v.cfg.flavour.mode_name(v.mode))
         .unwrap_or("-");
     tracing::info!(
-        t = format!("{:.1}s", swarm.sim_us as f64 * 1e-6),
+        t = format!("{:.1}s", first.map_or(0, |s| s.sim_us) as f64 * 1e-6),
         mode,
         mean_m = format!("{mean:.2}"),
         max_m = format!("{worst:.2}"),
         min_separation_m = sep,
-        "distance to slot (sysid:m) {}",
+        "distance to slot ({}:m) {}",
+        if several { "net/sysid" } else { "sysid" },
         per.join(" ")
     );
 }

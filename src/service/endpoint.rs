@@ -49,6 +49,18 @@ pub enum Inbound {
     },
 }
 
+impl Inbound {
+    /// The endpoint it came from.
+    pub fn ep(&self) -> EpId {
+        match self {
+            Inbound::Frames { ep, .. }
+            | Inbound::Up { ep, .. }
+            | Inbound::Down { ep, .. }
+            | Inbound::Failed { ep, .. } => *ep,
+        }
+    }
+}
+
 /// A packet from the hub to one peer of an endpoint (None = every peer).
 #[derive(Debug, Clone)]
 pub struct Outbound {

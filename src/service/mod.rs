@@ -8,6 +8,7 @@ pub mod companion;
 pub mod demo;
 pub mod endpoint;
 pub mod files;
+pub mod network;
 pub mod tlog;
 
 use std::collections::BTreeMap;
@@ -24,18 +25,34 @@ use tokio::time::Instant;
 use crate::core::formation::FormationSet;
 use crate::learn::model::Model;
 use crate::mav::codec::ParseStats;
-use crate::mav::router::LinkId;
 use crate::mav::swarm::Swarm;
 use crate::mav::url::EndpointUrl;
 use crate::mav::vehicle::VehicleConfig;
 
+use crate::config::network::NETWORK_MAX;
 pub use crate::config::sitl::SitlConfig;
 use endpoint::{EpId, Inbound, Outbound};
+
+/// One MAVLink network of a run: a consecutive run of the swarm's
+/// vehicles with system ids of its own, on endpoints of its own.
+#[derive(Debug, Clone)]
+pub struct NetworkOptions {
+    /// Swarm index of its first vehicle.
+    pub first: usize,
+    pub vehicles: usize,
+    pub sysid_base: u8,
+    pub endpoints: Vec<EndpointUrl>,
+}
 
 /// Everything `run` needs, resolved and validated.
 pub struct SitlOptions {
     pub config: SitlConfig,
+    /// The configured endpoints: the first network's.
     pub endpoints: Vec<EndpointUrl>,
+    /// The networks (see `config::network`); empty: derived from the
+    /// swarm size and `endpoints` as a configuration without `[[network]]`
+    /// tables would be.
+    pub networks: Vec<NetworkOptions>,
     pub model: Model,
     pub library: Arc<FormationSet>,
     pub tlog: Option<PathBuf>,
@@ -65,6 +82,7 @@ impl SitlOptions {
         Ok(SitlOptions {
             config,
             endpoints: vec![],
+            networks: vec![],
             model,
             library: Arc::new(library),
             tlog: None,
@@ -73,6 +91,30 @@ impl SitlOptions {
             state_dir: None,
             epoch_unix_us: Some(FIXED_EPOCH_UNIX_US),
         })
+    }
+
+    /// The run's networks: as given, else networks of up to 250 vehicles,
+    /// network k on `endpoints` with their ports plus k.
+    pub fn network_options(&self) -> Vec<NetworkOptions> {
+        if !self.networks.is_empty() {
+            return self.networks.clone();
+        }
+        let n = self.config.swarm.vehicles;
+        let per = if n > NETWORK_MAX {
+            NETWORK_MAX
+        } else {
+            n.max(1)
+        };
+        (0..n.div_ceil(per).max(1))
+            .map(|k| NetworkOptions {
+                first: k * per,
+                vehicles: per.min(n - (k * per).min(n)),
+                sysid_base: self.config.swarm.sysid_base,
+                endpoints: (self.endpoints.iter())
+                    .map(|u| crate::config::network::shifted(u, k).unwrap_or_else(|_| u.clone()))
+                    .collect(),
+            })
+            .collect()
     }
 }
 
@@ -90,6 +132,16 @@ pub struct EndpointStats {
     pub queue_high: usize,
 }
 
+/// The wall clock, read once at start, unless the options inject an epoch.
+fn boot_unix_us(o: &SitlOptions) -> u64 {
+    o.epoch_unix_us.unwrap_or_else(|| {
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map(|d| d.as_micros() as u64)
+            .unwrap_or(0)
+    })
+}
+
 /// What a run did, returned at shutdown.
 #[derive(Debug, Clone)]
 pub struct RunReport {
@@ -97,6 +149,8 @@ pub struct RunReport {
     pub wall_time: f64,
     pub steps: u64,
     pub vehicles: usize,
+    pub networks: usize,
+    /// Every network's endpoints, network by network.
     pub endpoints: Vec<(String, EndpointStats)>,
     pub slot_errors: Vec<f64>,
 }
@@ -147,17 +201,25 @@ pub fn vehicle_configs(
         .collect()
 }
 
+/// The whole swarm as one network (in-process tests and benchmarks of up
+/// to 254 vehicles).
 pub fn build_swarm(o: &SitlOptions) -> Swarm {
     let info = &o.model.info;
-    // The one wall-clock reading of the simulation, unless injected.
-    let boot_unix_us = o.epoch_unix_us.unwrap_or_else(|| {
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map(|d| d.as_micros() as u64)
-            .unwrap_or(0)
-    });
-    let cfgs = vehicle_configs(&o.config, &o.library, info.dt, info.a_max, boot_unix_us);
+    let cfgs = vehicle_configs(&o.config, &o.library, info.dt, info.a_max, boot_unix_us(o));
     Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
+}
+
+/// One swarm per network, from one list of vehicles (one spawn grid, one
+/// set of groups) and one wall-clock reading.
+pub fn build_swarms(o: &SitlOptions, nets: &[NetworkOptions]) -> Vec<Swarm> {
+    let info = &o.model.info;
+    let mut cfgs = vehicle_configs(&o.config, &o.library, info.dt, info.a_max, boot_unix_us(o));
+    nets.iter()
+        .map(|n| {
+            let mine: Vec<VehicleConfig> = cfgs.drain(..n.vehicles.min(cfgs.len())).collect();
+            Swarm::new(n.sysid_base, mine, &o.model, o.library.clone())
+        })
+        .collect()
 }
 
 /// Runs the service until `shutdown` resolves (or `duration` of sim time).
@@ -166,30 +228,23 @@ pub async fn run(
     shutdown: impl Future<Output = ()>,
     ready: Option<Ready>,
 ) -> anyhow::Result<RunReport> {
-    let mut swarm = build_swarm(&o);
-    if let Some(dir) = &o.state_dir {
-        restore_vehicles(dir, &mut swarm)?;
-    }
     let (stop_tx, _) = broadcast::channel::<()>(1);
     let (in_tx, mut in_rx) = mpsc::channel::<Inbound>(8192);
     let lease = (o.state_dir.as_deref().map(endpoint::SigningLease::open))
         .transpose()?
         .unwrap_or_else(endpoint::SigningLease::memory);
-    let (ep_tx, tasks, bound) = open_endpoints(&o.endpoints, &in_tx, &stop_tx, &lease).await?;
+    let (mut nets, ep_net, tasks, bound) = open_networks(&o, &in_tx, &stop_tx, &lease).await?;
     drop(in_tx);
     if let Some(r) = ready {
-        let _ = r.send(bound.clone());
+        let _ = r.send(bound);
     }
-    let mut tlog = o.tlog.as_deref().map(tlog::Tlog::create).transpose()?;
-    let mut hub = Hub::new(o.endpoints.len());
     while let Ok(m) = in_rx.try_recv() {
-        hub.inbound(m, &mut swarm, 0, &mut tlog, &o.endpoints)?;
+        nets[ep_net[m.ep() as usize]].inbound(m, 0)?;
     }
-    let mut demo = o.demo.then(|| demo::DemoPilot::new(swarm.vehicles.len()));
 
     let start = Instant::now();
     let us = |t: Instant| t.duration_since(start).as_micros() as u64;
-    let mut pacing = Pacing::new(&o, swarm.step_us);
+    let mut pacing = Pacing::new(&o, nets[0].swarm.step_us);
     let keepalive_us = (o.config.link.keepalive * 1e6) as u64;
     let mut logs = PeriodicLogs::new(o.config.link.stats_interval);
     tokio::pin!(shutdown);
@@ -204,27 +259,24 @@ pub async fn run(
         .map(|_| files::BackgroundWriter::start("vehicle-state"))
         .transpose()?;
     loop {
-        if let (Some(dir), Some(w)) = (&o.state_dir, &writer) {
-            save_vehicles(dir, &mut swarm, w);
-        }
+        save_all(&mut nets, writer.as_ref());
         let now = us(Instant::now());
         // 1. Simulation steps due: exact steps of one control period.
-        if pacing.step_due(&mut swarm, demo.as_mut(), now) {
+        if pacing.step_due(&mut nets, now) {
             break;
         }
-        // 2. Telemetry and protocol timers.
-        swarm.handle_timeout(now, keepalive_us);
-        // 3. Output.
-        while let Some(out) = swarm.poll_transmit() {
-            if let Some(t) = tlog.as_mut() {
-                t.write(&out.bytes)?;
-            }
-            hub.send(&out.links, &out.bytes, &ep_tx);
+        // 2-3. Telemetry, protocol timers, output.
+        for n in nets.iter_mut() {
+            n.pump(now, keepalive_us)?;
         }
         // 4. Logs.
-        logs.due(Instant::now().duration_since(start), &o, &hub, &swarm);
+        logs.due(Instant::now().duration_since(start), &o, &nets);
         // 5. Wait for input or the next deadline.
-        let deadline = pacing.deadline(&swarm, now);
+        let deadline = nets
+            .iter()
+            .map(|n| pacing.deadline(&n.swarm, now))
+            .min()
+            .unwrap_or(now);
         // A deadline already due (lockstep) skips the timer, whose wheel
         // rounds up to the next millisecond: yielding lets the endpoints run.
         let due = deadline <= us(Instant::now());
@@ -239,7 +291,7 @@ pub async fn run(
                 let mut taken = 0;
                 let now = us(Instant::now());
                 while let Some(m) = next.take() {
-                    hub.inbound(m, &mut swarm, now, &mut tlog, &o.endpoints)?;
+                    nets[ep_net[m.ep() as usize]].inbound(m, now)?;
                     taken += 1;
                     if taken < 256 {
                         next = in_rx.try_recv().ok();
@@ -255,13 +307,23 @@ pub async fn run(
                     return;
                 }
                 std::future::pending::<()>().await
-            } => log_stats(&o.endpoints, &hub.eps, &swarm),
+            } => nets.iter().for_each(network::Net::log_stats),
         }
     }
-    // Drain: the last state changes to disk, stop the endpoint tasks, flush
-    // the log.
-    if let (Some(dir), Some(w)) = (&o.state_dir, writer) {
-        save_vehicles(dir, &mut swarm, &w);
+    finish(nets, writer, stop_tx, tasks, start).await
+}
+
+/// Drains a run: the last state changes to disk, the endpoint tasks
+/// stopped, the logs flushed; then the report.
+async fn finish(
+    mut nets: Vec<network::Net>,
+    writer: Option<files::BackgroundWriter>,
+    stop_tx: broadcast::Sender<()>,
+    tasks: Vec<tokio::task::JoinHandle<()>>,
+    start: Instant,
+) -> anyhow::Result<RunReport> {
+    if let Some(w) = writer {
+        save_all(&mut nets, Some(&w));
         let failed = tokio::task::spawn_blocking(move || w.finish())
             .await
             .unwrap_or(1);
@@ -270,33 +332,53 @@ pub async fn run(
         }
     }
     let _ = stop_tx.send(());
-    drop(ep_tx);
+    for n in nets.iter_mut() {
+        n.ep_tx.clear();
+    }
     for t in tasks {
         let _ = tokio::time::timeout(Duration::from_secs(2), t).await;
     }
-    if let Some(t) = tlog.as_mut() {
-        t.flush()?;
+    for n in nets.iter_mut() {
+        if let Some(t) = n.tlog.as_mut() {
+            t.flush()?;
+        }
     }
     let wall = Instant::now().duration_since(start).as_secs_f64();
-    Ok(report(&o, &hub, &swarm, wall))
+    Ok(report(&nets, wall))
+}
+
+fn save_all(nets: &mut [network::Net], writer: Option<&files::BackgroundWriter>) {
+    let Some(w) = writer else { return };
+    for n in nets.iter_mut() {
+        if let Some(dir) = &n.state_dir {
+            network::save_vehicles(dir, &mut n.swarm, w);
+        }
+    }
 }
 
 /// The run's figures at shutdown, logged and returned.
-fn report(o: &SitlOptions, hub: &Hub, swarm: &Swarm, wall: f64) -> RunReport {
-    log_stats(&o.endpoints, &hub.eps, swarm);
-    log_setpoint_latency(swarm);
+fn report(nets: &[network::Net], wall: f64) -> RunReport {
+    for n in nets {
+        n.log_stats();
+        log_setpoint_latency(&n.swarm);
+    }
+    let first = &nets[0].swarm;
     RunReport {
-        sim_time: swarm.sim_us as f64 * 1e-6,
+        sim_time: first.sim_us as f64 * 1e-6,
         wall_time: wall,
-        steps: swarm.stats.steps,
-        vehicles: swarm.vehicles.len(),
-        endpoints: o
-            .endpoints
+        steps: first.stats.steps,
+        vehicles: nets.iter().map(|n| n.swarm.vehicles.len()).sum(),
+        networks: nets.len(),
+        endpoints: nets
             .iter()
-            .map(|u| u.to_string())
-            .zip(hub.eps.iter().copied())
+            .flat_map(|n| {
+                n.urls
+                    .iter()
+                    .map(|u| u.to_string())
+                    .zip(n.hub.eps.iter().copied())
+            })
             .collect(),
-        slot_errors: swarm.slot_errors(),
+        slot_errors: nets.iter().flat_map(|n| n.swarm.slot_errors()).collect(),
     }
 }
 
@@ -316,14 +398,15 @@ impl PeriodicLogs {
         }
     }
 
-    fn due(&mut self, elapsed: Duration, o: &SitlOptions, hub: &Hub, swarm: &Swarm) {
+    fn due(&mut self, elapsed: Duration, o: &SitlOptions, nets: &[network::Net]) {
         if self.stats_every > 0.0 && elapsed >= self.next_stats {
             self.next_stats += Duration::from_secs_f64(self.stats_every);
-            log_stats(&o.endpoints, &hub.eps, swarm);
+            nets.iter().for_each(network::Net::log_stats);
         }
         if o.demo && elapsed >= self.next_demo {
             self.next_demo += Duration::from_secs(5);
-            demo::log_progress(swarm);
+            let swarms: Vec<&Swarm> = nets.iter().map(|n| &n.swarm).collect();
+            demo::log_progress(&swarms);
         }
     }
 }
@@ -351,34 +434,34 @@ impl Pacing {
     }
 
     /// Runs the steps due at link time `now` (exact steps of one control
-    /// period, at most 50 per pass); true when the run's duration is over.
-    fn step_due(
-        &mut self,
-        swarm: &mut Swarm,
-        mut demo: Option<&mut demo::DemoPilot>,
-        now: u64,
-    ) -> bool {
+    /// period, at most 50 per pass), every network step by step together;
+    /// true when the run's duration is over.
+    fn step_due(&mut self, nets: &mut [network::Net], now: u64) -> bool {
+        let steps = |nets: &[network::Net]| nets[0].swarm.stats.steps;
         let due_steps = if self.lockstep {
-            swarm.stats.steps + 20
+            steps(nets) + 20
         } else {
             ((now as f64 * self.speedup) / self.step_us as f64) as u64
         };
         let mut n = 0;
-        while swarm.stats.steps < due_steps && n < 50 {
-            if let Some(d) = demo.as_deref_mut() {
-                d.tick(swarm, now);
+        while steps(nets) < due_steps && n < 50 {
+            for net in nets.iter_mut() {
+                if let Some(d) = net.demo.as_mut() {
+                    d.tick(&mut net.swarm, now);
+                }
+                net.swarm.step(now);
             }
-            swarm.step(now);
+            share_groups(nets);
             n += 1;
         }
-        if !self.lockstep && due_steps > swarm.stats.steps + 10 && !self.behind_warned {
+        if !self.lockstep && due_steps > steps(nets) + 10 && !self.behind_warned {
             self.behind_warned = true;
             tracing::warn!(
-                behind_steps = due_steps - swarm.stats.steps,
+                behind_steps = due_steps - steps(nets),
                 "simulation is falling behind wall time (too many vehicles for this CPU at this speed-up?)"
             );
         }
-        self.end_steps.is_some_and(|e| swarm.stats.steps >= e)
+        self.end_steps.is_some_and(|e| steps(nets) >= e)
     }
 
     /// The link time to wake at: the next step, timer or second.
@@ -400,39 +483,98 @@ impl Pacing {
     }
 }
 
-/// Starts one task per endpoint and waits until each is open (port 0
-/// resolved); the first that cannot open stops the start.
-async fn open_endpoints(
-    urls: &[EndpointUrl],
+/// A group may span networks: each network learns which groups the
+/// others fly, so its vehicles join them on the same formation clock.
+fn share_groups(nets: &mut [network::Net]) {
+    if nets.len() < 2 {
+        return;
+    }
+    let all: Vec<BTreeMap<String, u64>> = nets
+        .iter()
+        .map(|n| n.swarm.running_groups().clone())
+        .collect();
+    for (k, n) in nets.iter_mut().enumerate() {
+        let mut others = BTreeMap::new();
+        for (j, g) in all.iter().enumerate() {
+            if j != k {
+                for (key, &e) in g {
+                    let r = others.entry(key.clone()).or_insert(e);
+                    *r = (*r).min(e);
+                }
+            }
+        }
+        n.swarm.set_others_running(others);
+    }
+}
+
+/// The endpoint tasks of every network, each with the global endpoint id
+/// it reports under, and the network each id belongs to.
+type Opened = (
+    Vec<network::Net>,
+    Vec<usize>,
+    Vec<tokio::task::JoinHandle<()>>,
+    Vec<SocketAddr>,
+);
+
+/// Builds every network's swarm (restoring saved state) and starts one
+/// task per endpoint, waiting until each is open (port 0 resolved); the
+/// first that cannot open stops the start.
+async fn open_networks(
+    o: &SitlOptions,
     in_tx: &mpsc::Sender<Inbound>,
     stop_tx: &broadcast::Sender<()>,
     lease: &Arc<std::sync::Mutex<endpoint::SigningLease>>,
-) -> anyhow::Result<(
-    Vec<mpsc::Sender<Outbound>>,
-    Vec<tokio::task::JoinHandle<()>>,
-    Vec<SocketAddr>,
-)> {
-    let (mut ep_tx, mut tasks, mut bound) = (vec![], vec![], vec![]);
-    for (i, url) in urls.iter().enumerate() {
-        let (tx, rx) = mpsc::channel::<Outbound>(8192);
-        let (rtx, rrx) = oneshot::channel();
-        tasks.push(tokio::spawn(endpoint::run(
-            i as EpId,
-            url.clone(),
-            in_tx.clone(),
-            rx,
-            stop_tx.subscribe(),
-            rtx,
-            lease.clone(),
-        )));
-        let addr = rrx
-            .await
-            .context("endpoint task ended")?
-            .map_err(|e| anyhow::anyhow!("cannot open endpoint {e}"))?;
-        bound.push(addr);
-        ep_tx.push(tx);
+) -> anyhow::Result<Opened> {
+    let plans = o.network_options();
+    let count = plans.len();
+    let swarms = build_swarms(o, &plans);
+    let (mut nets, mut ep_net, mut tasks, mut bound) = (vec![], vec![], vec![], vec![]);
+    for (k, (plan, mut swarm)) in plans.into_iter().zip(swarms).enumerate() {
+        if count > 1 {
+            swarm.name_network(k);
+        }
+        let state_dir = (o.state_dir.as_deref()).map(|d| network::per_network_dir(d, k, count));
+        if let Some(dir) = &state_dir {
+            std::fs::create_dir_all(dir).with_context(|| dir.display().to_string())?;
+            restore_vehicles(dir, &mut swarm)?;
+        }
+        let offset = ep_net.len();
+        let mut ep_tx = vec![];
+        for url in &plan.endpoints {
+            let (tx, rx) = mpsc::channel::<Outbound>(8192);
+            let (rtx, rrx) = oneshot::channel();
+            tasks.push(tokio::spawn(endpoint::run(
+                ep_net.len() as EpId,
+                url.clone(),
+                in_tx.clone(),
+                rx,
+                stop_tx.subscribe(),
+                rtx,
+                lease.clone(),
+            )));
+            let addr = rrx
+                .await
+                .context("endpoint task ended")?
+                .map_err(|e| anyhow::anyhow!("cannot open endpoint {e} (network {k})"))?;
+            bound.push(addr);
+            ep_tx.push(tx);
+            ep_net.push(k);
+        }
+        let tlog = (o.tlog.as_deref())
+            .map(|p| tlog::Tlog::create(&network::per_network_file(p, k, count)))
+            .transpose()?;
+        nets.push(network::Net {
+            index: k,
+            demo: o.demo.then(|| demo::DemoPilot::new(swarm.vehicles.len())),
+            hub: network::Hub::new(plan.endpoints.len(), offset),
+            urls: plan.endpoints,
+            ep_tx,
+            tlog,
+            state_dir,
+            swarm,
+        });
     }
-    Ok((ep_tx, tasks, bound))
+    Ok((nets, ep_net, tasks, bound))
 }
 
 /// The external-setpoint loop times of the run, as percentiles.
@@ -455,7 +597,7 @@ fn log_setpoint_latency(swarm: &Swarm) {
     }
 }
 
-fn vehicle_state_file(dir: &Path, sysid: u8) -> PathBuf {
+pub(crate) fn vehicle_state_file(dir: &Path, sysid: u8) -> PathBuf {
     dir.join(format!("vehicle-{sysid}.json"))
 }
 
@@ -477,18 +619,6 @@ pub fn restore_vehicles(dir: &Path, swarm: &mut Swarm) -> anyhow::Result<()> {
         tracing::info!(sysid = v.sysid, file = %path.display(), items = saved.mission.len(), "restored parameters and mission");
     }
     Ok(())
-}
-
-/// Queues the state of every vehicle that changed since the last call
-/// (`take_saved` is `None` otherwise), so nothing is written on a quiet pass.
-fn save_vehicles(dir: &Path, swarm: &mut Swarm, writer: &files::BackgroundWriter) {
-    for v in swarm.vehicles.iter_mut() {
-        if let Some(s) = v.take_saved() {
-            let path = vehicle_state_file(dir, s.sysid);
-            let json = serde_json::to_string_pretty(&s).unwrap_or_default();
-            writer.write(path, json.into_bytes());
-        }
-    }
 }
 
 /// Resolves on Ctrl-C (SIGINT) or SIGTERM.
@@ -513,131 +643,4 @@ pub async fn shutdown_signal() {
         let _ = tokio::signal::ctrl_c().await;
     }
     tracing::info!("shutting down");
-}
-
-/// The hub's link table: which endpoint peer each router link is.
-struct Hub {
-    eps: Vec<EndpointStats>,
-    link_of: BTreeMap<(EpId, Option<SocketAddr>), LinkId>,
-    peer_of: BTreeMap<LinkId, (EpId, Option<SocketAddr>)>,
-    next_link: LinkId,
-}
-
-impl Hub {
-    fn new(n: usize) -> Hub {
-        Hub {
-            eps: vec![EndpointStats::default(); n],
-            link_of: BTreeMap::new(),
-            peer_of: BTreeMap::new(),
-            next_link: 0,
-        }
-    }
-
-    fn link(&mut self, ep: EpId, peer: Option<SocketAddr>, swarm: &mut Swarm) -> LinkId {
-        if let Some(&l) = self.link_of.get(&(ep, peer)) {
-            return l;
-        }
-        let l = self.next_link;
-        self.next_link += 1;
-        self.link_of.insert((ep, peer), l);
-        self.peer_of.insert(l, (ep, peer));
-        swarm.router.add_link(l);
-        l
-    }
-
-    fn send(&mut self, links: &[LinkId], bytes: &Arc<[u8]>, ep_tx: &[mpsc::Sender<Outbound>]) {
-        for l in links {
-            if let Some(&(ep, peer)) = self.peer_of.get(l) {
-                let m = Outbound {
-                    peer,
-                    bytes: bytes.clone(),
-                };
-                let tx = &ep_tx[ep as usize];
-                let e = &mut self.eps[ep as usize];
-                match tx.try_send(m) {
-                    Ok(()) => e.frames_out += 1,
-                    Err(_) => e.queue_drops += 1,
-                }
-                e.queue_high = e.queue_high.max(tx.max_capacity() - tx.capacity());
-            }
-        }
-    }
-
-    fn inbound(
-        &mut self,
-        m: Inbound,
-        swarm: &mut Swarm,
-        now: u64,
-        tlog: &mut Option<tlog::Tlog>,
-        urls: &[EndpointUrl],
-    ) -> anyhow::Result<()> {
-        match m {
-            Inbound::Frames {
-                ep,
-                peer,
-                frames,
-                bytes,
-                stats,
-            } => {
-                let e = &mut self.eps[ep as usize];
-                e.bytes_in += bytes as u64;
-                e.frames_in += frames.len() as u64;
-                e.parse.add(&stats);
-                if stats.dropped() > 0 {
-                    tracing::debug!(endpoint = %urls[ep as usize], ?stats, "dropped bad bytes");
-                }
-                let link = self.link(ep, peer, swarm);
-                for f in frames {
-                    if let Some(t) = tlog.as_mut() {
-                        t.write(&f.bytes)?;
-                    }
-                    swarm.handle_frame(now, link, &f);
-                }
-            }
-            Inbound::Up { ep, peer } => {
-                self.link(ep, peer, swarm);
-                tracing::info!(endpoint = %urls[ep as usize], peer = ?peer, "link up");
-            }
-            Inbound::Down { ep, peer } => {
-                if let Some(l) = self.link_of.remove(&(ep, peer)) {
-                    self.peer_of.remove(&l);
-                    swarm.router.remove_link(l);
-                }
-                tracing::info!(endpoint = %urls[ep as usize], peer = ?peer, "link down");
-            }
-            Inbound::Failed { ep, error } => {
-                tracing::error!(endpoint = %urls[ep as usize], %error, "endpoint failed");
-            }
-        }
-        Ok(())
-    }
-}
-
-fn log_stats(urls: &[EndpointUrl], eps: &[EndpointStats], swarm: &Swarm) {
-    for (u, e) in urls.iter().zip(eps) {
-        tracing::info!(
-            endpoint = %u,
-            frames_in = e.frames_in,
-            frames_out = e.frames_out,
-            crc_errors = e.parse.crc_errors,
-            truncated = e.parse.truncated,
-            unknown_ids = e.parse.unknown_ids,
-            junk_bytes = e.parse.junk_bytes,
-            unsigned_rejected = e.parse.unsigned_rejected,
-            bad_signature = e.parse.bad_signature,
-            replayed = e.parse.replayed,
-            queue_drops = e.queue_drops,
-            queue_high = e.queue_high,
-            "link counters"
-        );
-    }
-    let r = &swarm.router.stats;
-    tracing::info!(
-        sim_time = format!("{:.1}", swarm.sim_us as f64 * 1e-6),
-        forwarded = r.forwarded,
-        unknown_target = r.unknown_target,
-        sysid_conflicts = r.sysid_conflicts,
-        undecodable = swarm.stats.undecodable,
-        "swarm counters"
-    );
 }

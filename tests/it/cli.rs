@@ -217,7 +217,8 @@ fn sitl_runs_stops_and_says_where_to_connect() {
         &ep,
     ])
     .ok()
-    .stderr_has("5 vehicles, system ids 1..=5")
+    .stderr_has("5 vehicles on 1 MAVLink network,")
+    .stderr_has("network 0: vehicles 1..=5 of the swarm, system ids 1..=5")
     .stderr_has("QGroundControl listens there")
     .stderr_has("stopped after 30.0 s of simulation");
 }
@@ -238,7 +239,8 @@ fn sitl_groups_from_flags_fly_and_bad_ones_are_refused() {
         "udpout:127.0.0.1:9",
     ])
     .ok()
-    .stderr_has("17 vehicles, system ids 1..=17")
+    .stderr_has("17 vehicles on 1 MAVLink network,")
+    .stderr_has("system ids 1..=17")
     .stderr_has("stopped after 60.0 s");
     run(&["sitl", "--group", "figure-eight-5:6"])
         .fails_with(2)
@@ -257,9 +259,10 @@ fn sitl_refuses_bad_settings_before_starting() {
     run(&["sitl", "--endpoint", "serial:/dev/ttyS0"])
         .fails_with(2)
         .stderr_has("serial:/dev/ttyS0");
-    run(&["sitl", "--vehicles", "300"])
+    run(&["sitl", "--vehicles", "300", "--sysid-base", "10"])
         .fails_with(2)
-        .stderr_has("1..=254");
+        .stderr_has("--vehicles")
+        .stderr_has("250 vehicles from system id 10 do not fit in 1..=254");
     run(&["sitl", "--formation", "no-such"])
         .fails_with(2)
         .stderr_has("not in the library");
@@ -292,7 +295,7 @@ fn every_command_has_help() {
 
 /// A small learner so training tests take seconds: learning starts after
 /// 500 transitions, one update per 4 transitions.
-const SMALL_PRESET: &str = r#"{"name":"small","dqn":{"hidden":[32,16],"head":"multi","init":{"kind":"fanin"},
+pub const SMALL_PRESET: &str = r#"{"name":"small","dqn":{"hidden":[32,16],"head":"multi","init":{"kind":"fanin"},
  "optim":{"kind":"adam","lr":0.001,"beta1":0.9,"beta2":0.999,"eps":1e-8,"lr_decay":1.0,"lr_min":0.0},
  "loss":{"kind":"huber","delta":1.0},"gamma":0.95,"batch":16,"replay_capacity":5000,"learn_start":500,
  "epsilon":{"start":1.0,"end":0.1,"decay_episodes":2},"target_sync":100,"double":true,"updates_per_transition":0.25,"n_step":3},
@@ -497,6 +500,8 @@ fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
         f.to_str().unwrap(),
         "--vehicles",
         "300",
+        "--sysid-base",
+        "10",
         "--rate",
         "WARP_DRIVE=5",
         "--home",
@@ -513,7 +518,7 @@ fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
         .stderr_has(
             "bad.toml:3: key `swarm.formation`: formation `no-such-shape` is not in the library",
         )
-        .stderr_has("command line: key `--vehicles`: 300 vehicles")
+        .stderr_has("command line: key `--vehicles`: 250 vehicles from system id 10")
         .stderr_has("command line: key `--rate`: unknown stream `WARP_DRIVE`")
         .stderr_has("command line: key `--home`: `47,8`: expected LAT,LON,ALT")
         .stderr_has("command line: key `--speedup`: must be in (0, 1000]")

@@ -3,12 +3,14 @@
 //! and stderr on failure.
 
 mod cli;
+mod demos;
 mod fence;
 mod gateway;
 mod gcs_client;
 mod groups;
 mod invariance;
 mod lossy;
+mod networks;
 mod props;
 mod results;
 mod swarm;

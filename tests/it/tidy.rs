@@ -18,16 +18,10 @@ const MAX_FN_LINES: usize = 120;
 const LONG_FILES: &[(&str, &str)] = &[];
 
 /// Functions allowed past MAX_FN_LINES, each with why.
-const LONG_FNS: &[(&str, &str)] = &[
-    (
-        "benches/sitl_load.rs::realtime",
-        "one benchmark scenario printed step by step",
-    ),
-    (
-        "benches/soak.rs::main",
-        "one soak scenario printed minute by minute",
-    ),
-];
+const LONG_FNS: &[(&str, &str)] = &[(
+    "benches/soak.rs::main",
+    "one soak scenario printed minute by minute",
+)];
 
 fn root() -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR"))
