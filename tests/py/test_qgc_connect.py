@@ -38,6 +38,7 @@ class Vehicle:
         self.counts = {}
         self.ack = None
         self.got = False
+        self.sends = {}
 
     @property
     def name(self):
@@ -52,6 +53,7 @@ def start(gcs, v):
     """Sends the request of the vehicle's current step (again, on a retry)."""
     v.sent = time.time()
     s = v.name
+    v.sends[s] = v.sends.get(s, 0) + 1
     if s == "version":
         request_message(gcs, v.sysid, M.MAVLINK_MSG_ID_AUTOPILOT_VERSION)
     elif s == "protocol":
@@ -90,13 +92,24 @@ def on_message(gcs, v, m):
     t = m.get_type()
     s = v.name
     if t == "COMMAND_ACK" and m.command == M.MAV_CMD_REQUEST_MESSAGE and s in ("version", "protocol", "compinfo", "modes"):
-        v.ack = m.result
+        # COMMAND_ACK does not say which message was asked for, so a late
+        # reply to a retried earlier request can arrive in this step (the
+        # link is busy with 250 vehicles' telemetry). Only the one reply
+        # this step cannot be is taken as stale: an accepted ack while
+        # component information is asked (never served), a refusal while
+        # the modes are asked after component information was retried.
+        # A vehicle that accepted component information would stay in that
+        # step and fail the run as stuck.
         if s == "compinfo":
+            if m.result == M.MAV_RESULT_ACCEPTED:
+                return
             # Not served: QGroundControl goes on without component metadata.
-            assert m.result != M.MAV_RESULT_ACCEPTED
             advance(gcs, v)
             return
+        if s == "modes" and m.result != M.MAV_RESULT_ACCEPTED and v.sends.get("compinfo", 0) > 1:
+            return
         assert m.result == M.MAV_RESULT_ACCEPTED, (v.sysid, s, m.result)
+        v.ack = m.result
     elif s == "version" and t == "AUTOPILOT_VERSION":
         v.caps = m.capabilities
         v.got = True
