@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
 # The README's test command: formatting, lints, every Rust test, the
-# Python checks of the shipped model files, and the real MAVLink clients. Installs the pinned Python
+# Python checks of the shipped model files, the Python package, and the real MAVLink clients. Installs the pinned Python
 # packages of tests/py/requirements.txt into a private virtualenv first
 # (SWARMGATE_VENV, default /tmp/swarmgate-test-venv), so it runs as is on a
 # fresh machine with Rust and Python 3.
@@ -9,8 +9,13 @@ cd "$(dirname "$0")/.."
 py=$(scripts/py-venv.sh)
 cargo fmt --all -- --check
 cargo clippy --all-targets -- -D warnings
+cargo clippy -p swarmgate-py --all-targets -- -D warnings
 "$py" tests/py/check_model_files.py
 cargo test
+# The Python package (python/): `pip install ./python`, built with the
+# dev profile here so it reuses what cargo test just compiled (a user's
+# plain install builds the release profile).
+MATURIN_PEP517_ARGS="--profile dev" "$py" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall ./python
 # The real-client layer: pymavlink, MAVProxy and MAVSDK against the binary
 # cargo test just built.
 SWARMGATE_BIN="$PWD/target/debug/swarmgate" "$py" -m pytest -q tests/py

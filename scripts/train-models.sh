@@ -17,7 +17,7 @@ cd "$(dirname "$0")/.."
 cargo build --release --quiet
 bin=target/release/swarmgate
 mkdir -p models
-"$bin" train --preset tuned=(--preset tuned --set gen:all:1000:100 --validation-set gen:all:2000:20
+tuned=(--preset tuned --set gen:all:1000:100 --validation-set gen:all:2000:20
   --randomise-shift 100 --randomise-turns --seed 1)
 "$bin" train "${tuned[@]}" --sensor localization --out models/localization.safetensors &
 "$bin" train "${tuned[@]}" --sensor landmarks --out models/landmarks.safetensors &

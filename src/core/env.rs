@@ -51,6 +51,43 @@ pub struct Randomise {
     pub quarter_turns: bool,
 }
 
+/// Which of `count` formations the episode of `seed` flies.
+pub fn episode_formation_index(seed: u64, count: usize) -> usize {
+    rng::stream(seed, "episode-formation", 0).random_range(0..count)
+}
+
+/// The episode's formation: `base`, its track moved when randomised (from
+/// the episode seed's own stream, so other draws stay put).
+pub fn episode_frame(base: &PreparedFormation, rz: Randomise, seed: u64) -> PreparedFormation {
+    if rz.shift <= 0.0 && !rz.quarter_turns {
+        return base.clone();
+    }
+    let mut r = rng::stream(seed, "episode-frame", 0);
+    let q = if rz.quarter_turns {
+        r.random_range(0..4u8)
+    } else {
+        0
+    };
+    let s = rz.shift;
+    let d = if s > 0.0 {
+        Vec2::new(r.random_range(-s..=s), r.random_range(-s..=s))
+    } else {
+        Vec2::zeros()
+    };
+    PreparedFormation {
+        formation: base.formation.clone(),
+        track: Arc::new(base.track.moved(q, d)),
+    }
+}
+
+/// Where vehicle `i` of the episode of `seed` starts: at rest, uniform in
+/// the square of half side `h` around `centre`.
+pub fn spawn(seed: u64, i: usize, centre: Vec2, h: f64) -> VehicleState {
+    let mut r = rng::stream(seed, "spawn", i as u64);
+    let off = Vec2::new(r.random_range(-h..=h), r.random_range(-h..=h));
+    VehicleState::at_rest(centre + off)
+}
+
 pub struct SwarmEnv {
     pub params: SimParams,
     pub obs_spec: ObsSpec,
@@ -109,8 +146,7 @@ impl SwarmEnv {
     /// Starts an episode: the formation is drawn from the set with the
     /// episode's own RNG stream.
     pub fn reset(&mut self, seed: u64) -> &[f32] {
-        let mut r = rng::stream(seed, "episode-formation", 0);
-        let idx = r.random_range(0..self.formations.len());
+        let idx = episode_formation_index(seed, self.formations.len());
         self.reset_with(idx, seed)
     }
 
@@ -119,36 +155,13 @@ impl SwarmEnv {
     /// from the same places.
     pub fn reset_with(&mut self, idx: usize, seed: u64) -> &[f32] {
         self.current = idx;
-        let base = &self.formations[idx];
-        let rz = self.randomise;
-        let pf = if rz.shift > 0.0 || rz.quarter_turns {
-            let mut r = rng::stream(seed, "episode-frame", 0);
-            let q = if rz.quarter_turns {
-                r.random_range(0..4u8)
-            } else {
-                0
-            };
-            let s = rz.shift;
-            let d = if s > 0.0 {
-                Vec2::new(r.random_range(-s..=s), r.random_range(-s..=s))
-            } else {
-                Vec2::zeros()
-            };
-            PreparedFormation {
-                formation: base.formation.clone(),
-                track: Arc::new(base.track.moved(q, d)),
-            }
-        } else {
-            base.clone()
-        };
+        let pf = episode_frame(&self.formations[idx], self.randomise, seed);
         let n = pf.track.slots;
         let centre = pf.track.centre(0);
         let h = self.params.spawn_half_width;
         self.states.clear();
         for i in 0..n {
-            let mut r = rng::stream(seed, "spawn", i as u64);
-            let off = Vec2::new(r.random_range(-h..=h), r.random_range(-h..=h));
-            self.states.push(VehicleState::at_rest(centre + off));
+            self.states.push(spawn(seed, i, centre, h));
         }
         self.episode = Some(pf);
         self.k = 0;
@@ -208,6 +221,10 @@ impl SwarmEnv {
     pub fn observation(&self, i: usize) -> &[f32] {
         let d = self.obs_spec.dim();
         &self.obs[i * d..(i + 1) * d]
+    }
+    /// Index into the set of the current episode's formation.
+    pub fn current_index(&self) -> usize {
+        self.current
     }
     /// The current episode's formation (its track moved when randomised).
     pub fn current(&self) -> &PreparedFormation {

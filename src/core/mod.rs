@@ -11,3 +11,4 @@ pub mod policy;
 pub mod rng;
 pub mod sensors;
 pub mod sim;
+pub mod solo;

@@ -13,6 +13,7 @@ mod lossy;
 mod networks;
 mod props;
 mod results;
+mod scripts;
 mod swarm;
 mod swarm_flight;
 mod tidy;
