@@ -7,17 +7,23 @@
 
 use std::path::Path;
 
-use numpy::{PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyUntypedArrayMethods};
+use numpy::{
+    PyArray1, PyArray2, PyArrayMethods, PyReadonlyArray1, PyReadonlyArray2, PyUntypedArrayMethods,
+};
 use pyo3::exceptions::{PyFileNotFoundError, PyKeyError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 
 use swarmgate::core::env::{Randomise, SwarmEnv};
 use swarmgate::core::formation::FormationSet;
+use swarmgate::core::rng;
 use swarmgate::core::sensors::{ObsSpec, SensorKind};
 use swarmgate::core::sim::{Action, SimParams};
 use swarmgate::core::solo::{self, Actions, SoloBatch};
-use swarmgate::learn::Preset;
+use swarmgate::learn::dqn::{Head, QNet, QScratch};
+use swarmgate::learn::model::{Model, ModelError, ModelInfo};
+use swarmgate::learn::nn::{Mlp, Shape};
+use swarmgate::learn::{AgentPolicy, Preset};
 use swarmgate::service::files::{self, LoadError};
 
 /// A formation set from what a user writes: `train`, `test`, `all`-style
@@ -72,7 +78,12 @@ fn obs_spec(preset: &str, s: SensorKind) -> PyResult<ObsSpec> {
             "preset `{preset}`: use paper, paper-relative or tuned"
         ))
     })?;
-    Ok(p.obs_spec(s, &ObsSpec::paper(s)))
+    let mut spec = p.obs_spec(s, &ObsSpec::paper(s));
+    // The env's states are not turned into the canonical frame (that is the
+    // Rust agent's step before its network), so a model trained on them
+    // must not claim it was.
+    spec.symmetric = false;
+    Ok(spec)
 }
 
 fn randomise(shift: f64, turns: bool) -> PyResult<Randomise> {
@@ -87,7 +98,11 @@ fn randomise(shift: f64, turns: bool) -> PyResult<Randomise> {
     })
 }
 
-fn rows<'py>(py: Python<'py>, flat: &[f32], cols: usize) -> PyResult<Bound<'py, PyArray2<f32>>> {
+fn rows_f32<'py>(
+    py: Python<'py>,
+    flat: &[f32],
+    cols: usize,
+) -> PyResult<Bound<'py, PyArray2<f32>>> {
     let n = flat.len() / cols.max(1);
     PyArray1::from_slice(py, flat).reshape([n, cols])
 }
@@ -103,6 +118,7 @@ struct Batch {
     inner: SoloBatch,
     continuous: bool,
     max_vehicles: usize,
+    preset: String,
 }
 
 #[pymethods]
@@ -147,6 +163,7 @@ impl Batch {
             inner,
             continuous,
             max_vehicles,
+            preset: preset.to_string(),
         })
     }
 
@@ -180,6 +197,10 @@ impl Batch {
         self.inner.obs_spec.squash
     }
     #[getter]
+    fn preset_name(&self) -> String {
+        self.preset.clone()
+    }
+    #[getter]
     fn obs_spec_json(&self) -> String {
         serde_json::to_string(&self.inner.obs_spec).unwrap_or_default()
     }
@@ -201,7 +222,7 @@ impl Batch {
     }
 
     fn observations<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyArray2<f32>>> {
-        rows(py, self.inner.observations(), self.inner.dim())
+        rows_f32(py, self.inner.observations(), self.inner.dim())
     }
 
     /// One step of every env: discrete actions as int64 (K,), continuous as
@@ -235,7 +256,7 @@ impl Batch {
         };
         result.map_err(PyValueError::new_err)?;
         Ok((
-            rows(py, self.inner.observations(), self.inner.dim())?,
+            rows_f32(py, self.inner.observations(), self.inner.dim())?,
             PyArray1::from_slice(py, self.inner.rewards()),
             PyArray1::from_slice(py, self.inner.truncated()),
         ))
@@ -283,6 +304,7 @@ impl Batch {
 struct Swarm {
     inner: SwarmEnv,
     max_vehicles: usize,
+    preset: String,
 }
 
 #[pymethods]
@@ -312,6 +334,7 @@ impl Swarm {
         Ok(Swarm {
             inner,
             max_vehicles,
+            preset: preset.to_string(),
         })
     }
 
@@ -348,10 +371,18 @@ impl Swarm {
     fn bounded(&self) -> bool {
         self.inner.obs_spec.squash
     }
+    #[getter]
+    fn preset_name(&self) -> String {
+        self.preset.clone()
+    }
+    #[getter]
+    fn obs_spec_json(&self) -> String {
+        serde_json::to_string(&self.inner.obs_spec).unwrap_or_default()
+    }
 
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray2<f32>>> {
         self.inner.reset(seed);
-        rows(py, self.inner.observations(), self.inner.obs_spec.dim())
+        rows_f32(py, self.inner.observations(), self.inner.obs_spec.dim())
     }
 
     /// One step: int64 actions, one per vehicle. Returns (observations,
@@ -385,7 +416,7 @@ impl Swarm {
         let (r, done) = self.inner.step(&acts);
         let r = PyArray1::from_slice(py, r);
         Ok((
-            rows(py, self.inner.observations(), self.inner.obs_spec.dim())?,
+            rows_f32(py, self.inner.observations(), self.inner.obs_spec.dim())?,
             r,
             done,
         ))
@@ -415,6 +446,253 @@ impl Swarm {
     }
 }
 
+/// A model file of the project's format (`swarmgate-dqn/1`): what the SITL,
+/// `eval` and `agent` load.
+#[pyclass(module = "swarmgate._core")]
+struct Policy {
+    model: Model,
+    agent: AgentPolicy,
+    scratch: QScratch,
+}
+
+impl Policy {
+    fn states<'a>(&self, obs: &'a PyReadonlyArray2<'_, f32>) -> PyResult<(&'a [f32], usize)> {
+        let d = self.model.net.state_dim;
+        let shape = obs.shape();
+        if shape.len() != 2 || shape[1] != d {
+            return Err(PyValueError::new_err(format!(
+                "observations of shape {shape:?}: this model reads states of {d} elements ({})",
+                self.model.info.obs.layout().join(", ")
+            )));
+        }
+        let flat = obs
+            .as_slice()
+            .map_err(|_| PyValueError::new_err("observations: a C-contiguous float32 array"))?;
+        Ok((flat, shape[0]))
+    }
+}
+
+#[pymethods]
+impl Policy {
+    #[getter]
+    fn sensor(&self) -> String {
+        self.model.info.obs.sensor.to_string()
+    }
+    #[getter]
+    fn preset(&self) -> String {
+        self.model.info.preset.clone()
+    }
+    #[getter]
+    fn layout(&self) -> Vec<String> {
+        self.model.info.obs.layout()
+    }
+    #[getter]
+    fn obs_spec_json(&self) -> String {
+        serde_json::to_string(&self.model.info.obs).unwrap_or_default()
+    }
+    #[getter]
+    fn head(&self) -> &'static str {
+        match self.model.net.head {
+            Head::Single => "single",
+            Head::Multi => "multi",
+        }
+    }
+    #[getter]
+    fn training_command(&self) -> String {
+        self.model.info.training_command.clone()
+    }
+    #[getter]
+    fn seed(&self) -> u64 {
+        self.model.info.seed
+    }
+    #[getter]
+    fn episodes(&self) -> usize {
+        self.model.info.episodes
+    }
+
+    /// The layers as (weight [out x in], bias [out]) pairs, PyTorch's layout.
+    #[allow(clippy::type_complexity)]
+    fn weights<'py>(
+        &self,
+        py: Python<'py>,
+    ) -> PyResult<Vec<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)>> {
+        let mlp = &self.model.net.mlp;
+        let s = &mlp.shape;
+        (0..s.layers())
+            .map(|l| {
+                let (w, b) = s.offsets(l);
+                let (inp, out) = (s.sizes[l], s.sizes[l + 1]);
+                let wt = &mlp.params[w..b];
+                let torch: Vec<f32> = (0..out * inp)
+                    .map(|q| wt[(q % inp) * out + q / inp])
+                    .collect();
+                Ok((
+                    PyArray1::from_vec(py, torch).reshape([out, inp])?,
+                    PyArray1::from_slice(py, &mlp.params[b..b + out]),
+                ))
+            })
+            .collect()
+    }
+
+    /// Q values of the five actions, in the paper's action order, for each
+    /// state row, as the Rust agent ranks them: a symmetric model reads the
+    /// state in its canonical frame and its actions are turned back.
+    fn q_values<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray2<f32>>> {
+        let (flat, rows) = self.states(&obs)?;
+        let spec = &self.model.info.obs;
+        let d = self.model.net.state_dim;
+        let mut out = vec![0.0f32; rows * Action::COUNT];
+        let mut buf = vec![0.0f32; d];
+        for r in 0..rows {
+            buf.copy_from_slice(&flat[r * d..(r + 1) * d]);
+            let g = spec.canonicalise(&mut buf);
+            self.model.net.q_all(&buf, 1, &mut self.scratch);
+            for c in Action::ALL {
+                out[r * Action::COUNT + g.to_world(c).index()] = self.scratch.q[c.index()];
+            }
+        }
+        rows_f32(py, &out, Action::COUNT)
+    }
+
+    /// The Rust agent's greedy action for each state row.
+    fn act<'py>(
+        &mut self,
+        py: Python<'py>,
+        obs: PyReadonlyArray2<'py, f32>,
+    ) -> PyResult<Bound<'py, PyArray1<i64>>> {
+        let (flat, rows) = self.states(&obs)?;
+        let d = self.model.net.state_dim;
+        let acts: Vec<i64> = (0..rows)
+            .map(|r| self.agent.decide(&flat[r * d..(r + 1) * d]).index() as i64)
+            .collect();
+        Ok(PyArray1::from_vec(py, acts))
+    }
+}
+
+fn model_error(e: ModelError) -> PyErr {
+    match &e {
+        ModelError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+fn policy_of(model: Model) -> Policy {
+    let agent = AgentPolicy::new(model.net.clone(), &model.info.obs);
+    Policy {
+        model,
+        agent,
+        scratch: QScratch::default(),
+    }
+}
+
+/// Reads a model file; `sensor`, when given, must be the model's.
+#[pyfunction]
+#[pyo3(signature = (path, sensor_name=None))]
+fn load_policy(path: &str, sensor_name: Option<&str>) -> PyResult<Policy> {
+    let model = files::load_model(Path::new(path)).map_err(model_error)?;
+    if let Some(name) = sensor_name {
+        let want = sensor(name)?;
+        model
+            .check_compatible(path, want, &SimParams::default())
+            .map_err(model_error)?;
+    }
+    Ok(policy_of(model))
+}
+
+/// Writes a multi-head ReLU network (PyTorch-layout layers) as a model file
+/// for states of `obs_spec_json`; returns the policy as it reads back.
+#[pyfunction]
+#[pyo3(signature = (path, weights, obs_spec_json, preset, training_command, seed, episodes))]
+#[allow(clippy::too_many_arguments)]
+fn save_policy(
+    path: &str,
+    weights: Vec<(PyReadonlyArray2<'_, f32>, PyReadonlyArray1<'_, f32>)>,
+    obs_spec_json: &str,
+    preset: &str,
+    training_command: &str,
+    seed: u64,
+    episodes: usize,
+) -> PyResult<Policy> {
+    let obs: ObsSpec = serde_json::from_str(obs_spec_json)
+        .map_err(|e| PyValueError::new_err(format!("obs_spec: {e}")))?;
+    let d = obs.dim();
+    if weights.is_empty() {
+        return Err(PyValueError::new_err("weights: at least one layer"));
+    }
+    let mut sizes = vec![d];
+    let mut params = Vec::new();
+    for (l, (w, b)) in weights.iter().enumerate() {
+        let (ws, bs) = (w.shape(), b.shape());
+        let inp = *sizes.last().unwrap_or(&0);
+        if ws[1] != inp || bs[0] != ws[0] {
+            return Err(PyValueError::new_err(format!(
+                "layer {l}: weight {ws:?} and bias {bs:?} do not follow an input of {inp} (weights are [out, in], PyTorch's layout)"
+            )));
+        }
+        let (out, wv) = (ws[0], w.as_array());
+        for i in 0..inp {
+            for o in 0..out {
+                params.push(wv[[o, i]]);
+            }
+        }
+        params.extend(b.as_array().iter().copied());
+        sizes.push(out);
+    }
+    if sizes.last() != Some(&Action::COUNT) {
+        return Err(PyValueError::new_err(format!(
+            "the last layer has {} outputs: a Q-network here has one per action ({})",
+            sizes.last().copied().unwrap_or(0),
+            Action::COUNT
+        )));
+    }
+    if params.iter().any(|v| !v.is_finite()) {
+        return Err(PyValueError::new_err("weights contain NaN or infinity"));
+    }
+    let p = SimParams::default();
+    let model = Model {
+        info: ModelInfo {
+            preset: preset.to_string(),
+            obs,
+            head: Head::Multi,
+            dt: p.dt,
+            a_max: p.a_max,
+            dqn_config_json: String::new(),
+            training_command: training_command.to_string(),
+            seed,
+            episodes,
+        },
+        net: QNet {
+            mlp: Mlp {
+                shape: Shape { sizes },
+                params,
+            },
+            head: Head::Multi,
+            state_dim: d,
+        },
+    };
+    let bytes = model
+        .to_bytes()
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let back = Model::from_bytes(path, &bytes).map_err(model_error)?;
+    files::write_atomic(Path::new(path), &bytes)
+        .map_err(|e| PyValueError::new_err(format!("{path}: {e}")))?;
+    Ok(policy_of(back))
+}
+
+/// Seed for stream (`purpose`, `index`) under `master`: the Rust side's
+/// seed derivation (`swarmgate eval` seeds episode i with
+/// `derive(seed, "eval-episode", i)`).
+#[pyfunction]
+fn derive(master: u64, purpose: &str, index: u64) -> u64 {
+    rng::derive(master, purpose, index)
+}
+
 /// The seed of episode `e` of an env with base seed `base`.
 #[pyfunction]
 fn episode_seed(base: u64, e: u64) -> u64 {
@@ -425,7 +703,11 @@ fn episode_seed(base: u64, e: u64) -> u64 {
 fn _core(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Batch>()?;
     m.add_class::<Swarm>()?;
+    m.add_class::<Policy>()?;
     m.add_function(wrap_pyfunction!(episode_seed, m)?)?;
+    m.add_function(wrap_pyfunction!(derive, m)?)?;
+    m.add_function(wrap_pyfunction!(load_policy, m)?)?;
+    m.add_function(wrap_pyfunction!(save_policy, m)?)?;
     m.add(
         "ACTIONS",
         Action::ALL.iter().map(|a| a.symbol()).collect::<Vec<_>>(),
