@@ -181,13 +181,14 @@ pub fn vehicle_configs(
             })
             .collect()
     });
+    let spawns = spawn_points(cfg, &seats);
     seats
         .into_iter()
-        .enumerate()
-        .map(|(i, (formation, seat))| VehicleConfig {
+        .zip(spawns)
+        .map(|((formation, seat), spawn)| VehicleConfig {
             flavour: s.flavour,
             home: s.home,
-            spawn: s.spawn.place(i, s.vehicles, s.spacing).into(),
+            spawn: spawn.into(),
             takeoff_alt: s.takeoff_alt,
             mission_speed: s.mission_speed,
             rates: rates.clone(),
@@ -199,6 +200,36 @@ pub fn vehicle_configs(
             boot_unix_us,
         })
         .collect()
+}
+
+/// Where each vehicle starts, north and east of home: one spawn pattern
+/// for the swarm, except when a swarm too large for its formation was split
+/// into groups side by side (no `[[group]]` tables): then each group starts
+/// in its own pattern around its own formation's origin, instead of a
+/// kilometre away from it.
+fn spawn_points(cfg: &SitlConfig, seats: &[(String, crate::mav::params::Seat)]) -> Vec<[f64; 2]> {
+    let s = &cfg.swarm;
+    let split = cfg.group.is_empty() && seats.windows(2).any(|w| w[0].1.origin != w[1].1.origin);
+    if !split {
+        return (0..seats.len())
+            .map(|i| s.spawn.place(i, s.vehicles, s.spacing))
+            .collect();
+    }
+    let mut out = Vec::with_capacity(seats.len());
+    let mut start = 0;
+    while start < seats.len() {
+        let origin = seats[start].1.origin;
+        let n = seats[start..]
+            .iter()
+            .take_while(|(_, seat)| seat.origin == origin)
+            .count();
+        out.extend((0..n).map(|j| {
+            let p = s.spawn.place(j, n, s.spacing);
+            [origin[0] + p[0], origin[1] + p[1]]
+        }));
+        start += n;
+    }
+    out
 }
 
 /// The whole swarm as one network (in-process tests and benchmarks of up

@@ -150,3 +150,33 @@ fn a_count_the_formation_does_not_allow_is_refused_over_mavlink_once() {
         mavlink::dialects::common::MavResult::MAV_RESULT_ACCEPTED
     );
 }
+
+#[test]
+fn a_swarm_split_into_groups_starts_each_group_beside_its_own_formation() {
+    let o = options(600, "ardupilot");
+    let cfgs = swarmgate::service::vehicle_configs(&o.config, &o.library, 0.1, 2.0, 0);
+    assert_eq!(cfgs.len(), 600);
+    let origins: Vec<[f64; 2]> = cfgs.iter().map(|c| c.seat.origin).collect();
+    let mut groups = origins.clone();
+    groups.dedup();
+    assert!(groups.len() >= 3, "{groups:?}");
+    let spacing = o.config.swarm.spacing;
+    for g in &groups {
+        let mine: Vec<_> = cfgs.iter().filter(|c| c.seat.origin == *g).collect();
+        // A compact grid around the group's own origin: no vehicle further
+        // from it than the grid's half diagonal.
+        let side = (mine.len() as f64).sqrt().ceil() * spacing;
+        for c in &mine {
+            let d = ((c.spawn.x - g[0]).powi(2) + (c.spawn.y - g[1]).powi(2)).sqrt();
+            assert!(
+                d <= side,
+                "spawn {:?} is {d:.0} m from its origin {g:?}",
+                c.spawn
+            );
+        }
+    }
+    // Every start point is its own.
+    let pts: Vec<_> = cfgs.iter().map(|c| c.spawn).collect();
+    let (d, _, _) = closest_pair(&pts).unwrap();
+    assert!(d >= spacing - 1e-9, "{d}");
+}
