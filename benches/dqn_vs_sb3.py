@@ -63,26 +63,43 @@ def main():
 
     env = gymnasium.make("swarmgate/Formation-v0", formation="gen:all:1000:100", sensor=a.sensor,
                          randomise_shift=100.0, randomise_turns=True)
-    model = DQN("MlpPolicy", env, learning_starts=preset["dqn"]["learn_start"], exploration_fraction=0.1,
-                exploration_final_eps=0.05, seed=a.seed, verbose=0)
-    t0 = time.perf_counter()
-    model.learn(total_timesteps=steps)
-    sb3_s = time.perf_counter() - t0
-    sb3 = os.path.join(out, "sb3.safetensors")
-    swarmgate.save_policy(sb3, model, env, training_command="benches/dqn_vs_sb3.py", seed=a.seed)
+    d = preset["dqn"]
+    common = dict(learning_starts=d["learn_start"], exploration_fraction=0.1, exploration_final_eps=0.05,
+                  seed=a.seed, verbose=0)
+    runs = {
+        # SB3's own defaults.
+        "sb3-defaults": dict(common),
+        # The Rust learner's hyper-parameters where SB3 has them (network,
+        # learning rate, discount, batch, target sync, updates per step;
+        # SB3's DQN has no double-DQN, n-step return or weight average).
+        "sb3-matched": dict(common, learning_rate=d["optim"]["lr"], gamma=d["gamma"], batch_size=d["batch"],
+                            target_update_interval=d["target_sync"], train_freq=4,
+                            policy_kwargs={"net_arch": list(d["hidden"])}),
+    }
+    walls, files = {}, []
+    for name, kw in runs.items():
+        model = DQN("MlpPolicy", env, **kw)
+        t0 = time.perf_counter()
+        model.learn(total_timesteps=steps)
+        walls[name] = time.perf_counter() - t0
+        f = os.path.join(out, f"{name}.safetensors")
+        swarmgate.save_policy(f, model, env, training_command=f"benches/dqn_vs_sb3.py ({name})", seed=a.seed)
+        files.append(f)
 
     subprocess.run([BIN, "eval", "--set", "test", "--sensor", a.sensor, "--seeds", "10", "--no-plots",
-                    "--policy", f"classical,{rust},{sb3},oracle", "--oracle-cache",
+                    "--policy", ",".join(["random", "classical", rust] + files + ["oracle"]), "--oracle-cache",
                     os.path.join(ROOT, "target", "oracle-cache"), "--out", os.path.join(out, "eval")],
                    check=True, capture_output=True)
     rows = json.load(open(os.path.join(out, "eval", "eval.json")))["rows"]
     print(f"budget: {steps:,} vehicle-steps ({a.episodes} Rust episodes), sensor {a.sensor}, one core each")
-    print(f"wall time: Rust {rust_s:.1f} s, stable-baselines3 {sb3_s:.1f} s ({sb3_s / rust_s:.1f}x)")
+    print(f"wall time: Rust {rust_s:.1f} s (demonstrations off; validation every 25 episodes included)")
+    for name, w in walls.items():
+        print(f"wall time: {name} {w:.1f} s ({w / rust_s:.1f}x the Rust run)")
     print("S on F_test (10 episodes):")
     for r in rows:
         if "oracle" in r["policy"] or r["policy"] == "random":
             continue
-        print(f"  {r['formation']:18s} {r['policy']:40s} S {r['score']:.3f}  tracking {r['tracking_error_m']:.2f} m")
+        print(f"  {r['formation']:18s} {r['policy']:36s} S {r['score']:6.3f}  tracking {r['tracking_error_m']:.2f} m")
     print(f"files in {out}")
 
 
