@@ -112,6 +112,21 @@ fn points<'py>(py: Python<'py>, p: &[[f64; 2]]) -> PyResult<Bound<'py, PyArray2<
     PyArray1::from_vec(py, flat).reshape([p.len(), 2])
 }
 
+/// What a Python env tells of its state vector. A squashed state (every
+/// element through x / (1 + |x|)) lies in [-1, 1]; else it is unbounded.
+fn spec_dict<'py>(py: Python<'py>, spec: &ObsSpec, preset: &str) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    d.set_item("dim", spec.dim())?;
+    d.set_item("layout", spec.layout())?;
+    d.set_item("bounded", spec.squash)?;
+    d.set_item(
+        "obs_spec_json",
+        serde_json::to_string(spec).map_err(|e| PyValueError::new_err(e.to_string()))?,
+    )?;
+    d.set_item("preset", preset)?;
+    Ok(d)
+}
+
 /// K one-vehicle episodes stepped together (Gymnasium's view).
 #[pyclass(module = "swarmgate._core")]
 struct Batch {
@@ -172,10 +187,6 @@ impl Batch {
         self.inner.len()
     }
     #[getter]
-    fn dim(&self) -> usize {
-        self.inner.dim()
-    }
-    #[getter]
     fn a_max(&self) -> f64 {
         self.inner.params.a_max
     }
@@ -187,22 +198,10 @@ impl Batch {
     fn max_vehicles(&self) -> usize {
         self.max_vehicles
     }
+    /// The state: `dim`, `layout`, `bounded`, `obs_spec_json`, `preset`.
     #[getter]
-    fn layout(&self) -> Vec<String> {
-        self.inner.obs_spec.layout()
-    }
-    /// Every element of a squashed state lies in [-1, 1]; else unbounded.
-    #[getter]
-    fn bounded(&self) -> bool {
-        self.inner.obs_spec.squash
-    }
-    #[getter]
-    fn preset_name(&self) -> String {
-        self.preset.clone()
-    }
-    #[getter]
-    fn obs_spec_json(&self) -> String {
-        serde_json::to_string(&self.inner.obs_spec).unwrap_or_default()
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        spec_dict(py, &self.inner.obs_spec, &self.preset)
     }
 
     /// Env `j` on episode 0 of base seed `seed`, or on its next episode.
@@ -339,10 +338,6 @@ impl Swarm {
     }
 
     #[getter]
-    fn dim(&self) -> usize {
-        self.inner.obs_spec.dim()
-    }
-    #[getter]
     fn max_vehicles(&self) -> usize {
         self.max_vehicles
     }
@@ -362,22 +357,10 @@ impl Swarm {
     fn formation(&self) -> String {
         self.inner.current().formation.name.clone()
     }
+    /// The state: `dim`, `layout`, `bounded`, `obs_spec_json`, `preset`.
     #[getter]
-    fn layout(&self) -> Vec<String> {
-        self.inner.obs_spec.layout()
-    }
-    /// Every element of a squashed state lies in [-1, 1]; else unbounded.
-    #[getter]
-    fn bounded(&self) -> bool {
-        self.inner.obs_spec.squash
-    }
-    #[getter]
-    fn preset_name(&self) -> String {
-        self.preset.clone()
-    }
-    #[getter]
-    fn obs_spec_json(&self) -> String {
-        serde_json::to_string(&self.inner.obs_spec).unwrap_or_default()
+    fn spec<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyDict>> {
+        spec_dict(py, &self.inner.obs_spec, &self.preset)
     }
 
     fn reset<'py>(&mut self, py: Python<'py>, seed: u64) -> PyResult<Bound<'py, PyArray2<f32>>> {

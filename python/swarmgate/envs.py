@@ -73,15 +73,29 @@ def _continuous(actions, n, a_max):
 def _observation_space(core):
     """[-1, 1] when the preset squashes every element (tuned), else
     unbounded (the paper's raw scaled readings)."""
-    b = 1.0 if core.bounded else np.inf
-    return spaces.Box(-b, b, shape=(core.dim,), dtype=np.float32)
+    spec = core.spec
+    b = 1.0 if spec["bounded"] else np.inf
+    return spaces.Box(-b, b, shape=(spec["dim"],), dtype=np.float32)
+
+
+def _batch(formation, sensor, o, num_envs, autoreset):
+    return _core.Batch(formation, sensor, o["preset"], num_envs, vehicle=o["vehicle"], vehicles=o["vehicles"],
+                       continuous=bool(o["continuous"]), randomise_shift=float(o["randomise_shift"]),
+                       randomise_turns=bool(o["randomise_turns"]), autoreset=autoreset)
+
+
+def _picture_of_env_0(core, mode):
+    if mode != "rgb_array":
+        return None
+    pos, slots = core.scene(0)
+    return draw(pos, slots, highlight=core.info(0)["vehicle"])
 
 
 def _metadata(core):
     return {
         "render_modes": ["rgb_array"],
         "render_fps": 10,
-        "layout": list(core.layout),
+        "layout": list(core.spec["layout"]),
     }
 
 
@@ -98,10 +112,7 @@ class FormationEnv(gymnasium.Env):
         o = _options(options, {"vehicle": None, "continuous": False})
         self.render_mode = _render_mode(render_mode)
         self._continuous = bool(o["continuous"])
-        self._core = _core.Batch(formation, sensor, o["preset"], 1, vehicle=o["vehicle"],
-                                 vehicles=o["vehicles"], continuous=self._continuous,
-                                 randomise_shift=float(o["randomise_shift"]),
-                                 randomise_turns=bool(o["randomise_turns"]), autoreset=False)
+        self._core = _batch(formation, sensor, o, 1, autoreset=False)
         self.metadata = _metadata(self._core)
         self.observation_space = _observation_space(self._core)
         self.action_space = (spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) if self._continuous
@@ -132,10 +143,7 @@ class FormationEnv(gymnasium.Env):
         return obs[0], float(reward[0]), False, bool(truncated[0]), self._core.info(0)
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        pos, slots = self._core.scene(0)
-        return draw(pos, slots, highlight=self._core.info(0)["vehicle"])
+        return _picture_of_env_0(self._core, self.render_mode)
 
 
 class FormationVectorEnv(VectorEnv):
@@ -150,10 +158,7 @@ class FormationVectorEnv(VectorEnv):
         self.num_envs = int(num_envs)
         self.render_mode = _render_mode(render_mode)
         self._continuous = bool(o["continuous"])
-        self._core = _core.Batch(formation, sensor, o["preset"], self.num_envs, vehicle=o["vehicle"],
-                                 vehicles=o["vehicles"], continuous=self._continuous,
-                                 randomise_shift=float(o["randomise_shift"]),
-                                 randomise_turns=bool(o["randomise_turns"]), autoreset=True)
+        self._core = _batch(formation, sensor, o, self.num_envs, autoreset=True)
         self.metadata = dict(_metadata(self._core), autoreset_mode=AutoresetMode.NEXT_STEP)
         self.single_observation_space = _observation_space(self._core)
         self.single_action_space = (spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32) if self._continuous
@@ -191,10 +196,7 @@ class FormationVectorEnv(VectorEnv):
         return obs, rewards, self._terminated.copy(), truncated, {}
 
     def render(self):
-        if self.render_mode != "rgb_array":
-            return None
-        pos, slots = self._core.scene(0)
-        return draw(pos, slots, highlight=self._core.info(0)["vehicle"])
+        return _picture_of_env_0(self._core, self.render_mode)
 
 
 class SwarmParallelEnv(ParallelEnv):
@@ -210,7 +212,7 @@ class SwarmParallelEnv(ParallelEnv):
         self._core = _core.Swarm(formation, sensor, o["preset"], vehicles=o["vehicles"],
                                  randomise_shift=float(o["randomise_shift"]),
                                  randomise_turns=bool(o["randomise_turns"]))
-        self.metadata = dict(type(self).metadata, layout=list(self._core.layout))
+        self.metadata = dict(type(self).metadata, layout=list(self._core.spec["layout"]))
         self.possible_agents = [f"vehicle_{i}" for i in range(self._core.max_vehicles)]
         self._obs_spaces = {a: _observation_space(self._core) for a in self.possible_agents}
         self._act_spaces = {a: spaces.Discrete(5) for a in self.possible_agents}

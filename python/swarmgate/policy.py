@@ -69,18 +69,18 @@ class Policy:
 
     def check(self, env):
         """Raises ValueError unless the env's states are the ones this model reads."""
-        core = _env_core(env)
-        if list(core.layout) != self.layout:
+        given = list(_env_spec(env)["layout"])
+        if given != self.layout:
             raise ValueError(f"the model reads states laid out as {self.layout} ({self.sensor}), "
-                             f"the env gives {list(core.layout)}")
+                             f"the env gives {given}")
 
 
-def _env_core(env):
+def _env_spec(env):
     e = getattr(env, "unwrapped", env)
     core = getattr(e, "_core", None)
-    if core is None or not hasattr(core, "obs_spec_json"):
+    if core is None or not hasattr(core, "spec"):
         raise ValueError(f"{type(env).__name__} is not a swarmgate environment")
-    return core
+    return core.spec
 
 
 def _layers(model):
@@ -109,13 +109,13 @@ def save_policy(path, model, env, *, training_command="", seed=0, episodes=0):
     """Writes ``model`` (a stable-baselines3 DQN, or [(weight [out, in], bias
     [out]), ...] for a ReLU MLP with 5 outputs) as a model file for the
     states of ``env``; returns the policy as the Rust loader reads it back."""
-    core = _env_core(env)
+    spec = _env_spec(env)
     layers = [(np.ascontiguousarray(w, dtype=np.float32), np.ascontiguousarray(b, dtype=np.float32).reshape(-1))
               for w, b in _layers(model)]
     for i, (w, _) in enumerate(layers):
         if w.ndim != 2:
             raise ValueError(f"layer {i}: weight of shape {w.shape}, want [out, in]")
-    return Policy(_core.save_policy(str(path), layers, core.obs_spec_json, core.preset_name,
+    return Policy(_core.save_policy(str(path), layers, spec["obs_spec_json"], spec["preset"],
                                     training_command, int(seed), int(episodes)))
 
 
