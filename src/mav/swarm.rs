@@ -72,6 +72,11 @@ pub struct Swarm {
     spans: Vec<tracing::Span>,
     /// Vehicles currently flown by the catch-up guard.
     pub guarded: Vec<bool>,
+    /// Each vehicle's slot samples, evaluated once each (see `SlotMemo`).
+    memos: Vec<crate::mav::vehicle::SlotMemo>,
+    /// The current step's slot samples for the agent's state: (steps
+    /// ahead, position in the formation frame).
+    ahead: Vec<(usize, Vec2)>,
     guard_gains: crate::core::policy::ClassicalGains,
     spec: ObsSpec,
     obs: Vec<f32>,
@@ -122,6 +127,8 @@ impl Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),
             seq: vec![0; vehicles.len()],
             guarded: vec![false; vehicles.len()],
+            memos: (0..vehicles.len()).map(|_| Default::default()).collect(),
+            ahead: Vec::new(),
             spans: vehicles
                 .iter()
                 .map(|v| tracing::info_span!("vehicle", sysid = v.sysid))
@@ -320,10 +327,11 @@ impl Swarm {
             }
             let accel = if v.agent_active() {
                 let h = dt as f64 * 1e-6;
+                let memo = &mut self.memos[i];
                 let (prev, now_p, next) = (
-                    v.target.at(t.saturating_sub(dt)),
-                    v.target.at(t),
-                    v.target.at(t + dt),
+                    memo.at(&v.target, t.saturating_sub(dt), dt),
+                    memo.at(&v.target, t, dt),
+                    memo.at(&v.target, t + dt, dt),
                 );
                 let vel = (next - prev) / (2.0 * h);
                 let dist = (now_p - v.state.pos).norm();
@@ -360,9 +368,18 @@ impl Swarm {
                     pos: v.state.pos - o,
                     vel: v.state.vel,
                 };
+                self.ahead.clear();
+                for j in std::iter::once(0).chain(self.spec.preview.iter().copied()) {
+                    let p = memo.at(tgt, t + j as u64 * dt, dt);
+                    self.ahead.push((j, p - o));
+                }
+                let ahead = &self.ahead;
                 self.spec.observe_at(
                     &local,
-                    |j| tgt.at(t + j as u64 * dt) - o,
+                    |j| match ahead.iter().find(|(k, _)| *k == j) {
+                        Some((_, p)) => *p,
+                        None => tgt.at(t + j as u64 * dt) - o,
+                    },
                     vel,
                     &mut self.obs,
                 );

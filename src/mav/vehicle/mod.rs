@@ -40,7 +40,7 @@ pub use commands::{Command, RAW_ACK_MARK};
 pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
-pub use path::{group_key, plan_path, PathPlan, Target};
+pub use path::{group_key, plan_path, PathPlan, SlotMemo, Target};
 
 /// A waypoint is reached when the vehicle is this close to its slot after
 /// the slot passed the waypoint, m.

@@ -37,6 +37,62 @@ pub fn group_key(f: &Formation, origin: Vec2) -> String {
     format!("{}/{}@{},{}", f.name, f.vehicles, origin.x, origin.y)
 }
 
+/// The slot samples an agent's step asks for (now, a step either side and
+/// every preview time) overlap from one step to the next: at step k it reads
+/// times k-1 ..= k+40, at step k+1 times k ..= k+41. A formation slot is a
+/// pure function of time, so each sample is evaluated once and looked up
+/// after: one new expression evaluation per step instead of one per sample.
+/// Values are bit for bit what `Target::at` gives; only formation targets
+/// are kept (the others are cheap), and a new target starts afresh.
+#[derive(Debug, Default)]
+pub struct SlotMemo {
+    /// The target the samples belong to (its formation kept alive, so a
+    /// new formation cannot reuse its address).
+    key: Option<(Arc<Formation>, usize, [u64; 2], u64)>,
+    /// Direct-mapped by control step: (time, slot position).
+    table: Vec<Option<(u64, Vec2)>>,
+}
+
+/// Slots of the direct-mapped table: more than the 42 steps a step reads.
+const MEMO_STEPS: usize = 64;
+
+impl SlotMemo {
+    /// `tgt.at(t_us)`, from the table when it holds that time; `dt_us` is
+    /// the control period the times are multiples of.
+    pub fn at(&mut self, tgt: &Target, t_us: u64, dt_us: u64) -> Vec2 {
+        let Target::Formation {
+            f,
+            slot,
+            origin,
+            epoch_us,
+        } = tgt
+        else {
+            return tgt.at(t_us);
+        };
+        let same = matches!(&self.key, Some((g, s, o, e))
+            if Arc::ptr_eq(f, g) && s == slot && *o == [origin.x.to_bits(), origin.y.to_bits()] && e == epoch_us);
+        if !same {
+            self.key = Some((
+                f.clone(),
+                *slot,
+                [origin.x.to_bits(), origin.y.to_bits()],
+                *epoch_us,
+            ));
+            self.table.clear();
+            self.table.resize(MEMO_STEPS, None);
+        }
+        let cell = (t_us / dt_us.max(1)) as usize % MEMO_STEPS;
+        match self.table[cell] {
+            Some((t, p)) if t == t_us => p,
+            _ => {
+                let p = tgt.at(t_us);
+                self.table[cell] = Some((t_us, p));
+                p
+            }
+        }
+    }
+}
+
 impl Target {
     pub fn path(
         points: Vec<Vec2>,
@@ -239,4 +295,54 @@ pub fn plan_path(
         alt,
         reached_now,
     })
+}
+
+#[cfg(test)]
+mod memo_tests {
+    use super::*;
+    use crate::core::formation::{FormationSet, SetName};
+
+    #[test]
+    fn the_memo_gives_what_the_target_gives_bit_for_bit_across_target_changes() {
+        let set = FormationSet::embedded(SetName::Test).unwrap();
+        let (a, b) = (set.formations[0].clone(), set.formations[1].clone());
+        let dt = 100_000;
+        let targets = [
+            Target::Formation {
+                f: a.clone(),
+                slot: 1,
+                origin: Vec2::new(3.0, -2.0),
+                epoch_us: 0,
+            },
+            Target::Formation {
+                f: a.clone(),
+                slot: 2,
+                origin: Vec2::new(3.0, -2.0),
+                epoch_us: 0,
+            },
+            Target::Formation {
+                f: b,
+                slot: 0,
+                origin: Vec2::zeros(),
+                epoch_us: 700_000,
+            },
+            Target::Hold(Vec2::new(1.0, 1.0)),
+        ];
+        let mut memo = SlotMemo::default();
+        for (n, tgt) in targets.iter().enumerate() {
+            for k in 0..150u64 {
+                let t = (n as u64 * 150 + k) * dt;
+                for j in [0u64, 1, 2, 5, 10, 40] {
+                    let want = tgt.at(t + j * dt);
+                    let got = memo.at(tgt, t + j * dt, dt);
+                    assert_eq!(
+                        (got.x.to_bits(), got.y.to_bits()),
+                        (want.x.to_bits(), want.y.to_bits())
+                    );
+                }
+                let back = memo.at(tgt, t.saturating_sub(dt), dt);
+                assert_eq!(back, tgt.at(t.saturating_sub(dt)));
+            }
+        }
+    }
 }
