@@ -13,7 +13,10 @@ on F_test from `swarmgate eval` (10 episodes, the same oracle).
   randomisation, on the same state (the tuned layout), one torch thread;
   exported with `swarmgate.save_policy`.
 
+    pip install ./python stable-baselines3    # in a virtualenv
     python benches/dqn_vs_sb3.py [--episodes 100] [--sensor localization]
+
+It builds the release binary first (cargo), unless SWARMGATE_BIN names one.
 """
 
 import argparse
@@ -45,6 +48,9 @@ def main():
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
     torch.set_num_threads(1)
+    if "SWARMGATE_BIN" not in os.environ:
+        # The binary this checkout builds, so the script runs on its own.
+        subprocess.run(["cargo", "build", "--release", "--quiet"], cwd=ROOT, check=True)
     out = tempfile.mkdtemp(prefix="dqn-vs-sb3-")
     with safe_open(os.path.join(ROOT, "models", f"{a.sensor}.safetensors"), "np") as f:
         preset = json.loads(f.metadata()["dqn_config"])
