@@ -541,18 +541,23 @@ mod tests {
         cfg
     }
 
-    #[test]
-    fn dqn_learns_a_one_step_bandit() {
-        // Reward 1 for action 2, 0 otherwise, gamma 0: Q(s, 2) must become the greedy choice.
-        let mut cfg = one_step_cfg();
-        cfg.optim = OptimConfig::Adam {
+    /// Adam at 1e-3 without decay, for the small learning tests.
+    fn plain_adam() -> OptimConfig {
+        OptimConfig::Adam {
             lr: 1e-3,
             beta1: 0.9,
             beta2: 0.999,
             eps: 1e-8,
             lr_decay: 1.0,
             lr_min: 0.0,
-        };
+        }
+    }
+
+    #[test]
+    fn dqn_learns_a_one_step_bandit() {
+        // Reward 1 for action 2, 0 otherwise, gamma 0: Q(s, 2) must become the greedy choice.
+        let mut cfg = one_step_cfg();
+        cfg.optim = plain_adam();
         let mut dqn = Dqn::new(cfg, 2, 3);
         let mut rng = crate::core::rng::stream(0, "bandit", 0);
         for _ in 0..3000 {
@@ -607,14 +612,7 @@ mod tests {
             margin: 0.5,
             weight: 1.0,
         });
-        cfg.optim = OptimConfig::Adam {
-            lr: 1e-3,
-            beta1: 0.9,
-            beta2: 0.999,
-            eps: 1e-8,
-            lr_decay: 1.0,
-            lr_min: 0.0,
-        };
+        cfg.optim = plain_adam();
         let mut dqn = Dqn::new(cfg, 2, 5);
         let mut rng = crate::core::rng::stream(0, "demo", 0);
         let mut demos = Replay::new(500, 2);

@@ -7,23 +7,12 @@ use std::net::SocketAddr;
 use std::time::Duration;
 
 use mavlink::dialects::common::*;
-use mavlink::MavHeader;
-use swarmgate::mav::codec::{self, parse_datagram, ParseStats};
+use swarmgate::mav::codec::{parse_datagram, ParseStats};
 use tokio::net::UdpSocket;
 
 use crate::swarm::options;
+use crate::udp::frame;
 use crate::{run, write};
-
-fn frame(seq: u8, m: &MavMessage) -> Vec<u8> {
-    codec::encode(
-        MavHeader {
-            system_id: 255,
-            component_id: 190,
-            sequence: seq,
-        },
-        m,
-    )
-}
 
 /// Every (sender, message) a socket receives for `secs` seconds.
 async fn listen(sock: &UdpSocket, secs: f64) -> Vec<(u8, MavMessage)> {

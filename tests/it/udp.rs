@@ -12,7 +12,8 @@ use tokio::net::{TcpStream, UdpSocket};
 
 use crate::swarm::options;
 
-fn frame(seq: u8, m: &MavMessage) -> Vec<u8> {
+/// A ground station's frame (system 255, component 190), as the socket tests send it.
+pub fn frame(seq: u8, m: &MavMessage) -> Vec<u8> {
     codec::encode(
         MavHeader {
             system_id: 255,
