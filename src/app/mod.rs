@@ -2,6 +2,7 @@
 //! layer that knows all the others.
 
 pub mod cli;
+mod demos;
 pub mod eval;
 mod fly;
 mod lab;

@@ -9,17 +9,17 @@ use std::time::Instant;
 
 use serde::Serialize;
 
+use crate::app::demos;
 use crate::app::eval::{run_episode, PolicyFactory};
 use crate::config::eval::Config;
 use crate::core::env::SwarmEnv;
 use crate::core::formation::FormationSet;
-use crate::core::policy::{Beam, BeamSearch, Policy, VehicleView};
+use crate::core::policy::Policy;
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
-use crate::learn::dqn::{Demo, Dqn, QNet};
+use crate::learn::dqn::{Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
-use crate::learn::replay::Replay;
 use crate::learn::{AgentPolicy, Preset};
 
 pub struct TrainOptions {
@@ -124,7 +124,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
     let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
     let started = Instant::now(); // demonstrations included: they are training
     if let Some(d) = o.preset.dqn.demo {
-        learn_from_demonstrations(o, &env, &spec, d, &mut dqn);
+        demos::learn_from_demonstrations(o, &env, &spec, d, &mut dqn);
     }
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
     let bar = progress_bar(o);
@@ -141,6 +141,9 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
             train_episode(&mut env, &mut dqn, &mut act_rng, eps, n_step, gamma, &spec);
         env_steps += steps;
         transitions += stored;
+        if let Some(d) = o.preset.dqn.demo {
+            demos::maybe_rollin(o, &env, &spec, d, ep + 1, &mut dqn);
+        }
         let mut validation_return = None;
         if let Some(every) = o.validate_every {
             if dqn.learning() && ((ep + 1).is_multiple_of(every) || ep + 1 == o.episodes) {
@@ -425,7 +428,7 @@ fn flush_one(
 
 /// Takes the oldest pending transition as (state, action, m-step return,
 /// bootstrap discount gamma^m), m being what is pending.
-fn n_step_return(
+pub(crate) fn n_step_return(
     p: &mut VecDeque<(Vec<f32>, Action, f32)>,
     gamma: f32,
 ) -> (Vec<f32>, Action, f32, f32) {
@@ -437,143 +440,6 @@ fn n_step_return(
     }
     let (s, a, _) = p.pop_front().expect("non-empty");
     (s, a, ret, disc)
-}
-
-/// Gathers the demonstrations, hands them to the learner and pre-trains
-/// on them alone.
-fn learn_from_demonstrations(
-    o: &TrainOptions,
-    env: &SwarmEnv,
-    spec: &ObsSpec,
-    d: Demo,
-    dqn: &mut Dqn,
-) {
-    dqn.set_demonstrations(demonstrations(o, env, spec, d));
-    let loss = dqn.pretrain(d.pretrain_updates);
-    tracing::info!(
-        transitions = dqn.demonstrations(),
-        updates = d.pretrain_updates,
-        loss = format!("{loss:.4}"),
-        "pre-trained on demonstrations"
-    );
-}
-
-/// One demonstration transition: ((state, action, n-step return,
-/// bootstrap discount), bootstrap state).
-type DemoRow = ((Vec<f32>, Action, f32, f32), Vec<f32>);
-
-/// The demonstrator's transitions: `d.episodes` training episodes (seeds
-/// of their own, randomised as training is) flown by the whole-episode
-/// beam-search oracle, one per vehicle. States are the learner's, in its
-/// canonical frame, with the expert's action turned into that frame, and
-/// returns are n-step like the learner's own. The expert reads the true
-/// state and the whole track; the learner only ever sees its own sensor.
-/// Episodes are shared out over the machine's cores and put back in
-/// episode order, so the result does not depend on the thread count.
-fn demonstrations(o: &TrainOptions, env: &SwarmEnv, spec: &ObsSpec, d: Demo) -> Replay {
-    let bar = crate::app::progress_bar(
-        o.progress,
-        d.episodes,
-        "{prefix} [{bar:30}] {pos}/{len} ep ({elapsed}, eta {eta})",
-        format!("demonstrations {}", o.sensor),
-    );
-    let threads = (o.jobs)
-        .unwrap_or_else(|| std::thread::available_parallelism().map_or(1, |n| n.get()))
-        .clamp(1, d.episodes.max(1));
-    let mut per_episode: Vec<(usize, Vec<DemoRow>)> = std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..threads)
-            .map(|t| {
-                let bar = bar.clone();
-                scope.spawn(move || {
-                    let mut env = SwarmEnv::from_prepared(
-                        env.formations().to_vec(),
-                        env.params.clone(),
-                        env.obs_spec.clone(),
-                    );
-                    env.randomise = o.randomise;
-                    (t..d.episodes)
-                        .step_by(threads)
-                        .map(|ep| {
-                            let rows = demo_episode(o, &mut env, spec, d, ep);
-                            bar.inc(1);
-                            (ep, rows)
-                        })
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        workers
-            .into_iter()
-            .flat_map(|w| w.join().expect("a demonstration thread panicked"))
-            .collect()
-    });
-    bar.finish_and_clear();
-    per_episode.sort_by_key(|(ep, _)| *ep);
-    let rows: Vec<DemoRow> = per_episode.into_iter().flat_map(|(_, r)| r).collect();
-    let mut replay = Replay::new(rows.len().max(1), spec.dim());
-    for ((s, a, r, disc), s2) in &rows {
-        replay.push(s, a.index() as u8, *r, *disc, s2);
-    }
-    replay
-}
-
-/// One demonstration episode's transitions, every vehicle's.
-fn demo_episode(
-    o: &TrainOptions,
-    env: &mut SwarmEnv,
-    spec: &ObsSpec,
-    d: Demo,
-    ep: usize,
-) -> Vec<DemoRow> {
-    let (n_step, gamma) = (o.preset.dqn.n_step.max(1), o.preset.dqn.gamma);
-    let search = BeamSearch {
-        width: d.beam_width,
-        gains: o.config.classical,
-        receding: None,
-    };
-    let canonical = |obs: &[f32]| {
-        let mut v = obs.to_vec();
-        let g = spec.canonicalise(&mut v);
-        (v, g)
-    };
-    let mut rows = Vec::new();
-    env.reset(rng::derive(o.seed, "demo-episode", ep as u64));
-    let n = env.vehicles();
-    let track = env.current().track.clone();
-    let mut experts: Vec<Beam> = (0..n).map(|_| Beam::new(search.clone())).collect();
-    let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
-    let mut cur: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
-    while !env.done() {
-        let k = env.step_index();
-        let actions: Vec<Action> = (0..n)
-            .map(|i| {
-                experts[i].act(&VehicleView {
-                    state: &env.states()[i],
-                    slot: i,
-                    k,
-                    track: &track,
-                    obs: env.observation(i),
-                    params: &env.params,
-                })
-            })
-            .collect();
-        let rewards: Vec<f32> = env.step(&actions).0.iter().map(|r| *r as f32).collect();
-        let next: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
-        for i in 0..n {
-            let a = cur[i].1.to_canonical(actions[i]);
-            pending[i].push_back((std::mem::take(&mut cur[i].0), a, rewards[i]));
-            if pending[i].len() == n_step {
-                rows.push((n_step_return(&mut pending[i], gamma), next[i].0.clone()));
-            }
-        }
-        cur = next;
-    }
-    for (p, (last, _)) in pending.iter_mut().zip(&cur) {
-        while !p.is_empty() {
-            rows.push((n_step_return(p, gamma), last.clone()));
-        }
-    }
-    rows
 }
 
 fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {

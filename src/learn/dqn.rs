@@ -136,6 +136,14 @@ pub struct Demo {
     pub margin: f32,
     /// The weight lambda of the margin loss against the TD loss.
     pub weight: f32,
+    /// Training episodes between rounds of learner roll-in (0: none): the
+    /// learner flies each vehicle to a random step, the expert on from
+    /// there, and the expert's part joins the demonstrations.
+    #[serde(default)]
+    pub rollin_every: usize,
+    /// Episodes per roll-in round.
+    #[serde(default)]
+    pub rollin_episodes: usize,
 }
 
 impl DqnConfig {
@@ -335,6 +343,11 @@ impl Dqn {
     /// Hands the learner its demonstrations (see `DqnConfig::demo`).
     pub fn set_demonstrations(&mut self, demos: Replay) {
         self.demos = (!demos.is_empty()).then_some(demos);
+    }
+
+    /// The demonstration memory, to add to (None: none were given).
+    pub fn demonstrations_mut(&mut self) -> Option<&mut Replay> {
+        self.demos.as_mut()
     }
 
     /// Demonstration transitions held.
@@ -611,6 +624,8 @@ mod tests {
             fraction: 0.5,
             margin: 0.5,
             weight: 1.0,
+            rollin_every: 0,
+            rollin_episodes: 0,
         });
         cfg.optim = plain_adam();
         let mut dqn = Dqn::new(cfg, 2, 5);

@@ -97,6 +97,8 @@ impl Preset {
             fraction: 0.25,
             margin: 0.8,
             weight: 1.0,
+            rollin_every: 0,
+            rollin_episodes: 0,
         });
         Preset {
             name: "tuned".into(),
@@ -186,6 +188,11 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
         demo.fraction.is_finite() && (0.0..=1.0).contains(&demo.fraction),
         "dqn.demo.fraction",
         "must be in [0, 1]",
+    );
+    bad(
+        demo.rollin_every == 0 || demo.rollin_episodes >= 1,
+        "dqn.demo.rollin_episodes",
+        "must be at least 1 when rollin_every is set",
     );
     for (v, k) in [
         (demo.margin, "dqn.demo.margin"),

@@ -56,3 +56,86 @@ fn training_from_demonstrations_is_deterministic_whatever_the_threads() {
     .stderr_has("dqn.demo.fraction")
     .stderr_has("must be in [0, 1]");
 }
+
+#[test]
+fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
+    let d = tempfile::tempdir().unwrap();
+    let demo = SMALL_PRESET.replacen(
+        r#""n_step":3}"#,
+        r#""n_step":3,"demo":{"episodes":2,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0,"rollin_every":1,"rollin_episodes":2}}"#,
+        1,
+    );
+    let preset = write(d.path(), "rollin.json", &demo);
+    let plain = write(
+        d.path(),
+        "plain.json",
+        &demo.replacen(r#""rollin_every":1"#, r#""rollin_every":0"#, 1),
+    );
+    let go = |preset: &std::path::Path, name: &str, threads: &str| {
+        let out = d.path().join(format!("{name}.safetensors"));
+        let mut c = crate::bin();
+        c.args(["train", "--preset", preset.to_str().unwrap()])
+            .args(["--episodes", "3", "--seed", "5", "--jobs", threads])
+            .args(["--out", out.to_str().unwrap()]);
+        let o = c.output().unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let b = std::fs::read(&out).unwrap();
+        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+        (
+            b[8 + n..].to_vec(),
+            String::from_utf8_lossy(&o.stderr).into_owned(),
+        )
+    };
+    let (one, log) = go(&preset, "one", "1");
+    let (two, _) = go(&preset, "two", "2");
+    assert_eq!(one, two, "the same weights whatever the threads");
+    // A round after episodes 1 and 2, none after the last.
+    assert_eq!(log.matches("learner roll-in").count(), 2, "{log}");
+    // Each round hands over part-way through: fewer transitions than the
+    // expert's two whole episodes, but some.
+    let held: Vec<usize> = log
+        .lines()
+        .filter(|l| l.contains("learner roll-in"))
+        .filter_map(|l| {
+            l.split("added=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .collect();
+    let first: usize = log
+        .lines()
+        .find(|l| l.contains("pre-trained on demonstrations"))
+        .and_then(|l| {
+            l.split("transitions=")
+                .nth(1)?
+                .split_whitespace()
+                .next()?
+                .parse()
+                .ok()
+        })
+        .expect("the first demonstrations are logged");
+    assert_eq!(held.len(), 2);
+    assert!(
+        held.iter().all(|&n| n > 0 && n < first),
+        "{held:?} vs {first}"
+    );
+    let (without, _) = go(&plain, "plain", "1");
+    assert_ne!(one, without, "the rounds changed what was learned");
+    let bad = write(
+        d.path(),
+        "bad.json",
+        &demo.replacen(r#""rollin_episodes":2"#, r#""rollin_episodes":0"#, 1),
+    );
+    run(&[
+        "train",
+        "--preset",
+        bad.to_str().unwrap(),
+        "--episodes",
+        "1",
+    ])
+    .fails_with(2)
+    .stderr_has("dqn.demo.rollin_episodes");
+}

@@ -3,8 +3,10 @@ serves `@PARAM/param.pck` (ArduPilot's packed parameter file, with and
 without defaults) and its values equal what PARAM_REQUEST_LIST gives; the
 download completes when the client drops 30% of what it receives."""
 
+import random
 import time
 
+import pytest
 from pymavlink import mavftp, mavutil
 
 M = mavutil.mavlink
@@ -88,9 +90,15 @@ def test_param_pck_equals_the_parameter_protocol_on_every_vehicle(sitl):
     assert close(values["FORM_ORIG_N"], 12.5) and defaults is None
 
 
-def test_param_pck_downloads_through_30_percent_loss(sitl):
+# mavftp draws its drops from Python's `random`. Seeded, each run drops the
+# same replies, so the test cannot fail by chance: unseeded, about one run in
+# 37 loses all three of the client's open attempts (0.3^3) and pymavlink
+# gives up before the vehicle is involved at all.
+@pytest.mark.parametrize("loss_seed", [1, 2, 3])
+def test_param_pck_downloads_through_30_percent_loss(sitl, loss_seed):
     sitl.recv("HEARTBEAT")
     listed = param_list(sitl, 1)
+    random.seed(loss_seed)
     values, _ = ftp_params(sitl, 1, loss_rx=30)
     assert sorted(values) == sorted(listed)
     for name, v in listed.items():
