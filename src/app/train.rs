@@ -174,25 +174,8 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
             wall_time_s: started.elapsed().as_secs_f64(),
             validation_return,
         };
-        bar.set_message(format!(
-            "return {:>6.1}{}",
-            ret,
-            best.as_ref()
-                .map(|b| format!(", best val {:.1} @{}", b.0, b.1))
-                .unwrap_or_default()
-        ));
-        bar.inc(1);
-        // Without a terminal the bar is hidden; say how it goes in the log.
-        if bar.is_hidden() && ((ep + 1) % 50 == 0 || ep + 1 == o.episodes) {
-            tracing::info!(
-                episode = ep + 1,
-                episodes = o.episodes,
-                episode_return = format!("{ret:.1}"),
-                epsilon = eps,
-                updates = dqn.updates,
-                "training"
-            );
-        }
+        let best_val = best.as_ref().map(|b| (b.0, b.1));
+        report(&bar, &rec, o.episodes, best_val, ret, eps);
         records.push(rec);
     }
     bar.finish_and_clear();
@@ -237,6 +220,35 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         serde_json::to_string_pretty(&summary)?.as_bytes(),
     )?;
     Ok(summary)
+}
+
+/// Moves the progress bar on; without a terminal the bar is hidden, so
+/// every 50 episodes the log says how it goes instead.
+fn report(
+    bar: &indicatif::ProgressBar,
+    rec: &EpisodeRecord,
+    episodes: usize,
+    best: Option<(f64, usize)>,
+    ret: f64,
+    eps: f32,
+) {
+    bar.set_message(format!(
+        "return {:>6.1}{}",
+        ret,
+        best.map(|b| format!(", best val {:.1} @{}", b.0, b.1))
+            .unwrap_or_default()
+    ));
+    bar.inc(1);
+    if bar.is_hidden() && (rec.episode.is_multiple_of(50) || rec.episode == episodes) {
+        tracing::info!(
+            episode = rec.episode,
+            episodes,
+            episode_return = format!("{ret:.1}"),
+            epsilon = eps,
+            updates = rec.updates,
+            "training"
+        );
+    }
 }
 
 /// One epsilon-greedy episode over every vehicle of `env` (already reset),

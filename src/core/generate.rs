@@ -38,7 +38,8 @@ pub const FAMILIES: &[&str] = &[
 ];
 
 /// How long feasibility is checked for, s: one paper episode (400 steps of
-/// 0.1 s) and the 4 s preview beyond it.
+/// 0.1 s) and 4 s beyond it, as far as the agents' preview first reached
+/// (kept when it grew, so a seed keeps generating the same set).
 pub const CHECK_SECONDS: f64 = 44.0;
 /// Sampling step of the feasibility check, s.
 pub const CHECK_STEP: f64 = 0.05;

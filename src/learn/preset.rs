@@ -90,6 +90,11 @@ impl Preset {
         // on validation (the learner's own validation set, seed 2000,
         // then the generated validation set, seed 3000). Width 512: 1,024
         // plans better but costs twice as long, past the 10-minute budget.
+        // Learner roll-in (the beam flying on from where the learner got
+        // to, five rounds of 20 episodes): chosen on the generated
+        // validation set (seed 3000), where it raised the 10th percentile
+        // with both sensors; rounds of 30 every 100 episodes and half of
+        // each batch from the demonstrations did not do better.
         d.demo = Some(Demo {
             episodes: 100,
             beam_width: 512,
@@ -97,16 +102,20 @@ impl Preset {
             fraction: 0.25,
             margin: 0.8,
             weight: 1.0,
-            rollin_every: 0,
-            rollin_episodes: 0,
+            rollin_every: 150,
+            rollin_episodes: 20,
         });
         Preset {
             name: "tuned".into(),
             dqn: d,
             frame: Frame::Relative,
-            // Up to 4 s of the vehicle's own future slot: long enough to
-            // start braking before a corner at 4.75 m/s (the acute star).
-            preview: vec![2, 5, 10, 15, 20, 30, 40],
+            // Up to 8 s of the vehicle's own future slot: 4 s is long
+            // enough to start braking before a corner at 4.75 m/s (the
+            // acute star); 6 and 8 s were added on the validation set (seed
+            // 3000), for formations too fast to follow, whose best flight
+            // waits where the slot will come back (mean S with landmarks
+            // 0.873 to 0.887, with localization the same 0.889).
+            preview: vec![2, 5, 10, 15, 20, 30, 40, 60, 80],
             slot_velocity: true,
             // 0.3 m: chosen on the generated validation set (1.0, 0.3 and
             // 0.15 m tried; 0.3 m beat classical on the most formations).

@@ -38,8 +38,9 @@ pub fn group_key(f: &Formation, origin: Vec2) -> String {
 }
 
 /// The slot samples an agent's step asks for (now, a step either side and
-/// every preview time) overlap from one step to the next: at step k it reads
-/// times k-1 ..= k+40, at step k+1 times k ..= k+41. A formation slot is a
+/// every preview time) overlap from one step to the next: with a preview
+/// out to 80 steps, at step k it reads times k-1 ..= k+80, at step k+1
+/// times k ..= k+81. A formation slot is a
 /// pure function of time, so each sample is evaluated once and looked up
 /// after: one new expression evaluation per step instead of one per sample.
 /// Values are bit for bit what `Target::at` gives; only formation targets
@@ -53,8 +54,10 @@ pub struct SlotMemo {
     table: Vec<Option<(u64, Vec2)>>,
 }
 
-/// Slots of the direct-mapped table: more than the 42 steps a step reads.
-const MEMO_STEPS: usize = 64;
+/// Slots of the direct-mapped table: more than the 82 steps a step of the
+/// shipped models reads (a longer preview still gets the right values,
+/// only some evaluated twice).
+const MEMO_STEPS: usize = 128;
 
 impl SlotMemo {
     /// `tgt.at(t_us)`, from the table when it holds that time; `dt_us` is
