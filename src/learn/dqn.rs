@@ -1,7 +1,7 @@
 //! Deep Q-learning (the paper, sections 3.5-4.3).
 //!
 //! One network learns from the transitions of every vehicle (they share one
-//! replay memory); at run time each vehicle gets its own copy. The update,
+//! replay memory); at run time each vehicle runs its own instance. The update,
 //! step by step, for a minibatch of B transitions (s, a, r, s'):
 //!
 //! 1. Target: y = r + gamma * max_a' Q_target(s', a') (for n-step returns,

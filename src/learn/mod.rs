@@ -34,11 +34,16 @@ pub fn shipped_model(sensor: SensorKind) -> Result<model::Model, model::ModelErr
     model::Model::from_bytes(name, bytes)
 }
 
-/// One vehicle's controller: its own copy of the network, greedy on its
-/// own state vector only (in the canonical frame when the state is
-/// `symmetric`, the action turned back to the world).
+/// One vehicle's controller: its own instance, greedy on its own state
+/// vector only (in the canonical frame when the state is `symmetric`, the
+/// action turned back to the world). The weights are read-only, so the
+/// instances made from one model share them in memory ([`shared`]): a
+/// thousand private copies of the 55 KB network no longer fit any cache,
+/// and every decision then streamed its weights from main memory.
+///
+/// [`shared`]: AgentPolicy::shared
 pub struct AgentPolicy {
-    net: QNet,
+    net: std::sync::Arc<QNet>,
     sc: QScratch,
     spec: ObsSpec,
     buf: Vec<f32>,
@@ -46,6 +51,10 @@ pub struct AgentPolicy {
 
 impl AgentPolicy {
     pub fn new(net: QNet, spec: &ObsSpec) -> AgentPolicy {
+        AgentPolicy::shared(std::sync::Arc::new(net), spec)
+    }
+    /// An instance over weights other instances also read.
+    pub fn shared(net: std::sync::Arc<QNet>, spec: &ObsSpec) -> AgentPolicy {
         AgentPolicy {
             net,
             sc: QScratch::default(),

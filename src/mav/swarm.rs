@@ -118,9 +118,10 @@ impl Swarm {
             .enumerate()
             .map(|(i, c)| Vehicle::new(sysid_base + i as u8, i, c))
             .collect();
+        let net = Arc::new(model.net.clone());
         let agents = vehicles
             .iter()
-            .map(|_| AgentPolicy::new(model.net.clone(), &model.info.obs))
+            .map(|_| AgentPolicy::shared(net.clone(), &model.info.obs))
             .collect();
         let spec = model.info.obs.clone();
         Swarm {
