@@ -1,69 +1,86 @@
 //! Training from the beam oracle's demonstrations, as a user runs it.
 
+use std::path::Path;
+
 use crate::cli::SMALL_PRESET;
 use crate::{run, write};
 
-#[test]
-fn training_from_demonstrations_is_deterministic_whatever_the_threads() {
-    // The demonstrations are flown on every core and put back in episode
-    // order: one thread or two, the same weights bit for bit.
-    let d = tempfile::tempdir().unwrap();
-    let demo = SMALL_PRESET.replacen(
+/// The small preset with these demonstration settings.
+fn with_demo(demo: &str) -> String {
+    let p = SMALL_PRESET.replacen(
         r#""n_step":3}"#,
-        r#""n_step":3,"demo":{"episodes":3,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0}}"#,
+        &format!(r#""n_step":3,"demo":{demo}}}"#),
         1,
     );
-    assert_ne!(demo, SMALL_PRESET);
-    let preset = write(d.path(), "demo.json", &demo);
-    let go = |name: &str, threads: &str| {
-        let out = d.path().join(format!("{name}.safetensors"));
-        let mut c = crate::bin();
-        c.args([
-            "train",
-            "--preset",
-            preset.to_str().unwrap(),
-            "--episodes",
-            "1",
-        ])
-        .args([
-            "--seed",
-            "5",
-            "--jobs",
-            threads,
-            "--out",
-            out.to_str().unwrap(),
-        ]);
-        let o = c.output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let b = std::fs::read(&out).unwrap();
-        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
-        b[8 + n..].to_vec()
-    };
-    assert_eq!(go("one", "1"), go("two", "2"));
-    let bad = write(
-        d.path(),
-        "bad.json",
-        &demo.replacen(r#""fraction":0.25"#, r#""fraction":1.5"#, 1),
-    );
-    run(&[
+    assert_ne!(p, SMALL_PRESET);
+    p
+}
+
+/// Trains `episodes` with seed 5 on `threads` threads: the model file's
+/// tensor bytes (its metadata, which names the command, left out) and the log.
+fn train(preset: &Path, out: &Path, episodes: &str, threads: &str) -> (Vec<u8>, String) {
+    let mut c = crate::bin();
+    c.args(["train", "--preset", preset.to_str().unwrap()])
+        .args(["--episodes", episodes, "--seed", "5", "--jobs", threads])
+        .args(["--out", out.to_str().unwrap()]);
+    let o = c.output().unwrap();
+    let log = String::from_utf8_lossy(&o.stderr).into_owned();
+    assert!(o.status.success(), "{log}");
+    let b = std::fs::read(out).unwrap();
+    let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
+    (b[8 + n..].to_vec(), log)
+}
+
+/// A preset with `from` replaced by `to` is refused with exit 2, the
+/// message saying each of `says`.
+fn refused(dir: &Path, preset: &str, from: &str, to: &str, says: &[&str]) {
+    let bad = write(dir, "bad.json", &preset.replacen(from, to, 1));
+    let mut r = run(&[
         "train",
         "--preset",
         bad.to_str().unwrap(),
         "--episodes",
         "1",
     ])
-    .fails_with(2)
-    .stderr_has("dqn.demo.fraction")
-    .stderr_has("must be in [0, 1]");
+    .fails_with(2);
+    for s in says {
+        r = r.stderr_has(s);
+    }
+}
+
+#[test]
+fn training_from_demonstrations_is_deterministic_whatever_the_threads() {
+    // The demonstrations are flown on every core and put back in episode
+    // order: one thread or two, the same weights bit for bit.
+    let d = tempfile::tempdir().unwrap();
+    let demo = with_demo(
+        r#"{"episodes":3,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0}"#,
+    );
+    let preset = write(d.path(), "demo.json", &demo);
+    let go = |name: &str, threads: &str| {
+        train(
+            &preset,
+            &d.path().join(format!("{name}.safetensors")),
+            "1",
+            threads,
+        )
+        .0
+    };
+    assert_eq!(go("one", "1"), go("two", "2"));
+    refused(
+        d.path(),
+        &demo,
+        r#""fraction":0.25"#,
+        r#""fraction":1.5"#,
+        &["dqn.demo.fraction", "must be in [0, 1]"],
+    );
 }
 
 #[test]
 fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
     let d = tempfile::tempdir().unwrap();
-    let demo = SMALL_PRESET.replacen(
-        r#""n_step":3}"#,
-        r#""n_step":3,"demo":{"episodes":2,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0,"rollin_every":1,"rollin_episodes":2}}"#,
-        1,
+    let demo = with_demo(
+        r#"{"episodes":2,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0,"rollin_every":1,"rollin_episodes":2}"#,
     );
     let preset = write(d.path(), "rollin.json", &demo);
     let plain = write(
@@ -71,19 +88,12 @@ fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
         "plain.json",
         &demo.replacen(r#""rollin_every":1"#, r#""rollin_every":0"#, 1),
     );
-    let go = |preset: &std::path::Path, name: &str, threads: &str| {
-        let out = d.path().join(format!("{name}.safetensors"));
-        let mut c = crate::bin();
-        c.args(["train", "--preset", preset.to_str().unwrap()])
-            .args(["--episodes", "3", "--seed", "5", "--jobs", threads])
-            .args(["--out", out.to_str().unwrap()]);
-        let o = c.output().unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        let b = std::fs::read(&out).unwrap();
-        let n = u64::from_le_bytes(b[..8].try_into().unwrap()) as usize;
-        (
-            b[8 + n..].to_vec(),
-            String::from_utf8_lossy(&o.stderr).into_owned(),
+    let go = |preset: &Path, name: &str, threads: &str| {
+        train(
+            preset,
+            &d.path().join(format!("{name}.safetensors")),
+            "3",
+            threads,
         )
     };
     let (one, log) = go(&preset, "one", "1");
@@ -124,18 +134,11 @@ fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
     );
     let (without, _) = go(&plain, "plain", "1");
     assert_ne!(one, without, "the rounds changed what was learned");
-    let bad = write(
+    refused(
         d.path(),
-        "bad.json",
-        &demo.replacen(r#""rollin_episodes":2"#, r#""rollin_episodes":0"#, 1),
+        &demo,
+        r#""rollin_episodes":2"#,
+        r#""rollin_episodes":0"#,
+        &["dqn.demo.rollin_episodes"],
     );
-    run(&[
-        "train",
-        "--preset",
-        bad.to_str().unwrap(),
-        "--episodes",
-        "1",
-    ])
-    .fails_with(2)
-    .stderr_has("dqn.demo.rollin_episodes");
 }
