@@ -17,8 +17,9 @@
 //! 4. Backward through the network and one optimiser step.
 //!
 //! With demonstrations (`demo`, after DQfD: Hester et al., "Deep
-//! Q-learning from Demonstrations", AAAI 2018), a second, fixed memory
-//! holds an expert's transitions; a share of every minibatch comes from it,
+//! Q-learning from Demonstrations", AAAI 2018), a second memory holds an
+//! expert's transitions (never overwritten by the learner's own; it only
+//! grows, with learner roll-in, see `app::demos`); a share of every minibatch comes from it,
 //! and on those rows a large-margin loss
 //! max_a [Q(s, a) + m (a != a_E)] - Q(s, a_E), weighted by lambda, joins the
 //! TD loss, so the expert's action must lead every other by m.
@@ -266,7 +267,7 @@ pub struct Dqn {
     averaged: Option<QNet>,
     opt: Optimizer,
     pub replay: Replay,
-    /// The demonstrations, when given: fixed for the whole run.
+    /// The demonstrations, when given: only ever added to (learner roll-in).
     demos: Option<Replay>,
     rng: ChaCha8Rng,
     batch: Batch,
