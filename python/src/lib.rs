@@ -158,12 +158,7 @@ impl Batch {
         let set = with_vehicles(load_set(formation)?, vehicles)?;
         let params = SimParams::default();
         let swarm = SwarmEnv::new(&set, params.clone(), spec.clone());
-        let max_vehicles = swarm
-            .formations()
-            .iter()
-            .map(|f| f.track.slots)
-            .max()
-            .unwrap_or(0);
+        let max_vehicles = swarm.max_vehicles();
         let inner = SoloBatch::new(
             swarm.formations().to_vec(),
             params,

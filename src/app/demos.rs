@@ -32,12 +32,7 @@ pub fn learn_from_demonstrations(
     dqn: &mut Dqn,
 ) {
     let rows = demonstrations(o, env, spec, d, 0..d.episodes, None);
-    let slots = env
-        .formations()
-        .iter()
-        .map(|f| f.track.slots)
-        .max()
-        .unwrap_or(1);
+    let slots = env.max_vehicles();
     let later = rollin_rounds(d, o.episodes) * d.rollin_episodes * slots * env.params.episode_steps;
     let mut replay = Replay::new((rows.len() + later).max(1), spec.dim());
     push_rows(&mut replay, &rows);

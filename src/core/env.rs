@@ -212,6 +212,14 @@ impl SwarmEnv {
     pub fn vehicles(&self) -> usize {
         self.states.len()
     }
+    /// The most vehicles any of the set's formations has (0: an empty set).
+    pub fn max_vehicles(&self) -> usize {
+        self.formations()
+            .iter()
+            .map(|f| f.track.slots)
+            .max()
+            .unwrap_or(0)
+    }
     pub fn states(&self) -> &[VehicleState] {
         &self.states
     }
