@@ -144,7 +144,12 @@ unsafe fn acc_base(
     acc_body(a, rsa, csa, m, k, b, n, c, acc)
 }
 
-/// Scalar fallback for the rows and columns a SIMD block does not cover.
+/// Scalar fallback for the columns a SIMD block does not cover (fewer than
+/// 16: the Q head's 5 outputs). Each output is still one sum in k order,
+/// exactly as a plain loop would add it, but four rows and every leftover
+/// column are summed side by side: one output's sum is a chain of
+/// dependent adds, and interleaving independent chains keeps the adder
+/// busy instead of waiting on each add in turn.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 unsafe fn acc_scalar_part(
@@ -159,18 +164,38 @@ unsafe fn acc_scalar_part(
     c: &mut [f32],
     accumulate: bool,
 ) {
-    for r in rows {
-        for j in cols.clone() {
-            let mut s = if accumulate {
-                *c.get_unchecked(r * n + j)
-            } else {
-                0.0
-            };
-            for kk in 0..k {
-                s += *a.get_unchecked(r * rsa + kk * csa) * *b.get_unchecked(kk * n + j);
+    const RB: usize = 4;
+    const CB: usize = 16;
+    let mut r0 = rows.start;
+    while r0 < rows.end {
+        let rn = (rows.end - r0).min(RB);
+        let mut j0 = cols.start;
+        while j0 < cols.end {
+            let cn = (cols.end - j0).min(CB);
+            let mut s = [[0f32; CB]; RB];
+            if accumulate {
+                for (rr, row) in s.iter_mut().enumerate().take(rn) {
+                    for (jj, x) in row.iter_mut().enumerate().take(cn) {
+                        *x = *c.get_unchecked((r0 + rr) * n + j0 + jj);
+                    }
+                }
             }
-            *c.get_unchecked_mut(r * n + j) = s;
+            for kk in 0..k {
+                for (rr, row) in s.iter_mut().enumerate().take(rn) {
+                    let x = *a.get_unchecked((r0 + rr) * rsa + kk * csa);
+                    for (jj, acc) in row.iter_mut().enumerate().take(cn) {
+                        *acc += x * *b.get_unchecked(kk * n + j0 + jj);
+                    }
+                }
+            }
+            for (rr, row) in s.iter().enumerate().take(rn) {
+                for (jj, x) in row.iter().enumerate().take(cn) {
+                    *c.get_unchecked_mut((r0 + rr) * n + j0 + jj) = *x;
+                }
+            }
+            j0 += cn;
         }
+        r0 += rn;
     }
 }
 
@@ -330,18 +355,30 @@ mod x86 {
         let (rsa, csa) = (rsa as usize, csa as usize);
         let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
         let nb = n / 16 * 16;
+        let m4 = m / 4 * 4;
         let mut j0 = 0;
         while j0 < nb {
             let mut r0 = 0;
-            while r0 + 4 <= m {
+            while r0 < m4 {
                 block256::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
                 r0 += 4;
             }
-            while r0 < m {
-                block256::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
-                r0 += 1;
-            }
             j0 += 16;
+        }
+        // A row left over (a batch of 5 vehicles, or one) runs 64 columns
+        // at a time: eight independent sums in flight instead of two, so it
+        // is not bound by the latency of each fused multiply-add. Each
+        // output is the same chain of FMAs in k order as in a 4-row block.
+        for r0 in m4..m {
+            let mut j0 = 0;
+            while j0 + 64 <= nb {
+                block256::<1, 8>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                j0 += 64;
+            }
+            while j0 < nb {
+                block256::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                j0 += 16;
+            }
         }
         super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
     }
@@ -406,6 +443,50 @@ mod tests {
                     .zip(&first)
                     .all(|(x, y)| x.to_bits() == y.to_bits());
                 assert!(same, "{name}: overwrite depends on what C held ({fill})");
+            }
+        }
+    }
+
+    #[test]
+    fn outputs_do_not_depend_on_the_rows_sharing_the_call() {
+        // The columns past the SIMD blocks are plain f32 sums in k order, so
+        // an output does not depend on how many rows share the call: one
+        // vehicle's decision is the same alone or in a batch of 250.
+        let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
+        for (name, acc) in available() {
+            for &(m, k, n) in &[
+                (1, 32, 5),
+                (5, 32, 5),
+                (9, 17, 21),
+                (4, 3, 37),
+                (13, 64, 15),
+            ] {
+                let a: Vec<f32> = (0..m * k).map(val).collect();
+                let b: Vec<f32> = (0..k * n).map(|i| val(i + 3)).collect();
+                let mut c: Vec<f32> = (0..m * n).map(|i| val(i + 9)).collect();
+                let c0 = c.clone();
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, true) };
+                for r in 0..m {
+                    for j in n / 16 * 16..n {
+                        let mut s = c0[r * n + j];
+                        for kk in 0..k {
+                            s += a[r * k + kk] * b[kk * n + j];
+                        }
+                        assert_eq!(
+                            c[r * n + j].to_bits(),
+                            s.to_bits(),
+                            "{name} {m}x{k}x{n} ({r}, {j})"
+                        );
+                    }
+                    let mut one = c0[r * n..(r + 1) * n].to_vec();
+                    unsafe { acc(&a[r * k..], k as isize, 1, 1, k, &b, n, &mut one, true) };
+                    let same = (one.iter().zip(&c[r * n..(r + 1) * n]))
+                        .all(|(x, y)| x.to_bits() == y.to_bits());
+                    assert!(
+                        same,
+                        "{name} {m}x{k}x{n}: row {r} alone differs from row {r} of {m}"
+                    );
+                }
             }
         }
     }

@@ -11,7 +11,7 @@ pub mod preset;
 pub mod replay;
 
 use crate::core::policy::{Policy, VehicleView};
-use crate::core::sensors::{ObsSpec, SensorKind};
+use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
 use dqn::{QNet, QScratch};
 pub use preset::Preset;
@@ -77,5 +77,120 @@ impl AgentPolicy {
 impl Policy for AgentPolicy {
     fn act(&mut self, view: &VehicleView<'_>) -> Action {
         self.decide(view.obs)
+    }
+}
+
+/// The decisions of many agent instances over one model's weights, in one
+/// forward pass: each vehicle's state vector is a row of the batch. A row's
+/// result depends on that row alone, and is bit for bit what
+/// [`AgentPolicy::decide`] gives on the same state (every kernel sums each
+/// output in the same order whatever the row count), so batching changes
+/// how fast the agents decide, never what: nothing one vehicle sees reaches
+/// another's decision. A single-row forward loads every weight once per
+/// multiply-add; four rows share each load.
+pub struct AgentBatch {
+    net: std::sync::Arc<QNet>,
+    spec: ObsSpec,
+    states: Vec<f32>,
+    syms: Vec<Square>,
+    actions: Vec<Action>,
+    sc: QScratch,
+}
+
+impl AgentBatch {
+    pub fn new(net: std::sync::Arc<QNet>, spec: &ObsSpec) -> AgentBatch {
+        AgentBatch {
+            net,
+            spec: spec.clone(),
+            states: Vec::new(),
+            syms: Vec::new(),
+            actions: Vec::new(),
+            sc: QScratch::default(),
+        }
+    }
+
+    /// Starts a new round of decisions.
+    pub fn clear(&mut self) {
+        self.states.clear();
+        self.syms.clear();
+        self.actions.clear();
+    }
+
+    /// The state vector of the next row, for `ObsSpec::observe_at` to fill;
+    /// its index is the number of rows before it.
+    pub fn next_row(&mut self) -> &mut [f32] {
+        let d = self.spec.dim();
+        let at = self.states.len();
+        self.states.resize(at + d, 0.0);
+        self.syms.push(Square::default());
+        &mut self.states[at..]
+    }
+
+    /// Decides every row (in the canonical frame when the spec is
+    /// `symmetric`, the action turned back to the world).
+    pub fn decide(&mut self) {
+        let d = self.spec.dim();
+        let rows = self.syms.len();
+        for (row, g) in self.states.chunks_exact_mut(d).zip(&mut self.syms) {
+            *g = self.spec.canonicalise(row);
+        }
+        self.actions.clear();
+        if rows == 0 {
+            return;
+        }
+        self.net.q_all(&self.states, rows, &mut self.sc);
+        let q = &self.sc.q;
+        self.actions.extend(
+            (q.chunks_exact(Action::COUNT).zip(&self.syms))
+                .map(|(qr, g)| g.to_world(Action::from_index(dqn::argmax(qr)))),
+        );
+    }
+
+    /// Row `row`'s action after [`decide`](Self::decide).
+    pub fn action(&self, row: usize) -> Action {
+        self.actions[row]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn batched_decisions_are_each_instances_own_bit_for_bit() {
+        for sensor in [SensorKind::Localization, SensorKind::Landmarks] {
+            let m = shipped_model(sensor).unwrap();
+            let net = std::sync::Arc::new(m.net.clone());
+            let mut batch = AgentBatch::new(net.clone(), &m.info.obs);
+            let mut one = AgentPolicy::shared(net, &m.info.obs);
+            let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+            let d = m.info.obs.dim();
+            // Row counts around every kernel block size.
+            for rows in [1, 3, 4, 5, 8, 9, 17, 250] {
+                let states: Vec<Vec<f32>> = (0..rows)
+                    .map(|_| (0..d).map(|_| rng.random_range(-2.0..2.0)).collect())
+                    .collect();
+                batch.clear();
+                for s in &states {
+                    batch.next_row().copy_from_slice(s);
+                }
+                batch.decide();
+                let mut seen = std::collections::BTreeSet::new();
+                for (r, s) in states.iter().enumerate() {
+                    assert_eq!(
+                        batch.action(r),
+                        one.decide(s),
+                        "{sensor:?} row {r} of {rows}"
+                    );
+                    seen.insert(batch.action(r).index());
+                }
+                // Random states reach more than one action, so agreement
+                // above is not agreement on a constant.
+                if rows >= 17 {
+                    assert!(seen.len() > 1, "{sensor:?}: one action for {rows} states");
+                }
+            }
+        }
     }
 }

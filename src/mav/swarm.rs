@@ -20,7 +20,7 @@ use crate::core::formation::FormationSet;
 use crate::core::sensors::ObsSpec;
 use crate::core::sim::Vec2;
 use crate::learn::model::Model;
-use crate::learn::AgentPolicy;
+use crate::learn::AgentBatch;
 use crate::mav::codec::{self, RawFrame};
 use crate::mav::mission::Peer;
 use crate::mav::router::{LinkId, Local, Router};
@@ -64,10 +64,25 @@ pub struct SwarmStats {
     pub guard_steps: u64,
 }
 
+/// What flies a vehicle for one step.
+#[derive(Debug, Clone, Copy)]
+enum Control {
+    /// An acceleration already known (external setpoint, catch-up guard,
+    /// or none while disarmed or on the ground).
+    Accel(Vec2),
+    /// Its agent, from the next row of the step's batch.
+    Agent,
+}
+
 pub struct Swarm {
     pub vehicles: Vec<Vehicle>,
-    /// One agent instance per vehicle: no shared state between them.
-    agents: Vec<AgentPolicy>,
+    /// The vehicles' agents: one model's weights, each vehicle's state one
+    /// row of the step's forward pass (rows never mix, see `AgentBatch`).
+    batch: AgentBatch,
+    /// What flies each vehicle this step.
+    controls: Vec<Control>,
+    /// The (formation, origin) pairs `update_running` has keyed this step.
+    seen_groups: Vec<(usize, [u64; 2])>,
     /// One tracing span per vehicle: everything a vehicle logs carries its sysid.
     spans: Vec<tracing::Span>,
     /// Vehicles currently flown by the catch-up guard.
@@ -79,7 +94,6 @@ pub struct Swarm {
     ahead: Vec<(usize, Vec2)>,
     guard_gains: crate::core::policy::ClassicalGains,
     spec: ObsSpec,
-    obs: Vec<f32>,
     pub library: Arc<FormationSet>,
     /// Groups being flown ([`crate::mav::vehicle::group_key`]) and their
     /// epochs (sim µs).
@@ -118,11 +132,7 @@ impl Swarm {
             .enumerate()
             .map(|(i, c)| Vehicle::new(sysid_base + i as u8, i, c))
             .collect();
-        let net = Arc::new(model.net.clone());
-        let agents = vehicles
-            .iter()
-            .map(|_| AgentPolicy::shared(net.clone(), &model.info.obs))
-            .collect();
+        let batch = AgentBatch::new(Arc::new(model.net.clone()), &model.info.obs);
         let spec = model.info.obs.clone();
         Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),
@@ -135,9 +145,10 @@ impl Swarm {
                 .map(|v| tracing::info_span!("vehicle", sysid = v.sysid))
                 .collect(),
             guard_gains: crate::core::policy::ClassicalGains::default(),
-            obs: vec![0.0; spec.dim()],
             spec,
-            agents,
+            batch,
+            controls: Vec::new(),
+            seen_groups: Vec::new(),
             vehicles,
             library,
             running: BTreeMap::new(),
@@ -319,74 +330,96 @@ impl Swarm {
             library: &self.library,
             running: &self.running,
         };
+        // Two passes: every vehicle's state first (agent states become rows
+        // of one batch), then one forward pass for all of them, then
+        // physics. Each vehicle's messages keep their order; only log lines
+        // of different vehicles interleave differently (a guard or
+        // setpoint notice now comes before other vehicles' step logs).
+        self.batch.clear();
+        self.controls.clear();
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let _span = self.spans[i].enter();
             // External setpoints (gateway mode) come first when in force.
             if let Some(a) = v.external_setpoint(&ctx) {
-                v.step(&ctx, a);
+                self.controls.push(Control::Accel(a));
                 continue;
             }
-            let accel = if v.agent_active() {
-                let h = dt as f64 * 1e-6;
-                let memo = &mut self.memos[i];
-                let (prev, now_p, next) = (
-                    memo.at(&v.target, t.saturating_sub(dt), dt),
-                    memo.at(&v.target, t, dt),
-                    memo.at(&v.target, t + dt, dt),
+            if !v.agent_active() {
+                self.controls.push(Control::Accel(Vec2::zeros()));
+                continue;
+            }
+            let h = dt as f64 * 1e-6;
+            let memo = &mut self.memos[i];
+            let (prev, now_p, next) = (
+                memo.at(&v.target, t.saturating_sub(dt), dt),
+                memo.at(&v.target, t, dt),
+                memo.at(&v.target, t + dt, dt),
+            );
+            let vel = (next - prev) / (2.0 * h);
+            let dist = (now_p - v.state.pos).norm();
+            if !v.cfg.external && !self.guarded[i] && dist > GUARD_ENTER {
+                self.guarded[i] = true;
+                self.stats.guard_engagements += 1;
+                tracing::warn!(
+                    sysid = v.sysid,
+                    distance_m = format!("{dist:.1}"),
+                    "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m"
                 );
-                let vel = (next - prev) / (2.0 * h);
-                let dist = (now_p - v.state.pos).norm();
-                if !v.cfg.external && !self.guarded[i] && dist > GUARD_ENTER {
-                    self.guarded[i] = true;
-                    self.stats.guard_engagements += 1;
-                    tracing::warn!(sysid = v.sysid, distance_m = format!("{dist:.1}"), "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m");
-                    v.notice(
-                        MavSeverity::MAV_SEVERITY_WARNING,
-                        &format!("Slot {dist:.0} m away: catch-up"),
-                    );
-                } else if self.guarded[i] && dist < GUARD_EXIT {
-                    self.guarded[i] = false;
-                    v.notice(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
-                }
-                if self.guarded[i] || v.cfg.external {
-                    if self.guarded[i] {
-                        self.stats.guard_steps += 1;
-                    }
-                    let acc = (next - now_p * 2.0 + prev) / (h * h);
-                    let g = self.guard_gains;
-                    let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;
-                    let a =
-                        crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max);
-                    v.step(&ctx, a);
-                    continue;
-                }
-                let tgt = &v.target;
-                // Seen from the target's formation frame (see
-                // `Target::frame_origin`): a mission 100 m from home looks
-                // to the agent like a formation at the origin.
-                let o = tgt.frame_origin(t);
-                let local = crate::core::sim::VehicleState {
-                    pos: v.state.pos - o,
-                    vel: v.state.vel,
-                };
-                self.ahead.clear();
-                for j in std::iter::once(0).chain(self.spec.preview.iter().copied()) {
-                    let p = memo.at(tgt, t + j as u64 * dt, dt);
-                    self.ahead.push((j, p - o));
-                }
-                let ahead = &self.ahead;
-                self.spec.observe_at(
-                    &local,
-                    |j| match ahead.iter().find(|(k, _)| *k == j) {
-                        Some((_, p)) => *p,
-                        None => tgt.at(t + j as u64 * dt) - o,
-                    },
-                    vel,
-                    &mut self.obs,
+                v.notice(
+                    MavSeverity::MAV_SEVERITY_WARNING,
+                    &format!("Slot {dist:.0} m away: catch-up"),
                 );
-                self.agents[i].decide(&self.obs).acceleration(v.cfg.a_max)
-            } else {
-                Vec2::zeros()
+            } else if self.guarded[i] && dist < GUARD_EXIT {
+                self.guarded[i] = false;
+                v.notice(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
+            }
+            if self.guarded[i] || v.cfg.external {
+                if self.guarded[i] {
+                    self.stats.guard_steps += 1;
+                }
+                let acc = (next - now_p * 2.0 + prev) / (h * h);
+                let g = self.guard_gains;
+                let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;
+                let a = crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max);
+                self.controls.push(Control::Accel(a));
+                continue;
+            }
+            let tgt = &v.target;
+            // Seen from the target's formation frame (see
+            // `Target::frame_origin`): a mission 100 m from home looks
+            // to the agent like a formation at the origin.
+            let o = tgt.frame_origin(t);
+            let local = crate::core::sim::VehicleState {
+                pos: v.state.pos - o,
+                vel: v.state.vel,
+            };
+            self.ahead.clear();
+            for j in std::iter::once(0).chain(self.spec.preview.iter().copied()) {
+                let p = memo.at(tgt, t + j as u64 * dt, dt);
+                self.ahead.push((j, p - o));
+            }
+            let ahead = &self.ahead;
+            self.controls.push(Control::Agent);
+            self.spec.observe_at(
+                &local,
+                |j| match ahead.iter().find(|(k, _)| *k == j) {
+                    Some((_, p)) => *p,
+                    None => tgt.at(t + j as u64 * dt) - o,
+                },
+                vel,
+                self.batch.next_row(),
+            );
+        }
+        self.batch.decide();
+        let mut row = 0;
+        for (i, v) in self.vehicles.iter_mut().enumerate() {
+            let _span = self.spans[i].enter();
+            let accel = match self.controls[i] {
+                Control::Accel(a) => a,
+                Control::Agent => {
+                    row += 1;
+                    self.batch.action(row - 1).acceleration(v.cfg.a_max)
+                }
             };
             v.step(&ctx, accel);
         }
@@ -430,6 +463,10 @@ impl Swarm {
 
     fn update_running(&mut self) {
         self.own_running.clear();
+        // A group's key is formatted once per step, not once per vehicle:
+        // vehicles of one group share its formation and origin, and later
+        // vehicles of a key already in the map cannot change its epoch.
+        self.seen_groups.clear();
         for v in &self.vehicles {
             if v.mode == Mode::Formation {
                 if let crate::mav::vehicle::Target::Formation {
@@ -439,6 +476,14 @@ impl Swarm {
                     ..
                 } = &v.target
                 {
+                    let id = (
+                        Arc::as_ptr(f) as usize,
+                        [origin.x.to_bits(), origin.y.to_bits()],
+                    );
+                    if self.seen_groups.contains(&id) {
+                        continue;
+                    }
+                    self.seen_groups.push(id);
                     self.own_running
                         .entry(crate::mav::vehicle::group_key(f, *origin))
                         .or_insert(*epoch_us);
