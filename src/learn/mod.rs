@@ -38,7 +38,7 @@ pub fn shipped_model(sensor: SensorKind) -> Result<model::Model, model::ModelErr
 /// vector only (in the canonical frame when the state is `symmetric`, the
 /// action turned back to the world). The weights are read-only, so the
 /// instances made from one model share them in memory ([`shared`]): a
-/// thousand private copies of the 55 KB network no longer fit any cache,
+/// thousand private copies of a 55-190 KB network no longer fit any cache,
 /// and every decision then streamed its weights from main memory.
 ///
 /// [`shared`]: AgentPolicy::shared

@@ -2,7 +2,7 @@
 //! register-blocked kernels in `kernels` (runtime CPU dispatch).
 //!
 //! Why not an autodiff framework: the network is tiny and fixed (the paper's
-//! 128-64-32 ReLU MLP), and a general framework was measured 2.7-4.7x slower
+//! 128-64-32 ReLU MLP; 256-128-64 in `tuned`), and a general framework was measured 2.7-4.7x slower
 //! than hand-written layers on it (README, "Speed"). Forward and backward are the
 //! textbook formulas below, checked against finite differences in tests.
 //!

@@ -59,6 +59,11 @@ impl Preset {
     pub fn tuned() -> Preset {
         let mut d = DqnConfig::paper();
         d.head = Head::Multi;
+        // Twice the paper's widths: chosen on the generated validation set
+        // (seed 3000) against 128-64-32 and 192-96-48, by the mean S over
+        // both sensors (0.888, 0.894, 0.903), which a second training
+        // seed confirmed; it costs three times the multiply-adds a decision.
+        d.hidden = vec![256, 128, 64];
         d.init = Init::FanIn;
         d.optim = OptimConfig::Adam {
             lr: 1e-3,
