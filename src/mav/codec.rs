@@ -224,6 +224,55 @@ fn try_at(buf: &[u8], stats: &mut ParseStats) -> Try {
     }
 }
 
+/// The largest datagram `pack_datagrams` builds: an Ethernet MTU less the
+/// IPv4 and UDP headers, so a packed datagram is never fragmented.
+pub const MAX_PACKED_DATAGRAM: usize = 1472;
+
+/// One datagram `pack_datagrams` built.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Packed<A> {
+    pub to: A,
+    pub bytes: Vec<u8>,
+    /// How many frames it carries (what its loss would cost).
+    pub frames: u64,
+}
+
+/// Frames bound for one address each, packed into as few datagrams as the
+/// size cap allows. Each address's frames keep their order, a frame is
+/// never split (one larger than the cap goes out alone), and the datagrams
+/// of an address come out in the order their first frames were given.
+/// Receivers already parse every frame of a datagram (`parse_datagram`,
+/// pymavlink, MAVSDK, QGroundControl); it is what ArduPilot's UDP links
+/// do, and it saves one system call per frame.
+pub fn pack_datagrams<A: Copy + PartialEq>(frames: &[(A, &[u8])], cap: usize) -> Vec<Packed<A>> {
+    let mut out: Vec<Packed<A>> = Vec::new();
+    // The datagram each address is still filling, as an index into `out`.
+    let mut open: Vec<(A, usize)> = Vec::new();
+    for &(to, bytes) in frames {
+        let slot = open.iter().position(|(a, _)| *a == to);
+        match slot {
+            Some(j) if out[open[j].1].bytes.len() + bytes.len() <= cap => {
+                let d = &mut out[open[j].1];
+                d.bytes.extend_from_slice(bytes);
+                d.frames += 1;
+            }
+            _ => {
+                out.push(Packed {
+                    to,
+                    bytes: bytes.to_vec(),
+                    frames: 1,
+                });
+                let i = out.len() - 1;
+                match slot {
+                    Some(j) => open[j].1 = i,
+                    None => open.push((to, i)),
+                }
+            }
+        }
+    }
+    out
+}
+
 /// Every valid frame in one datagram. Nothing carries over to the next
 /// datagram: a frame never spans datagrams.
 pub fn parse_datagram(buf: &[u8], stats: &mut ParseStats) -> Vec<RawFrame> {
@@ -463,5 +512,62 @@ mod tests {
         payload[31] = 1;
         assert_eq!(raw_target(76, &payload), (Some(4), Some(1)));
         assert_eq!(raw_u16(&payload, 28), 60000);
+    }
+
+    #[test]
+    fn packed_datagrams_keep_every_frame_in_order_and_split_none() {
+        // Frames of three sizes for two addresses, interleaved.
+        let mut frames: Vec<(u8, Vec<u8>)> = Vec::new();
+        for i in 0..200u16 {
+            let h = MavHeader {
+                system_id: 1 + (i % 7) as u32,
+                component_id: 1,
+                sequence: i as u8,
+            };
+            let m = match i % 3 {
+                0 => MavMessage::HEARTBEAT(Default::default()),
+                1 => MavMessage::STATUSTEXT(STATUSTEXT_DATA {
+                    text: "a status text of some length".into(),
+                    ..Default::default()
+                }),
+                _ => MavMessage::SYS_STATUS(Default::default()),
+            };
+            frames.push(((i % 5 == 0) as u8, encode(h, &m)));
+        }
+        for cap in [0, 60, 300, MAX_PACKED_DATAGRAM] {
+            let given: Vec<(u8, &[u8])> = frames.iter().map(|(a, b)| (*a, b.as_slice())).collect();
+            let packed = pack_datagrams(&given, cap);
+            for to in [0u8, 1] {
+                let want: Vec<&[u8]> = given.iter().filter(|f| f.0 == to).map(|f| f.1).collect();
+                let mut got: Vec<Vec<u8>> = Vec::new();
+                for p in &packed {
+                    if p.to != to {
+                        continue;
+                    }
+                    let d = &p.bytes;
+                    let mut st = ParseStats::default();
+                    let fr = parse_datagram(d, &mut st);
+                    assert_eq!(fr.len() as u64, p.frames);
+                    assert_eq!(st.dropped(), 0, "clean parse, cap {cap}");
+                    // Over the cap only as a lone frame.
+                    assert!(
+                        d.len() <= cap || fr.len() == 1,
+                        "cap {cap}: {} bytes",
+                        d.len()
+                    );
+                    got.extend(fr.iter().map(|f| f.bytes.to_vec()));
+                }
+                let want: Vec<Vec<u8>> = want.iter().map(|b| b.to_vec()).collect();
+                assert_eq!(got, want, "cap {cap}, address {to}");
+            }
+            if cap == MAX_PACKED_DATAGRAM {
+                // Full datagrams: far fewer than one per frame.
+                assert!(
+                    packed.len() * 10 < frames.len(),
+                    "{} datagrams",
+                    packed.len()
+                );
+            }
+        }
     }
 }

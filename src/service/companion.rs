@@ -56,7 +56,7 @@ fn frame(sysid: u8, seq: &mut u8, m: &::mavlink::dialects::common::MavMessage) -
     *seq = seq.wrapping_add(1);
     Outbound {
         peer: None,
-        bytes: codec::encode(h, m).into(),
+        frames: vec![codec::encode(h, m).into()],
     }
 }
 

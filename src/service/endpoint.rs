@@ -2,7 +2,10 @@
 //! codec). Each datagram is parsed on its own; TCP bytes go through a
 //! stream parser per connection. Frames go to the hub tagged with the peer
 //! they came from; the hub sends packets back addressed to a peer (or to
-//! every peer of the endpoint).
+//! every peer of the endpoint). A UDP endpoint sends the frames the hub
+//! queued together (a telemetry tick's burst) packed into datagrams of up
+//! to 1,472 bytes, as ArduPilot's UDP links do: one system call per
+//! datagram instead of per frame.
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -14,7 +17,9 @@ use tokio::io::{AsyncReadExt, AsyncWriteExt};
 use tokio::net::{TcpListener, TcpStream, UdpSocket};
 use tokio::sync::{broadcast, mpsc};
 
-use crate::mav::codec::{parse_datagram, ParseStats, RawFrame, StreamParser};
+use crate::mav::codec::{
+    pack_datagrams, parse_datagram, ParseStats, RawFrame, StreamParser, MAX_PACKED_DATAGRAM,
+};
 use crate::mav::faults::Faults;
 use crate::mav::signing::{Reject, Signing, EPOCH_2015_S};
 use crate::mav::url::{EndpointUrl, Kind};
@@ -61,11 +66,14 @@ impl Inbound {
     }
 }
 
-/// A packet from the hub to one peer of an endpoint (None = every peer).
+/// Frames from the hub to one peer of an endpoint (None = every peer), in
+/// the order they are to be sent. The hub hands over what one pass queued
+/// for a peer as one message: a channel send per frame would wake the
+/// endpoint task per frame.
 #[derive(Debug, Clone)]
 pub struct Outbound {
     pub peer: Option<SocketAddr>,
-    pub bytes: Arc<[u8]>,
+    pub frames: Vec<Arc<[u8]>>,
 }
 
 /// Peers a `udpin` endpoint serves at once.
@@ -315,6 +323,14 @@ impl EpSigning {
 
 type SharedSigning = Option<Arc<Mutex<EpSigning>>>;
 
+fn sign_all(signing: &SharedSigning, m: &mut Outbound) {
+    if signing.is_some() {
+        for b in m.frames.iter_mut() {
+            *b = sign_out(signing, b.clone());
+        }
+    }
+}
+
 fn sign_out(signing: &SharedSigning, bytes: Arc<[u8]>) -> Arc<[u8]> {
     match signing {
         Some(s) => match s.lock() {
@@ -419,6 +435,33 @@ fn udp_targets(
     }
 }
 
+/// Hub messages one wake-up of a UDP endpoint takes at most.
+const PACK_MESSAGES: usize = 64;
+
+/// Sends the hub's frames to their targets, packed into datagrams; returns
+/// how many frames were in datagrams the socket refused (a full buffer or
+/// an unreachable peer loses those only).
+async fn send_packed(
+    sock: &UdpSocket,
+    batch: &[Outbound],
+    remote: Option<SocketAddr>,
+    peers: &[SocketAddr],
+) -> u64 {
+    let mut frames = Vec::new();
+    for m in batch {
+        for t in udp_targets(remote, m.peer, peers) {
+            frames.extend(m.frames.iter().map(|b| (t, &b[..])));
+        }
+    }
+    let mut errors = 0;
+    for d in pack_datagrams(&frames, MAX_PACKED_DATAGRAM) {
+        if sock.send_to(&d.bytes, d.to).await.is_err() {
+            errors += d.frames;
+        }
+    }
+    errors
+}
+
 // The socket, its options and its three channels; a struct would only
 // rename them.
 #[allow(clippy::too_many_arguments)]
@@ -443,7 +486,7 @@ async fn udp_loop(
     let mut f_out: Option<Faults<(Arc<[u8]>, SocketAddr)>> = faults.map(|f| Faults::new(f, 1));
     let t0 = tokio::time::Instant::now();
     let now = || t0.elapsed().as_micros() as u64;
-    // Datagrams the socket refused (a full buffer, an unreachable peer):
+    // Frames the socket refused (a full buffer, an unreachable peer):
     // UDP promises no more, but every loss is counted and logged at exit.
     let mut send_errors = 0u64;
     'run: loop {
@@ -493,33 +536,41 @@ async fn udp_loop(
             },
             m = from_hub.recv() => {
                 let Some(mut m) = m else { break };
-                m.bytes = sign_out(&signing, m.bytes);
-                let targets = udp_targets(remote, m.peer, &peers);
-                for t in targets {
-                    if let Some(f) = f_out.as_mut() {
-                        f.push(now(), (m.bytes.clone(), t));
-                        continue;
+                sign_all(&signing, &mut m);
+                if let Some(f) = f_out.as_mut() {
+                    // Faults act on each frame as its own datagram, so
+                    // their rates mean what they say.
+                    for t in udp_targets(remote, m.peer, &peers) {
+                        for b in &m.frames {
+                            f.push(now(), (b.clone(), t));
+                        }
                     }
-                    // A full socket buffer or unreachable peer loses this
-                    // packet only.
-                    if sock.send_to(&m.bytes, t).await.is_err() {
-                        send_errors += 1;
+                    continue;
+                }
+                // What else the hub has queued goes out packed with it,
+                // without waiting for anything more.
+                let mut batch = vec![m];
+                while batch.len() < PACK_MESSAGES {
+                    match from_hub.try_recv() {
+                        Ok(mut m) => {
+                            sign_all(&signing, &mut m);
+                            batch.push(m);
+                        }
+                        Err(_) => break,
                     }
                 }
+                send_errors += send_packed(&sock, &batch, remote, &peers).await;
             }
         }
     }
     // What the hub queued before the stop still goes out (a clean stop
     // loses nothing), unless the fault queue holds it.
+    let mut rest = Vec::new();
     while let Ok(mut m) = from_hub.try_recv() {
-        m.bytes = sign_out(&signing, m.bytes);
-        let targets = udp_targets(remote, m.peer, &peers);
-        for t in targets {
-            if sock.send_to(&m.bytes, t).await.is_err() {
-                send_errors += 1;
-            }
-        }
+        sign_all(&signing, &mut m);
+        rest.push(m);
     }
+    send_errors += send_packed(&sock, &rest, remote, &peers).await;
     tracing::info!(
         endpoint = %url,
         send_errors,
@@ -656,14 +707,16 @@ async fn tcpin_loop(
                 let Some(mut m) = m else { break };
                 // Signed once: every connection of the endpoint is the
                 // same signing link.
-                m.bytes = sign_out(&signing, m.bytes);
+                sign_all(&signing, &mut m);
                 let targets: Vec<&mpsc::Sender<Arc<[u8]>>> = match m.peer {
                     Some(p) => conns.get(&p).into_iter().collect(),
                     None => conns.values().collect(),
                 };
                 for c in targets {
-                    if c.try_send(m.bytes.clone()).is_err() {
-                        conn_queue_drops += 1;
+                    for b in &m.frames {
+                        if c.try_send(b.clone()).is_err() {
+                            conn_queue_drops += 1;
+                        }
                     }
                 }
             }
@@ -711,7 +764,7 @@ async fn tcpout_loop(
                         _ = &mut sleep => break,
                         m = from_hub.recv() => match m {
                             None => return closed(conn_queue_drops, while_down),
-                            Some(_) => while_down += 1,
+                            Some(m) => while_down += m.frames.len() as u64,
                         },
                     }
                 }
@@ -732,9 +785,12 @@ async fn tcpout_loop(
                 _ = shutdown.recv() => { reader.abort(); writer.abort(); return closed(conn_queue_drops, while_down); }
                 _ = &mut reader => break,
                 m = from_hub.recv() => {
-                    let Some(m) = m else { reader.abort(); writer.abort(); return closed(conn_queue_drops, while_down) };
-                    if tx.try_send(sign_out(&signing, m.bytes)).is_err() {
-                        conn_queue_drops += 1;
+                    let Some(mut m) = m else { reader.abort(); writer.abort(); return closed(conn_queue_drops, while_down) };
+                    sign_all(&signing, &mut m);
+                    for b in m.frames {
+                        if tx.try_send(b).is_err() {
+                            conn_queue_drops += 1;
+                        }
                     }
                 }
             }

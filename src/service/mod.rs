@@ -125,10 +125,11 @@ pub struct EndpointStats {
     pub frames_out: u64,
     pub bytes_in: u64,
     pub parse: ParseStats,
-    /// Packets the endpoint's queue had no room for (a stalled peer).
+    /// Frames the endpoint's queue had no room for (a stalled peer).
     pub queue_drops: u64,
-    /// Highest number of packets waiting in the endpoint's queue so far
-    /// (bounded by its capacity; a soak shows it does not creep up).
+    /// Highest number of messages (each the frames one pass queued for a
+    /// peer) waiting in the endpoint's queue so far (bounded by its
+    /// capacity; a soak shows it does not creep up).
     pub queue_high: usize,
 }
 

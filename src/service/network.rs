@@ -37,8 +37,9 @@ impl Net {
             if let Some(t) = self.tlog.as_mut() {
                 t.write(&out.bytes)?;
             }
-            self.hub.send(&out.links, &out.bytes, &self.ep_tx);
+            self.hub.send(&out.links, &out.bytes);
         }
+        self.hub.flush(&self.ep_tx);
         Ok(())
     }
 
@@ -91,12 +92,15 @@ pub struct Hub {
     link_of: BTreeMap<(usize, Option<SocketAddr>), LinkId>,
     peer_of: BTreeMap<LinkId, (usize, Option<SocketAddr>)>,
     next_link: LinkId,
+    /// What this pass queued, per endpoint, handed over by `flush`.
+    pending: Vec<Vec<Outbound>>,
 }
 
 impl Hub {
     pub fn new(n: usize, ep_offset: usize) -> Hub {
         Hub {
             eps: vec![EndpointStats::default(); n],
+            pending: vec![Vec::new(); n],
             ep_offset,
             link_of: BTreeMap::new(),
             peer_of: BTreeMap::new(),
@@ -120,18 +124,34 @@ impl Hub {
         l
     }
 
-    pub fn send(&mut self, links: &[LinkId], bytes: &Arc<[u8]>, ep_tx: &[mpsc::Sender<Outbound>]) {
+    /// Queues a frame for its links; `flush` hands it to the endpoints.
+    pub fn send(&mut self, links: &[LinkId], bytes: &Arc<[u8]>) {
         for l in links {
             if let Some(&(ep, peer)) = self.peer_of.get(l) {
-                let m = Outbound {
-                    peer,
-                    bytes: bytes.clone(),
-                };
-                let tx = &ep_tx[ep];
-                let e = &mut self.eps[ep];
+                let q = &mut self.pending[ep];
+                match q.last_mut() {
+                    Some(m) if m.peer == peer => m.frames.push(bytes.clone()),
+                    _ => q.push(Outbound {
+                        peer,
+                        frames: vec![bytes.clone()],
+                    }),
+                }
+            }
+        }
+    }
+
+    /// Hands every endpoint what was queued for it, one channel message
+    /// per run of frames for the same peer. A full queue loses that
+    /// message's frames, counted.
+    pub fn flush(&mut self, ep_tx: &[mpsc::Sender<Outbound>]) {
+        for (ep, q) in self.pending.iter_mut().enumerate() {
+            let tx = &ep_tx[ep];
+            let e = &mut self.eps[ep];
+            for m in q.drain(..) {
+                let n = m.frames.len() as u64;
                 match tx.try_send(m) {
-                    Ok(()) => e.frames_out += 1,
-                    Err(_) => e.queue_drops += 1,
+                    Ok(()) => e.frames_out += n,
+                    Err(_) => e.queue_drops += n,
                 }
                 e.queue_high = e.queue_high.max(tx.max_capacity() - tx.capacity());
             }
