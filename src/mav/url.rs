@@ -38,6 +38,12 @@ pub struct EndpointUrl {
     /// MAVLink 2 signing (`?signing=sign|require&key_file=PATH` or
     /// `&passphrase=TEXT`).
     pub signing: Option<SigningSpec>,
+    /// `?pack=on` (UDP only): frames queued together go out packed into
+    /// datagrams, as ArduPilot sends them. Off by default: a receiver that
+    /// reads a datagram per message it parses (pymavlink) then drains the
+    /// socket faster than it parses, so when it falls behind its backlog
+    /// grows in its own buffer instead of the kernel shedding it.
+    pub pack: bool,
 }
 
 #[derive(Debug, Clone, PartialEq, Eq, Hash)]
@@ -85,6 +91,21 @@ impl EndpointUrl {
         }
         Ok(())
     }
+}
+
+/// Splits `pack=on|off` off a query string.
+fn pack_option(q: &str) -> Result<(bool, String), String> {
+    let mut pack = false;
+    let mut rest = vec![];
+    for kv in q.split('&').filter(|s| !s.is_empty()) {
+        match kv.split_once('=') {
+            Some(("pack", "on")) => pack = true,
+            Some(("pack", "off")) => pack = false,
+            Some(("pack", v)) => return Err(format!("pack: `{v}` is not on or off")),
+            _ => rest.push(kv),
+        }
+    }
+    Ok((pack, rest.join("&")))
 }
 
 /// Splits the signing options off a query string; the rest are faults.
@@ -139,6 +160,9 @@ impl fmt::Display for EndpointUrl {
                     crate::mav::signing::Policy::Require => "require",
                 }
             ));
+        }
+        if self.pack {
+            q.push("pack=on".to_string());
         }
         if let Some(fs) = &self.faults {
             q.push(fs.query());
@@ -208,8 +232,14 @@ impl FromStr for EndpointUrl {
         if port == 0 && matches!(kind, Kind::UdpOut | Kind::TcpOut) {
             return Err(err("an outgoing endpoint needs a non-zero port"));
         }
-        let (signing, rest) = signing_options(query.unwrap_or("")).map_err(|e| err(&e))?;
+        let (pack, rest) = pack_option(query.unwrap_or("")).map_err(|e| err(&e))?;
+        let (signing, rest) = signing_options(&rest).map_err(|e| err(&e))?;
         let tcp = matches!(kind, Kind::TcpIn | Kind::TcpOut);
+        if pack && tcp {
+            return Err(err(
+                "`pack=on` is for UDP endpoints only (TCP is a byte stream)",
+            ));
+        }
         let faults = if rest.is_empty() {
             None
         } else {
@@ -226,6 +256,7 @@ impl FromStr for EndpointUrl {
             port,
             faults,
             signing,
+            pack,
         })
     }
 }
@@ -294,6 +325,29 @@ mod tests {
         ] {
             let e = s.parse::<EndpointUrl>().unwrap_err();
             assert!(e.to_string().contains(s), "{e}");
+        }
+    }
+
+    #[test]
+    fn pack_is_a_udp_option_that_round_trips() {
+        let u: EndpointUrl = "udpout:127.0.0.1:14550?pack=on".parse().unwrap();
+        assert!(u.pack && u.faults.is_none());
+        assert_eq!(u.to_string(), "udpout:127.0.0.1:14550?pack=on");
+        assert_eq!(u.to_string().parse::<EndpointUrl>().unwrap(), u);
+        let u: EndpointUrl = "udpin:0.0.0.0:14550?pack=off&loss=0.1".parse().unwrap();
+        assert!(!u.pack && u.faults.is_some());
+        assert!(
+            !"udpout:127.0.0.1:14550"
+                .parse::<EndpointUrl>()
+                .unwrap()
+                .pack
+        );
+        for bad in [
+            "udpout:127.0.0.1:14550?pack=yes",
+            "tcpout:127.0.0.1:5760?pack=on",
+        ] {
+            let e = bad.parse::<EndpointUrl>().unwrap_err();
+            assert!(e.to_string().contains("pack"), "{e}");
         }
     }
 }

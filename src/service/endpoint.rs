@@ -2,10 +2,8 @@
 //! codec). Each datagram is parsed on its own; TCP bytes go through a
 //! stream parser per connection. Frames go to the hub tagged with the peer
 //! they came from; the hub sends packets back addressed to a peer (or to
-//! every peer of the endpoint). A UDP endpoint sends the frames the hub
-//! queued together (a telemetry tick's burst) packed into datagrams of up
-//! to 1,472 bytes, as ArduPilot's UDP links do: one system call per
-//! datagram instead of per frame.
+//! every peer of the endpoint). With `?pack=on`, UDP sends what the hub
+//! queued together packed into datagrams (`codec::pack_datagrams`).
 
 use std::collections::BTreeMap;
 use std::net::SocketAddr;
@@ -67,9 +65,8 @@ impl Inbound {
 }
 
 /// Frames from the hub to one peer of an endpoint (None = every peer), in
-/// the order they are to be sent. The hub hands over what one pass queued
-/// for a peer as one message: a channel send per frame would wake the
-/// endpoint task per frame.
+/// order: what one pass queued for the peer, as one message (a channel
+/// send per frame would wake the endpoint task per frame).
 #[derive(Debug, Clone)]
 pub struct Outbound {
     pub peer: Option<SocketAddr>,
@@ -325,9 +322,9 @@ type SharedSigning = Option<Arc<Mutex<EpSigning>>>;
 
 fn sign_all(signing: &SharedSigning, m: &mut Outbound) {
     if signing.is_some() {
-        for b in m.frames.iter_mut() {
-            *b = sign_out(signing, b.clone());
-        }
+        m.frames
+            .iter_mut()
+            .for_each(|b| *b = sign_out(signing, b.clone()));
     }
 }
 
@@ -438,11 +435,27 @@ fn udp_targets(
 /// Hub messages one wake-up of a UDP endpoint takes at most.
 const PACK_MESSAGES: usize = 64;
 
-/// Sends the hub's frames to their targets, packed into datagrams; returns
-/// how many frames were in datagrams the socket refused (a full buffer or
-/// an unreachable peer loses those only).
+/// `first` and what else the hub has queued (up to `max` messages), signed.
+fn take_queued(
+    first: Option<Outbound>,
+    from_hub: &mut mpsc::Receiver<Outbound>,
+    signing: &SharedSigning,
+    max: usize,
+) -> Vec<Outbound> {
+    let mut batch: Vec<Outbound> = first.into_iter().collect();
+    while batch.len() < max {
+        let Ok(m) = from_hub.try_recv() else { break };
+        batch.push(m);
+    }
+    batch.iter_mut().for_each(|m| sign_all(signing, m));
+    batch
+}
+
+/// Sends the hub's frames, packed into datagrams of up to `cap` bytes (0: one
+/// each); returns the frames in the datagrams the socket refused.
 async fn send_packed(
     sock: &UdpSocket,
+    cap: usize,
     batch: &[Outbound],
     remote: Option<SocketAddr>,
     peers: &[SocketAddr],
@@ -454,7 +467,7 @@ async fn send_packed(
         }
     }
     let mut errors = 0;
-    for d in pack_datagrams(&frames, MAX_PACKED_DATAGRAM) {
+    for d in pack_datagrams(&frames, cap) {
         if sock.send_to(&d.bytes, d.to).await.is_err() {
             errors += d.frames;
         }
@@ -478,6 +491,7 @@ async fn udp_loop(
 ) {
     let sock = Arc::new(sock);
     let faults = url.faults;
+    let cap = if url.pack { MAX_PACKED_DATAGRAM } else { 0 };
     // udpin: every peer that has spoken to us, served until shutdown.
     let mut peers: Vec<SocketAddr> = Vec::new();
     let mut buf = vec![0u8; 65_536];
@@ -535,42 +549,27 @@ async fn udp_loop(
                 }
             },
             m = from_hub.recv() => {
-                let Some(mut m) = m else { break };
-                sign_all(&signing, &mut m);
-                if let Some(f) = f_out.as_mut() {
-                    // Faults act on each frame as its own datagram, so
-                    // their rates mean what they say.
-                    for t in udp_targets(remote, m.peer, &peers) {
-                        for b in &m.frames {
-                            f.push(now(), (b.clone(), t));
-                        }
-                    }
+                let Some(m) = m else { break };
+                // What else the hub has queued goes with it, at once.
+                let batch = take_queued(Some(m), from_hub, &signing, PACK_MESSAGES);
+                let Some(f) = f_out.as_mut() else {
+                    send_errors += send_packed(&sock, cap, &batch, remote, &peers).await;
                     continue;
-                }
-                // What else the hub has queued goes out packed with it,
-                // without waiting for anything more.
-                let mut batch = vec![m];
-                while batch.len() < PACK_MESSAGES {
-                    match from_hub.try_recv() {
-                        Ok(mut m) => {
-                            sign_all(&signing, &mut m);
-                            batch.push(m);
-                        }
-                        Err(_) => break,
+                };
+                // Faults act on each frame as its own datagram, so their
+                // rates mean what they say.
+                for m in &batch {
+                    for t in udp_targets(remote, m.peer, &peers) {
+                        m.frames.iter().for_each(|b| f.push(now(), (b.clone(), t)));
                     }
                 }
-                send_errors += send_packed(&sock, &batch, remote, &peers).await;
             }
         }
     }
     // What the hub queued before the stop still goes out (a clean stop
     // loses nothing), unless the fault queue holds it.
-    let mut rest = Vec::new();
-    while let Ok(mut m) = from_hub.try_recv() {
-        sign_all(&signing, &mut m);
-        rest.push(m);
-    }
-    send_errors += send_packed(&sock, &rest, remote, &peers).await;
+    let rest = take_queued(None, from_hub, &signing, usize::MAX);
+    send_errors += send_packed(&sock, cap, &rest, remote, &peers).await;
     tracing::info!(
         endpoint = %url,
         send_errors,
@@ -713,11 +712,8 @@ async fn tcpin_loop(
                     None => conns.values().collect(),
                 };
                 for c in targets {
-                    for b in &m.frames {
-                        if c.try_send(b.clone()).is_err() {
-                            conn_queue_drops += 1;
-                        }
-                    }
+                    let lost = m.frames.iter().filter(|b| c.try_send((*b).clone()).is_err());
+                    conn_queue_drops += lost.count() as u64;
                 }
             }
         }

@@ -254,3 +254,43 @@ async fn a_garbage_flood_does_not_stall_the_telemetry() {
     let st = r.endpoints[0].1.parse;
     assert!(st.crc_errors > 1000 && st.truncated > 1000, "{st:?}");
 }
+
+/// Frames per datagram a udpin peer receives for about a second.
+async fn frames_per_datagram(query: &str) -> (u64, u64) {
+    let (addrs, stop, h) = start(&[&format!("udpin:127.0.0.1:0{query}")]).await;
+    let gcs = UdpSocket::bind("127.0.0.1:0").await.unwrap();
+    let hb = MavMessage::HEARTBEAT(HEARTBEAT_DATA {
+        mavtype: MavType::MAV_TYPE_GCS,
+        ..Default::default()
+    });
+    gcs.send_to(&frame(0, &hb), addrs[0]).await.unwrap();
+    let (mut datagrams, mut frames) = (0u64, 0u64);
+    let mut buf = vec![0u8; 65_536];
+    let deadline = tokio::time::Instant::now() + Duration::from_millis(1500);
+    while tokio::time::Instant::now() < deadline {
+        if let Ok(Ok((n, _))) =
+            tokio::time::timeout(Duration::from_millis(200), gcs.recv_from(&mut buf)).await
+        {
+            let mut st = ParseStats::default();
+            let f = parse_datagram(&buf[..n], &mut st);
+            assert_eq!(st.dropped(), 0, "a packed datagram parses cleanly");
+            assert!(n <= codec::MAX_PACKED_DATAGRAM || f.len() == 1, "{n} bytes");
+            datagrams += 1;
+            frames += f.len() as u64;
+        }
+    }
+    stop.send(()).unwrap();
+    h.await.unwrap().unwrap();
+    (datagrams, frames)
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn pack_on_packs_a_ticks_frames_and_the_default_sends_one_per_datagram() {
+    let (d, f) = frames_per_datagram("").await;
+    assert!(d > 20, "telemetry flowed: {d} datagrams");
+    assert_eq!(d, f, "one frame per datagram by default");
+    let (d, f) = frames_per_datagram("?pack=on").await;
+    assert!(f > 20, "telemetry flowed: {f} frames");
+    // Three vehicles' telemetry of a tick shares datagrams.
+    assert!(f >= 2 * d, "{f} frames in {d} datagrams");
+}
