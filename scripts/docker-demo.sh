@@ -48,10 +48,18 @@ if ! docker image inspect debian:bookworm-slim >/dev/null 2>&1; then
 fi
 
 # 2. swarmgate built on the host, then the images with the same Dockerfiles.
-cargo build --release --quiet
-# Stripped for the image (the release profile keeps debug info for profiling).
+# SWARMGATE_DEMO_BIN names a binary already built instead (CI passes the
+# one `cargo test` built: its dev profile is optimised enough for a demo
+# of a few vehicles per container, and a release build from scratch is
+# the longest step of this script).
+bin=${SWARMGATE_DEMO_BIN:-}
+if [ -z "$bin" ]; then
+  cargo build --release --quiet
+  bin=target/release/swarmgate
+fi
+# Stripped for the image (both profiles keep debug info for profiling).
 mkdir -p target/docker-bin
-strip -o target/docker-bin/swarmgate target/release/swarmgate
+strip -o target/docker-bin/swarmgate "$bin"
 t0=$(date +%s)
 if [ "$variant" = shards ]; then built=(sitl-0 mission-0); else built=(sitl mission); fi
 SWARMGATE_BUILD_TARGET=prebuilt SWARMGATE_PREBUILT=target/docker-bin/swarmgate compose build --quiet "${built[@]}"

@@ -18,7 +18,7 @@ use crate::core::policy::{Beam, BeamSearch, Policy, VehicleView};
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, Square};
 use crate::core::sim::Action;
-use crate::learn::dqn::{Demo, Dqn, QNet};
+use crate::learn::dqn::{learning_reward, Demo, Dqn, QNet};
 use crate::learn::replay::Replay;
 use crate::learn::AgentPolicy;
 
@@ -211,8 +211,11 @@ fn demo_episode(
     let mut experts: Vec<Beam> = (0..n).map(|_| Beam::new(search.clone())).collect();
     let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
     let mut cur: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
+    let shaping = o.preset.dqn.shaping;
+    let (mut d0, mut d1) = (Vec::new(), Vec::new());
     while !env.done() {
         let k = env.step_index();
+        env.distances(&mut d0);
         let actions: Vec<Action> = (0..n)
             .map(|i| {
                 if k < handover[i] {
@@ -230,9 +233,11 @@ fn demo_episode(
             .collect();
         let rewards: Vec<f32> = env.step(&actions).0.iter().map(|r| *r as f32).collect();
         let next: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
+        env.distances(&mut d1);
         for i in (0..n).filter(|&i| k >= handover[i]) {
             let a = cur[i].1.to_canonical(actions[i]);
-            pending[i].push_back((std::mem::take(&mut cur[i].0), a, rewards[i]));
+            let r = learning_reward(shaping, rewards[i], d0[i], d1[i], gamma);
+            pending[i].push_back((std::mem::take(&mut cur[i].0), a, r));
             if pending[i].len() == n_step {
                 rows.push((n_step_return(&mut pending[i], gamma), next[i].0.clone()));
             }

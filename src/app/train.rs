@@ -18,7 +18,7 @@ use crate::core::policy::Policy;
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
-use crate::learn::dqn::{Dqn, QNet};
+use crate::learn::dqn::{learning_reward, Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
 use crate::learn::{AgentPolicy, Preset};
 
@@ -287,8 +287,11 @@ fn train_episode(
     let mut syms = Vec::new();
     let mut next = Vec::new();
     let mut next_syms = Vec::new();
+    let shaping = dqn.cfg.shaping;
+    let (mut d0, mut d1) = (Vec::new(), Vec::new());
     canonical(env.observations(), &mut next, &mut next_syms);
     while !env.done() {
+        env.distances(&mut d0);
         std::mem::swap(&mut prev, &mut next);
         std::mem::swap(&mut syms, &mut next_syms);
         actions.clear();
@@ -303,8 +306,10 @@ fn train_episode(
         ret += rewards.iter().map(|r| *r as f64).sum::<f64>() / n as f64;
         steps += 1;
         canonical(env.observations(), &mut next, &mut next_syms);
+        env.distances(&mut d1);
         for (i, (a, r)) in chosen.iter().zip(&rewards).enumerate() {
-            pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, *r));
+            let r = learning_reward(shaping, *r, d0[i], d1[i], gamma);
+            pending[i].push_back((prev[i * dim..(i + 1) * dim].to_vec(), *a, r));
             if pending[i].len() == n_step {
                 let s2 = &next[i * dim..(i + 1) * dim];
                 let (l, k) = flush_one(dqn, &mut pending[i], gamma, s2);

@@ -203,6 +203,15 @@ impl SwarmEnv {
         (&self.rewards, self.done())
     }
 
+    /// Every vehicle's distance to its slot now.
+    pub fn distances(&self, out: &mut Vec<f64>) {
+        let track = &self.current().track;
+        out.clear();
+        out.extend(
+            (self.states.iter().enumerate()).map(|(i, s)| (s.pos - track.pos(i, self.k)).norm()),
+        );
+    }
+
     pub fn done(&self) -> bool {
         self.k >= self.params.episode_steps
     }

@@ -117,6 +117,42 @@ pub struct DqnConfig {
     /// Learning from an expert's demonstrations (None: none, the paper).
     #[serde(default)]
     pub demo: Option<Demo>,
+    /// Potential-based reward shaping while learning (None: none, the
+    /// paper). Evaluation and validation always score the paper's reward.
+    #[serde(default)]
+    pub shaping: Option<Shaping>,
+}
+
+/// Potential-based shaping (Ng, Harada and Russell, 1999): each learning
+/// transition's reward r becomes r + gamma * phi(s') - phi(s) with
+/// phi(s) = -per_metre * min(d(s), cap), d the distance to the slot. The
+/// paper's reward is flat at -1 beyond 2 m, so far from a slot that runs
+/// away no action looks better than another; the potential continues the
+/// reward's slope beyond the clip. A potential-based term changes no
+/// optimal policy of the discounted problem (the n-step sums telescope
+/// the same way), only what the learner sees on its way there.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Shaping {
+    /// The potential's slope in reward per metre.
+    pub per_metre: f32,
+    /// Distances past this many metres count as this far.
+    pub cap: f32,
+}
+
+impl Shaping {
+    fn phi(&self, d: f64) -> f32 {
+        -self.per_metre * (d as f32).min(self.cap)
+    }
+    /// The shaped reward of one step from distance `d0` to `d1`.
+    pub fn reward(&self, r: f32, d0: f64, d1: f64, gamma: f32) -> f32 {
+        r + gamma * self.phi(d1) - self.phi(d0)
+    }
+}
+
+/// The reward a learner stores: shaped when the config says so.
+pub fn learning_reward(s: Option<Shaping>, r: f32, d0: f64, d1: f64, gamma: f32) -> f32 {
+    s.map_or(r, |s| s.reward(r, d0, d1, gamma))
 }
 
 /// How demonstrations are gathered and used (the module doc says how the
@@ -175,6 +211,7 @@ impl DqnConfig {
             n_step: 1,
             polyak: None,
             demo: None,
+            shaping: None,
         }
     }
 
@@ -529,6 +566,36 @@ fn loss_and_grad(loss: Loss, e: f32) -> (f32, f32) {
 
 #[cfg(test)]
 mod tests {
+    #[test]
+    fn shaping_telescopes_over_a_trajectory_and_slopes_beyond_the_clip() {
+        let sh = Shaping {
+            per_metre: 1.0,
+            cap: 20.0,
+        };
+        let g = 0.98f32;
+        // distances along a trajectory, and the paper's rewards there
+        let d = [25.0, 18.0, 9.0, 3.0, 1.5, 0.5];
+        let r: Vec<f32> = d[1..]
+            .iter()
+            .map(|&x| crate::core::sim::reward_from_distance(x) as f32)
+            .collect();
+        let (mut plain, mut shaped, mut disc) = (0.0f32, 0.0f32, 1.0f32);
+        for k in 0..r.len() {
+            plain += disc * r[k];
+            shaped += disc * sh.reward(r[k], d[k], d[k + 1], g);
+            disc *= g;
+        }
+        // sum of shaped = sum of plain + g^n phi(s_n) - phi(s_0)
+        let phi = |x: f64| -(x.min(20.0) as f32);
+        let want = plain + disc * phi(d[d.len() - 1]) - phi(d[0]);
+        assert!((shaped - want).abs() < 1e-4, "{shaped} vs {want}");
+        // beyond the clip the plain reward is flat; the shaped one is not
+        assert_eq!(r[0], r[1]);
+        assert!(sh.reward(-1.0, 10.0, 9.0, g) > sh.reward(-1.0, 10.0, 11.0, g));
+        // without shaping a learner stores the paper's reward
+        assert_eq!(learning_reward(None, 0.5, 3.0, 2.0, g), 0.5);
+    }
+
     use super::*;
 
     #[test]

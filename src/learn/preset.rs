@@ -4,7 +4,7 @@
 
 use serde::{Deserialize, Serialize};
 
-use super::dqn::{Demo, DqnConfig, Epsilon, Head, Init, Loss};
+use super::dqn::{Demo, DqnConfig, Epsilon, Head, Init, Loss, Shaping};
 use super::optim::OptimConfig;
 use crate::core::diag::{SourceError, SourceErrors};
 use crate::core::sensors::{Frame, ObsSpec, SensorKind};
@@ -222,6 +222,21 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
     out
 }
 
+/// What is wrong with a preset's reward shaping, as (key, why).
+fn shaping_problems(sh: Shaping) -> Vec<(String, String)> {
+    let mut out = vec![];
+    if !(sh.per_metre.is_finite() && sh.per_metre >= 0.0) {
+        out.push((
+            "dqn.shaping.per_metre".into(),
+            "must be a number >= 0".into(),
+        ));
+    }
+    if !(sh.cap.is_finite() && sh.cap > 0.0) {
+        out.push(("dqn.shaping.cap".into(), "must be a positive number".into()));
+    }
+    out
+}
+
 impl Preset {
     /// A preset file's text: every problem at once, each naming the key
     /// (a dotted path such as `dqn.batch`) and its line.
@@ -258,6 +273,7 @@ impl Preset {
     pub fn problems(&self) -> Vec<(String, String)> {
         let d = &self.dqn;
         let mut out = (d.demo).map_or(vec![], |x| demo_problems(x, d.head));
+        out.extend((d.shaping).map_or(vec![], shaping_problems));
         let mut bad = |ok: bool, key: &str, why: &str| {
             if !ok {
                 out.push((key.to_string(), why.to_string()));
@@ -470,5 +486,18 @@ mod tests {
         let e = Preset::from_json_str("p.json", &text).unwrap_err();
         assert_eq!(e.0[0].key, "dqn.gamma");
         assert!(e.0[0].line > 1);
+    }
+
+    #[test]
+    fn bad_shaping_values_are_refused_at_their_keys() {
+        let mut p = Preset::tuned();
+        p.dqn.shaping = Some(crate::learn::dqn::Shaping {
+            per_metre: -1.0,
+            cap: 0.0,
+        });
+        let text = json(&p);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        let keys: Vec<&str> = e.0.iter().map(|e| e.key.as_str()).collect();
+        assert_eq!(keys, vec!["dqn.shaping.per_metre", "dqn.shaping.cap"]);
     }
 }

@@ -245,26 +245,51 @@ mod tests {
     fn swarm_shapes_keep_their_slots_apart_at_every_count() {
         let set = FormationSet::embedded(SetName::Swarm).unwrap();
         assert!(set.len() >= 8);
-        for f in &set.formations {
-            assert!(f.counts.1 >= 250, "{} stops at {}", f.name, f.counts.1);
-            for n in f.counts.0.max(2)..=f.counts.1 {
-                // Not with_vehicles: its finiteness check samples 20 times
-                // more densely and would dominate; a NaN shows up here as a
-                // non-finite distance.
-                let g = Formation {
-                    vehicles: n,
-                    ..(**f).clone()
-                };
-                let c = g.closest_approach(60.0, 0.25).unwrap();
-                assert!(
-                    c.distance >= MIN_SLOT_SEPARATION && c.distance.is_finite(),
+        // About 60 million slot evaluations: one thread per core, each
+        // taking every k-th shape.
+        let threads = std::thread::available_parallelism().map_or(1, |n| n.get());
+        let problems: Vec<String> = std::thread::scope(|sc| {
+            let workers: Vec<_> = (0..threads)
+                .map(|w| {
+                    let set = &set;
+                    sc.spawn(move || {
+                        let mut out = vec![];
+                        for f in set.formations.iter().skip(w).step_by(threads) {
+                            out.extend(shape_separation_problems(f));
+                        }
+                        out
+                    })
+                })
+                .collect();
+            workers
+                .into_iter()
+                .flat_map(|h| h.join().unwrap())
+                .collect()
+        });
+        assert!(problems.is_empty(), "{}", problems.join("\n"));
+    }
+
+    fn shape_separation_problems(f: &Formation) -> Vec<String> {
+        let mut out = vec![];
+        if f.counts.1 < 250 {
+            out.push(format!("{} stops at {}", f.name, f.counts.1));
+        }
+        for n in f.counts.0.max(2)..=f.counts.1 {
+            // Not with_vehicles: its finiteness check samples 20 times
+            // more densely and would dominate; a NaN shows up here as a
+            // non-finite distance.
+            let g = Formation {
+                vehicles: n,
+                ..f.clone()
+            };
+            let c = g.closest_approach(60.0, 0.25).unwrap();
+            if !(c.distance >= MIN_SLOT_SEPARATION && c.distance.is_finite()) {
+                out.push(format!(
                     "{} with {n} vehicles: slots {:?} {:.2} m apart at t = {} s",
-                    f.name,
-                    c.slots,
-                    c.distance,
-                    c.t
-                );
+                    f.name, c.slots, c.distance, c.t
+                ));
             }
         }
+        out
     }
 }

@@ -403,7 +403,13 @@ impl AgentLink {
     }
 
     pub fn poll_timeout(&self) -> u64 {
-        let mut t = self.next_hb_us.min(self.next_warn_us);
+        let mut t = self.next_hb_us;
+        // The warning timer runs only until the first telemetry: after
+        // that it is never moved on, and a deadline in the past would
+        // wake the runner at once, every time.
+        if self.seen.is_none() {
+            t = t.min(self.next_warn_us);
+        }
         if self.flavour.is_some() {
             t = t.min(self.next_interval_us);
         }

@@ -172,3 +172,22 @@ fn saved_state_round_trips_and_bad_state_is_refused() {
     other.sysid = 2;
     assert!(link(false).restore(&other).is_err());
 }
+
+#[test]
+fn regression_the_next_deadline_is_never_in_the_past_once_telemetry_flows() {
+    // A deadline in the past wakes a runner at once, every time: the
+    // gateway's runner then spun once a millisecond for nothing.
+    let mut l = link(true);
+    for k in 0..200u64 {
+        let now = k * 100_000;
+        l.handle_message(now, 1, 1, &heartbeat(MavAutopilot::MAV_AUTOPILOT_PX4, 0));
+        l.handle_message(now, 1, 1, &state(k as u32 * 100));
+        l.handle_timeout(now);
+        drain(&mut l);
+        let next = l.poll_timeout();
+        assert!(
+            next > now,
+            "step {k}: next deadline {next} is not after {now}"
+        );
+    }
+}

@@ -332,13 +332,13 @@ impl Vehicle {
         }
         let us = p[1];
         if us < 0.0 {
-            self.streams.remove(&id);
+            self.streams.remove(id);
         } else {
             let interval_us = if us == 0.0 {
                 match self.cfg.rates.get(&id) {
                     Some(&hz) if hz > 0.0 => (1e6 / hz) as u64,
                     _ => {
-                        self.streams.remove(&id);
+                        self.streams.remove(id);
                         return MAV_RESULT_ACCEPTED;
                     }
                 }
@@ -365,7 +365,7 @@ impl Vehicle {
             return self.cfg.flavour.refusal(cmd, Refusal::BadParam);
         }
         let id = p[0] as u32;
-        let (interval_us, known) = match self.streams.get(&id) {
+        let (interval_us, known) = match self.streams.get(id) {
             Some(s) => (s.interval_us as i32, true),
             None if self.message(id, ctx.sim_us).is_some() => (-1, true),
             None => (0, false),

@@ -143,6 +143,47 @@ struct Stream {
     next_us: u64,
 }
 
+/// A vehicle's streams by message id, with the earliest time one is due
+/// kept beside them: the service and the lockstep loop ask every vehicle
+/// when it next has something to send far more often than a stream is
+/// due, and a scan of every stream each time was most of a quiet step.
+#[derive(Debug, Clone, Default)]
+struct Streams {
+    map: BTreeMap<u32, Stream>,
+    next: Option<u64>,
+}
+
+impl Streams {
+    fn insert(&mut self, id: u32, s: Stream) {
+        self.map.insert(id, s);
+        self.next = Some(self.next.map_or(s.next_us, |n| n.min(s.next_us)));
+    }
+    fn remove(&mut self, id: u32) {
+        self.map.remove(&id);
+        self.next = self.map.values().map(|s| s.next_us).min();
+    }
+    fn get(&self, id: u32) -> Option<&Stream> {
+        self.map.get(&id)
+    }
+    /// The ids due at `now`, each moved to its next time (catching up
+    /// without bursts after a stall).
+    fn take_due(&mut self, now: u64) -> Vec<u32> {
+        if self.next.is_none_or(|n| n > now) {
+            return Vec::new();
+        }
+        let mut due = Vec::new();
+        for (&id, s) in self.map.iter_mut().filter(|(_, s)| s.next_us <= now) {
+            s.next_us = (s.next_us + s.interval_us).max(now + 1);
+            if s.next_us + s.interval_us < now {
+                s.next_us = now + s.interval_us;
+            }
+            due.push(id);
+        }
+        self.next = self.map.values().map(|s| s.next_us).min();
+        due
+    }
+}
+
 /// Counters the service reports.
 #[derive(Debug, Default, Clone, Copy)]
 pub struct VehicleStats {
@@ -186,7 +227,7 @@ pub struct Vehicle {
     progress: Progress,
     /// Braking to a stop before holding (see `Vehicle::brake_and_hold`).
     braking: bool,
-    streams: BTreeMap<u32, Stream>,
+    streams: Streams,
     /// Messages waiting, with the peer they answer (None = broadcast).
     out: Vec<(Option<Peer>, MavMessage)>,
     pub stats: VehicleStats,
@@ -286,7 +327,7 @@ impl Vehicle {
             params::defaults(sysid, &cfg.seat, cfg.takeoff_alt, cfg.mission_speed),
             encoding,
         );
-        let mut streams = BTreeMap::new();
+        let mut streams = Streams::default();
         // Each vehicle's streams run at their own phase (a deterministic
         // spread by system id), so a swarm does not send every heartbeat
         // in the same instant: bursts of hundreds of datagrams overflow a
@@ -417,7 +458,7 @@ impl Vehicle {
 
     /// Earliest link time at which `handle_timeout` has work.
     pub fn poll_timeout(&self) -> Option<Micros> {
-        let s = self.streams.values().map(|s| s.next_us).min();
+        let s = self.streams.next;
         match (s, self.missions.poll_timeout()) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),
@@ -467,20 +508,7 @@ impl Vehicle {
         }
         self.missions.handle_timeout(now);
         self.drain_missions(ctx);
-        let due: Vec<u32> = self
-            .streams
-            .iter()
-            .filter(|(_, s)| s.next_us <= now)
-            .map(|(&id, _)| id)
-            .collect();
-        for id in due {
-            if let Some(s) = self.streams.get_mut(&id) {
-                // Catch up without bursts after a stall.
-                s.next_us = (s.next_us + s.interval_us).max(now + 1);
-                if s.next_us + s.interval_us < now {
-                    s.next_us = now + s.interval_us;
-                }
-            }
+        for id in self.streams.take_due(now) {
             let t = if id == 2 { ctx.clock_us } else { ctx.sim_us };
             if let Some(m) = self.message(id, t) {
                 if id == 0 {
