@@ -9,19 +9,16 @@ cd "$(dirname "$0")/../fuzz"
 secs=${FUZZ_SECS:-15}
 command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --quiet
 # cargo-fuzz passes nightly-only flags; the machine's stable toolchain
-# accepts them with RUSTC_BOOTSTRAP. No sanitizer, and the dev profile
-# (--dev): overflow checks and debug assertions are on, and an unoptimised
-# build of the whole dependency tree takes about half the time of an
-# optimised one, which for a 15-second smoke run is most of the cost. The
-# long runs by hand use the default optimised build (fuzz/README.md).
+# accepts them with RUSTC_BOOTSTRAP. No sanitizer: overflow and debug
+# assertions stay on, and the build is a third of an ASan one.
 export RUSTC_BOOTSTRAP=1
-cargo fuzz build -s none --dev
+cargo fuzz build -s none
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for t in $(cargo fuzz list); do
   mkdir -p "$work/$t"
   # -print_final_stats gives the execution count; a crash fails the run.
-  cargo fuzz run -s none --dev "$t" "$work/$t" -- -max_total_time="$secs" -print_final_stats=1 2>"$work/$t.log" \
+  cargo fuzz run -s none "$t" "$work/$t" -- -max_total_time="$secs" -print_final_stats=1 2>"$work/$t.log" \
     || { tail -50 "$work/$t.log"; echo "fuzz target $t failed"; exit 1; }
   echo "fuzz $t: $(grep -m1 'stat::number_of_executed_units' "$work/$t.log" | awk '{print $2}') executions in ${secs} s, no crash"
 done
