@@ -144,9 +144,11 @@ struct Stream {
 }
 
 /// A vehicle's streams by message id, with the earliest time one is due
-/// kept beside them: the service and the lockstep loop ask every vehicle
-/// when it next has something to send far more often than a stream is
-/// due, and a scan of every stream each time was most of a quiet step.
+/// kept beside them: runners ask every vehicle when it next has something
+/// to send far more often than a stream is due, and scanning every stream
+/// each time was half of a lockstep harness's time in a profile. `next`
+/// may be early (after a stream is replaced by a later one), never late:
+/// an early `next` costs one scan, which sets it right.
 #[derive(Debug, Clone, Default)]
 struct Streams {
     map: BTreeMap<u32, Stream>,
