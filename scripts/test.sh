@@ -6,12 +6,19 @@
 # fresh machine with Rust and Python 3.
 set -euo pipefail
 cd "$(dirname "$0")/.."
-py=$(scripts/py-venv.sh)
+# The virtualenv installs (mostly download and unpacking) while the Rust
+# side compiles; its log is shown only if it fails.
+venv_log=$(mktemp)
+venv_out=$(mktemp)
+trap 'rm -f "$venv_log" "$venv_out"' EXIT
+scripts/py-venv.sh >"$venv_out" 2>"$venv_log" &
+venv_pid=$!
 cargo fmt --all -- --check
-cargo clippy --all-targets -- -D warnings
-cargo clippy -p swarmgate-py --all-targets -- -D warnings
-"$py" tests/py/check_model_files.py
+cargo clippy --workspace --all-targets -- -D warnings
 cargo test
+wait "$venv_pid" || { cat "$venv_log" >&2; echo "scripts/py-venv.sh failed" >&2; exit 1; }
+py=$(cat "$venv_out")
+"$py" tests/py/check_model_files.py
 # The Python package (python/): `pip install ./python`, built with the
 # dev profile here so it reuses what cargo test just compiled (a user's
 # plain install builds the release profile).

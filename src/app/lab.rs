@@ -156,20 +156,20 @@ pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
                 sensors.push(sensor);
                 policies.push(Arc::new(AgentFactory::from_model(format!("agent ({} {})", model.info.preset, sensor), &model)));
             }
+            other if other.contains('+') => {
+                let (factory, sensor) = ensemble_policy(other, a.sensor, &config)?;
+                sensors.push(sensor);
+                policies.push(Arc::new(factory));
+            }
             other if other.ends_with(".safetensors") => {
-                let model = files::load_model(Path::new(other)).map_err(|e| CliError::Usage(e.to_string()))?;
-                if let Some(s) = a.sensor {
-                    model.check_compatible(other, s, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
-                } else {
-                    model.check_compatible(other, model.info.obs.sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
-                }
+                let model = load_policy_model(other, a.sensor, &config)?;
                 let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
                 sensors.push(model.info.obs.sensor);
                 policies.push(Arc::new(AgentFactory::from_model(format!("{} ({})", model.info.preset, stem), &model)));
             }
             other => {
                 return Err(CliError::Usage(format!(
-                    "--policy: unknown policy `{other}` (random, classical, oracle, or a .safetensors model)"
+                    "--policy: unknown policy `{other}` (random, classical, oracle, a .safetensors model, or models joined by + for their ensemble)"
                 )))
             }
         }
@@ -307,6 +307,67 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     );
     println!("wrote {}, {}, {}", s.model, s.csv, s.png);
     Ok(())
+}
+
+/// A model file for `--policy`, checked against the sensor asked for (or
+/// its own) and the simulation it will fly in.
+fn load_policy_model(
+    path: &str,
+    sensor: Option<SensorKind>,
+    config: &Config,
+) -> Result<crate::learn::model::Model, CliError> {
+    let model = files::load_model(Path::new(path)).map_err(|e| CliError::Usage(e.to_string()))?;
+    let sensor = sensor.unwrap_or(model.info.obs.sensor);
+    model
+        .check_compatible(path, sensor, &config.sim)
+        .map_err(|e| CliError::Usage(e.to_string()))?;
+    Ok(model)
+}
+
+/// `A.safetensors+B.safetensors+...`: the members' ensemble. Every member
+/// must read the same state vector (sensor, layout, scales), or their Q
+/// values would answer different questions.
+fn ensemble_policy(
+    spec: &str,
+    sensor: Option<SensorKind>,
+    config: &Config,
+) -> Result<(crate::app::train::EnsembleFactory, SensorKind), CliError> {
+    let paths: Vec<&str> = spec.split('+').map(str::trim).collect();
+    if paths.len() < 2 || paths.iter().any(|p| !p.ends_with(".safetensors")) {
+        return Err(CliError::Usage(format!(
+            "--policy `{spec}`: an ensemble is two or more .safetensors models joined by +"
+        )));
+    }
+    let mut models = Vec::with_capacity(paths.len());
+    for p in &paths {
+        models.push(load_policy_model(p, sensor, config)?);
+    }
+    let first = &models[0].info.obs;
+    if let Some((p, _)) = paths
+        .iter()
+        .zip(&models)
+        .find(|(_, m)| m.info.obs != *first)
+    {
+        return Err(CliError::Usage(format!(
+            "--policy `{spec}`: {p} reads another state vector than {} (sensor, layout or scales); an ensemble's members must read the same one",
+            paths[0]
+        )));
+    }
+    let stems: Vec<&str> = paths
+        .iter()
+        .map(|p| {
+            Path::new(p)
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("model")
+        })
+        .collect();
+    let factory = crate::app::train::EnsembleFactory {
+        label: format!("{} (ensemble {})", models[0].info.preset, stems.join("+")),
+        nets: models.iter().map(|m| Arc::new(m.net.clone())).collect(),
+        obs: first.clone(),
+    };
+    Ok((factory, first.sensor))
 }
 
 pub(super) fn count_episodes(r: &eval::Report) -> usize {

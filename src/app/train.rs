@@ -521,3 +521,28 @@ impl PolicyFactory for AgentFactory {
         Some(self.obs.clone())
     }
 }
+
+/// Several models' greedy ensemble as a policy factory (`--policy
+/// A.safetensors+B.safetensors`): every vehicle gets its own
+/// [`EnsemblePolicy`](crate::learn::EnsemblePolicy) over the members'
+/// shared weights.
+pub struct EnsembleFactory {
+    pub label: String,
+    pub nets: Vec<std::sync::Arc<QNet>>,
+    pub obs: ObsSpec,
+}
+
+impl PolicyFactory for EnsembleFactory {
+    fn label(&self) -> String {
+        self.label.clone()
+    }
+    fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
+        Box::new(crate::learn::EnsemblePolicy::new(
+            self.nets.clone(),
+            &self.obs,
+        ))
+    }
+    fn obs_spec(&self) -> Option<ObsSpec> {
+        Some(self.obs.clone())
+    }
+}

@@ -80,6 +80,65 @@ impl Policy for AgentPolicy {
     }
 }
 
+/// One vehicle's controller over an ensemble of independently trained
+/// networks with one state layout: the greedy action of the members' Q
+/// values summed (in member order, so the decision is reproducible; one
+/// member decides exactly as [`AgentPolicy`] does). Members trained from
+/// different seeds err on different formations, and their sum errs less.
+pub struct EnsemblePolicy {
+    nets: Vec<std::sync::Arc<QNet>>,
+    sc: QScratch,
+    spec: ObsSpec,
+    buf: Vec<f32>,
+}
+
+impl EnsemblePolicy {
+    pub fn new(nets: Vec<std::sync::Arc<QNet>>, spec: &ObsSpec) -> EnsemblePolicy {
+        assert!(!nets.is_empty(), "an ensemble needs at least one member");
+        EnsemblePolicy {
+            nets,
+            sc: QScratch::default(),
+            spec: spec.clone(),
+            buf: Vec::new(),
+        }
+    }
+
+    /// The summed Q values of every action for a state vector already in
+    /// the frame the members decide in.
+    fn q_sum(&mut self, state: &[f32]) -> [f32; Action::COUNT] {
+        let mut q = [0.0f32; Action::COUNT];
+        for net in &self.nets {
+            net.q_all(state, 1, &mut self.sc);
+            for (sum, v) in q.iter_mut().zip(&self.sc.q) {
+                *sum += *v;
+            }
+        }
+        q
+    }
+
+    pub fn decide(&mut self, obs: &[f32]) -> Action {
+        self.buf.clear();
+        self.buf.extend_from_slice(obs);
+        let g = self
+            .spec
+            .symmetric
+            .then(|| self.spec.canonicalise(&mut self.buf));
+        let state = std::mem::take(&mut self.buf);
+        let a = Action::from_index(dqn::argmax(&self.q_sum(&state)));
+        self.buf = state;
+        match g {
+            Some(g) => g.to_world(a),
+            None => a,
+        }
+    }
+}
+
+impl Policy for EnsemblePolicy {
+    fn act(&mut self, view: &VehicleView<'_>) -> Action {
+        self.decide(view.obs)
+    }
+}
+
 /// The decisions of many agent instances over one model's weights, in one
 /// forward pass: each vehicle's state vector is a row of the batch. A row's
 /// result depends on that row alone, and is bit for bit what
@@ -156,6 +215,36 @@ impl AgentBatch {
 mod tests {
     use super::*;
     use rand::{Rng, SeedableRng};
+
+    #[test]
+    fn an_ensemble_decides_by_its_members_summed_q() {
+        let m = shipped_model(SensorKind::Localization).unwrap();
+        let net = std::sync::Arc::new(m.net.clone());
+        // A second member whose Q head favours `none` by far more than any
+        // Q value: the sum must then always choose it.
+        let mut biased = m.net.clone();
+        let last = biased.mlp.shape.layers() - 1;
+        let (_, b) = biased.mlp.shape.offsets(last);
+        biased.mlp.params[b + Action::Idle.index()] += 1e6;
+        let biased = std::sync::Arc::new(biased);
+        let mut one = AgentPolicy::shared(net.clone(), &m.info.obs);
+        let mut alone = EnsemblePolicy::new(vec![net.clone()], &m.info.obs);
+        let mut twice = EnsemblePolicy::new(vec![net.clone(), net.clone()], &m.info.obs);
+        let mut tilted = EnsemblePolicy::new(vec![net, biased], &m.info.obs);
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        let mut seen = std::collections::BTreeSet::new();
+        for _ in 0..500 {
+            let s: Vec<f32> = (0..m.info.obs.dim())
+                .map(|_| rng.random_range(-2.0..2.0))
+                .collect();
+            let a = one.decide(&s);
+            seen.insert(a.index());
+            assert_eq!(alone.decide(&s), a);
+            assert_eq!(twice.decide(&s), a);
+            assert_eq!(tilted.decide(&s), Action::Idle);
+        }
+        assert!(seen.len() > 1, "the states reach only {seen:?}");
+    }
 
     #[test]
     fn batched_decisions_are_each_instances_own_bit_for_bit() {

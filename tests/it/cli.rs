@@ -378,7 +378,7 @@ fn train_writes_model_csv_png_and_is_deterministic() {
     run(&[
         "eval",
         "--policy",
-        &format!("random,{}", a.display()),
+        &format!("random,{},{}+{}", a.display(), a.display(), a.display()),
         "--seeds",
         "1",
         "--formation",
@@ -389,6 +389,15 @@ fn train_writes_model_csv_png_and_is_deterministic() {
     ])
     .ok()
     .stdout_has("small (a)");
+    // A model's ensemble with itself decides as the model does.
+    let csv = std::fs::read_to_string(out.join("eval.csv")).unwrap();
+    let ret = |p: &str| {
+        csv.lines()
+            .find(|l| l.contains(p))
+            .and_then(|l| l.split(',').nth(6))
+    };
+    assert_eq!(ret(",small (a),"), ret(",small (ensemble a+a),"), "{csv}");
+    assert!(ret(",small (a),").is_some(), "{csv}");
     // The metadata is readable as safetensors JSON by anyone.
     let bytes = std::fs::read(&a).unwrap();
     let n = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
@@ -432,15 +441,17 @@ fn bad_models_are_refused_before_anything_runs() {
     ])
     .fails_with(2)
     .stderr_has("sensor `landmarks`");
-    run(&[
-        "eval",
-        "--policy",
-        "missing.safetensors",
-        "--out",
-        out.to_str().unwrap(),
-    ])
-    .fails_with(2)
-    .stderr_has("cannot read model");
+    let mixed = "models/localization.safetensors+models/landmarks.safetensors";
+    for (p, why) in [
+        ("missing.safetensors", "cannot read model"),
+        (mixed, "landmarks.safetensors reads another state vector"),
+        ("models/localization.safetensors+", "models joined by +"),
+    ] {
+        let o = out.to_str().unwrap();
+        run(&["eval", "--policy", p, "--out", o])
+            .fails_with(2)
+            .stderr_has(why);
+    }
     assert!(!out.exists());
     run(&["train", "--preset", "nonsense"])
         .fails_with(2)
