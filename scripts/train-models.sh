@@ -7,21 +7,22 @@
 # models/paper-{localization,landmarks}.safetensors, each with its per-episode
 # CSV, learning-curve PNG and JSON summary beside it. Two runs at a time.
 #
-# The tuned models train on generated formations (generator seed 1000) and
-# keep the checkpoint that does best on generated validation formations
-# (seed 2000); each episode's formation is moved up to 100 m and turned by a
-# quarter turn. The held-out set (seed 9100, scripts/heldout.sh) is not used
-# here. F_test is not used either.
+# Each tuned model is an ensemble of two networks trained side by side (one
+# per core; member k is the lone run of seed 1 + k), whose agents decide by
+# the members' summed Q values. They train on generated formations
+# (generator seed 1000) and each member keeps the checkpoint that does best
+# on generated validation formations (seed 2000); each episode's formation is
+# moved up to 100 m and turned by a quarter turn. The held-out set (seed
+# 9100, scripts/heldout.sh) is not used here. F_test is not used either.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
 bin=target/release/swarmgate
 mkdir -p models
 tuned=(--preset tuned --set gen:all:1000:100 --validation-set gen:all:2000:20
-  --randomise-shift 100 --randomise-turns --seed 1)
-"$bin" train "${tuned[@]}" --sensor localization --out models/localization.safetensors &
-"$bin" train "${tuned[@]}" --sensor landmarks --out models/landmarks.safetensors &
-wait
+  --randomise-shift 100 --randomise-turns --seed 1 --members 2)
+"$bin" train "${tuned[@]}" --sensor localization --out models/localization.safetensors
+"$bin" train "${tuned[@]}" --sensor landmarks --out models/landmarks.safetensors
 "$bin" train --preset paper --sensor localization --seed 1 --out models/paper-localization.safetensors &
 "$bin" train --preset paper --sensor landmarks --seed 1 --out models/paper-landmarks.safetensors &
 wait

@@ -20,7 +20,7 @@ use swarmgate::core::rng;
 use swarmgate::core::sensors::{ObsSpec, SensorKind};
 use swarmgate::core::sim::{Action, SimParams};
 use swarmgate::core::solo::{self, Actions, SoloBatch};
-use swarmgate::learn::dqn::{Head, QNet, QScratch};
+use swarmgate::learn::dqn::{Head, QNet};
 use swarmgate::learn::model::{Model, ModelError, ModelInfo};
 use swarmgate::learn::nn::{Mlp, Shape};
 use swarmgate::learn::{AgentPolicy, Preset};
@@ -430,7 +430,6 @@ impl Swarm {
 struct Policy {
     model: Model,
     agent: AgentPolicy,
-    scratch: QScratch,
 }
 
 impl Policy {
@@ -488,13 +487,31 @@ impl Policy {
         self.model.info.episodes
     }
 
-    /// The layers as (weight [out x in], bias [out]) pairs, PyTorch's layout.
+    /// How many networks the model sums (1: one network).
+    #[getter]
+    fn members(&self) -> usize {
+        1 + self.model.others.len()
+    }
+
+    /// One member's layers as (weight [out x in], bias [out]) pairs,
+    /// PyTorch's layout (member 0: the first, or only, network).
     #[allow(clippy::type_complexity)]
+    #[pyo3(signature = (member=0))]
     fn weights<'py>(
         &self,
         py: Python<'py>,
+        member: usize,
     ) -> PyResult<Vec<(Bound<'py, PyArray2<f32>>, Bound<'py, PyArray1<f32>>)>> {
-        let mlp = &self.model.net.mlp;
+        let net = match member {
+            0 => &self.model.net,
+            k => self.model.others.get(k - 1).ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "member {k}: this model has {} member(s), numbered from 0",
+                    1 + self.model.others.len()
+                ))
+            })?,
+        };
+        let mlp = &net.mlp;
         let s = &mlp.shape;
         (0..s.layers())
             .map(|l| {
@@ -514,24 +531,18 @@ impl Policy {
 
     /// Q values of the five actions, in the paper's action order, for each
     /// state row, as the Rust agent ranks them: a symmetric model reads the
-    /// state in its canonical frame and its actions are turned back.
+    /// state in its canonical frame and its actions are turned back; an
+    /// ensemble's members are summed.
     fn q_values<'py>(
         &mut self,
         py: Python<'py>,
         obs: PyReadonlyArray2<'py, f32>,
     ) -> PyResult<Bound<'py, PyArray2<f32>>> {
         let (flat, rows) = self.states(&obs)?;
-        let spec = &self.model.info.obs;
         let d = self.model.net.state_dim;
-        let mut out = vec![0.0f32; rows * Action::COUNT];
-        let mut buf = vec![0.0f32; d];
+        let mut out = Vec::with_capacity(rows * Action::COUNT);
         for r in 0..rows {
-            buf.copy_from_slice(&flat[r * d..(r + 1) * d]);
-            let g = spec.canonicalise(&mut buf);
-            self.model.net.q_all(&buf, 1, &mut self.scratch);
-            for c in Action::ALL {
-                out[r * Action::COUNT + g.to_world(c).index()] = self.scratch.q[c.index()];
-            }
+            out.extend(self.agent.q_values(&flat[r * d..(r + 1) * d]));
         }
         rows_f32(py, &out, Action::COUNT)
     }
@@ -561,12 +572,8 @@ fn model_error(e: ModelError) -> PyErr {
 }
 
 fn policy_of(model: Model) -> Policy {
-    let agent = AgentPolicy::new(model.net.clone(), &model.info.obs);
-    Policy {
-        model,
-        agent,
-        scratch: QScratch::default(),
-    }
+    let agent = AgentPolicy::of_model(&model);
+    Policy { model, agent }
 }
 
 /// Reads a model file; `sensor`, when given, must be the model's.
@@ -653,6 +660,7 @@ fn save_policy(
             head: Head::Multi,
             state_dim: d,
         },
+        others: Vec::new(),
     };
     let bytes = model
         .to_bytes()

@@ -38,14 +38,20 @@ class Policy:
         return self._core.head
 
     @property
+    def members(self):
+        """How many networks the model sums (an ensemble; 1 for one network)."""
+        return self._core.members
+
+    @property
     def metadata(self):
         return {"sensor": self.sensor, "preset": self.preset, "head": self.head, "layout": self.layout,
                 "obs_spec": self._core.obs_spec_json, "training_command": self._core.training_command,
-                "seed": self._core.seed, "episodes": self._core.episodes}
+                "seed": self._core.seed, "episodes": self._core.episodes, "members": self.members}
 
-    def weights(self):
-        """[(weight [out, in], bias [out]), ...], PyTorch's layout."""
-        return self._core.weights()
+    def weights(self, member=0):
+        """One member's [(weight [out, in], bias [out]), ...], PyTorch's layout
+        (member 0: the first, or only, network)."""
+        return self._core.weights(int(member))
 
     def _states(self, obs):
         a = np.asarray(obs)
@@ -56,7 +62,8 @@ class Policy:
         return a, one
 
     def q_values(self, obs):
-        """Q values of the five actions (paper order) for one state or a batch."""
+        """Q values of the five actions (paper order) for one state or a batch
+        (an ensemble's members summed, as its agents rank them)."""
         a, one = self._states(obs)
         q = self._core.q_values(a)
         return q[0] if one else q

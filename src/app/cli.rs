@@ -127,6 +127,10 @@ pub struct TrainArgs {
     /// (default: all cores; the result is the same for any count).
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// Train this many networks side by side (member k with seed + k) into
+    /// one ensemble model, whose agents decide by the members' summed Q values.
+    #[arg(long, value_name = "K", default_value_t = 1)]
+    pub members: usize,
     /// TOML configuration (simulation and sensor settings).
     #[arg(long)]
     pub config: Option<PathBuf>,

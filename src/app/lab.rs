@@ -245,6 +245,13 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     if episodes == 0 {
         return Err(CliError::Usage("--episodes must be at least 1".into()));
     }
+    let max = crate::learn::model::MAX_MEMBERS;
+    if !(1..=max).contains(&a.members) {
+        return Err(CliError::Usage(format!(
+            "--members {}: give 1 to {max}",
+            a.members
+        )));
+    }
     let validate_every = match (a.validate_every, preset.name.as_str()) {
         (Some(0), _) => None,
         (Some(n), _) => Some(n),
@@ -286,6 +293,7 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         },
         checkpoints: a.checkpoints.clone(),
         jobs: a.jobs,
+        members: a.members,
         progress: true,
         command,
     };
@@ -294,17 +302,24 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
         "trained {} / {}: {} episodes, {} transitions, {} updates in {:.1} s ({:.0} env steps/s, {:.0} transitions/s)",
         s.preset, s.sensor, s.episodes, s.transitions, s.updates, s.wall_time_s, s.env_steps_per_s, s.transitions_per_s
     );
-    println!(
-        "final smoothed return {:.1}; episodes to 90%: {}; kept episode {}{}",
-        s.final_smoothed_return,
-        s.episodes_to_90pct
-            .map(|e| e.to_string())
-            .unwrap_or_else(|| "-".into()),
-        s.selected_episode,
-        s.selected_validation_return
-            .map(|v| format!(" (validation return {v:.1})"))
-            .unwrap_or_default()
-    );
+    for m in &s.members {
+        println!(
+            "{}final smoothed return {:.1}; episodes to 90%: {}; kept episode {}{}",
+            if s.members.len() > 1 {
+                format!("member seed {}: ", m.seed)
+            } else {
+                String::new()
+            },
+            m.final_smoothed_return,
+            m.episodes_to_90pct
+                .map(|e| e.to_string())
+                .unwrap_or_else(|| "-".into()),
+            m.selected_episode,
+            m.selected_validation_return
+                .map(|v| format!(" (validation return {v:.1})"))
+                .unwrap_or_default()
+        );
+    }
     println!("wrote {}, {}, {}", s.model, s.csv, s.png);
     Ok(())
 }
@@ -331,7 +346,7 @@ fn ensemble_policy(
     spec: &str,
     sensor: Option<SensorKind>,
     config: &Config,
-) -> Result<(crate::app::train::EnsembleFactory, SensorKind), CliError> {
+) -> Result<(AgentFactory, SensorKind), CliError> {
     let paths: Vec<&str> = spec.split('+').map(str::trim).collect();
     if paths.len() < 2 || paths.iter().any(|p| !p.ends_with(".safetensors")) {
         return Err(CliError::Usage(format!(
@@ -362,9 +377,9 @@ fn ensemble_policy(
                 .unwrap_or("model")
         })
         .collect();
-    let factory = crate::app::train::EnsembleFactory {
+    let factory = AgentFactory {
         label: format!("{} (ensemble {})", models[0].info.preset, stems.join("+")),
-        nets: models.iter().map(|m| Arc::new(m.net.clone())).collect(),
+        nets: models.iter().flat_map(|m| m.nets()).collect(),
         obs: first.clone(),
     };
     Ok((factory, first.sensor))

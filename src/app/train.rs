@@ -22,6 +22,7 @@ use crate::learn::dqn::{learning_reward, Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
 use crate::learn::{AgentPolicy, Preset};
 
+#[derive(Clone)]
 pub struct TrainOptions {
     pub preset: Preset,
     pub sensor: SensorKind,
@@ -48,6 +49,10 @@ pub struct TrainOptions {
     pub checkpoints: Option<PathBuf>,
     /// Threads for the demonstrations (None: all cores).
     pub jobs: Option<usize>,
+    /// Networks trained side by side into one ensemble model: member k
+    /// trains exactly as a lone run with seed `seed + k` does (1: one
+    /// network).
+    pub members: usize,
     pub progress: bool,
     /// The command line, recorded in the model's metadata.
     pub command: String,
@@ -90,6 +95,64 @@ pub struct TrainSummary {
     /// The kernel instruction set the run used (`avx512f`, `avx2+fma` or
     /// `baseline`): the bit-for-bit promise holds per instruction set.
     pub kernels: String,
+    /// Every member of the model, the first one first (the fields above
+    /// that describe one learning curve are the first member's; steps,
+    /// transitions and updates count every member's).
+    pub members: Vec<MemberSummary>,
+}
+
+/// One member's run, in the summary of an ensemble's training.
+#[derive(Debug, Clone, Serialize)]
+pub struct MemberSummary {
+    pub seed: u64,
+    pub updates: u64,
+    pub final_smoothed_return: f64,
+    pub episodes_to_90pct: Option<usize>,
+    pub selected_episode: usize,
+    pub selected_validation_return: Option<f64>,
+    pub csv: String,
+    pub png: String,
+}
+
+/// What one member's training run gives back.
+struct MemberRun {
+    net: QNet,
+    records: Vec<EpisodeRecord>,
+    selected_episode: usize,
+    selected_validation_return: Option<f64>,
+    env_steps: u64,
+    transitions: u64,
+    updates: u64,
+}
+
+impl TrainOptions {
+    /// Member `k`'s run: its own seed, its own checkpoint folder, its
+    /// curve beside the model as `STEM-member{k}.csv` (member 0's where a
+    /// lone run writes it).
+    fn member(&self, k: usize) -> TrainOptions {
+        let mut o = self.clone();
+        o.seed = self.seed.wrapping_add(k as u64);
+        o.members = 1;
+        if self.members > 1 {
+            o.checkpoints = self
+                .checkpoints
+                .as_ref()
+                .map(|d| d.join(format!("member-{k}")));
+            // One bar per member; the demonstrations' own would interleave.
+            o.progress = false;
+        }
+        if k > 0 {
+            let stem = self
+                .model_out
+                .file_stem()
+                .and_then(|s| s.to_str())
+                .unwrap_or("model");
+            o.model_out = self
+                .model_out
+                .with_file_name(format!("{stem}-member{k}.safetensors"));
+        }
+        o
+    }
 }
 
 /// Savitzky-Golay smoothing (cubic, window up to 101 episodes, odd, clipped to the series).
@@ -115,19 +178,20 @@ pub fn episodes_to_fraction(smoothed: &[f64], fraction: f64) -> Option<usize> {
     smoothed.iter().position(|x| *x >= goal).map(|i| i + 1)
 }
 
-pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
+/// One network's training run (a lone run, or one member of an ensemble).
+fn train_member(o: &TrainOptions, bar: &indicatif::ProgressBar) -> anyhow::Result<MemberRun> {
     let base: ObsSpec = o.config.sensors.paper_spec(o.sensor);
     let spec = o.preset.obs_spec(o.sensor, &base);
     let params = o.config.sim.clone();
     let mut env = SwarmEnv::new(&o.set, params.clone(), spec.clone());
     env.randomise = o.randomise;
     let mut dqn = Dqn::new(o.preset.dqn.clone(), spec.dim(), o.seed);
-    let started = Instant::now(); // demonstrations included: they are training
+    let started = Instant::now(); // the curve's wall times count demonstrations
     if let Some(d) = o.preset.dqn.demo {
+        bar.set_message("demonstrations");
         demos::learn_from_demonstrations(o, &env, &spec, d, &mut dqn);
     }
     let mut act_rng = rng::stream(o.seed, "train-actions", 0);
-    let bar = progress_bar(o);
     let mut records = Vec::with_capacity(o.episodes);
     let (mut env_steps, mut transitions) = (0u64, 0u64);
     let mut best: Option<(f64, usize, crate::learn::dqn::QNet)> = None;
@@ -175,25 +239,79 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
             validation_return,
         };
         let best_val = best.as_ref().map(|b| (b.0, b.1));
-        report(&bar, &rec, o.episodes, best_val, ret, eps);
+        report(bar, &rec, o.seed, o.episodes, best_val, ret, eps);
         records.push(rec);
     }
     bar.finish_and_clear();
-    let wall = started.elapsed().as_secs_f64();
-
-    let (net, selected_episode, selected_val) = match best {
+    let (net, selected_episode, selected_validation_return) = match best {
         Some((v, e, net)) => (net, e, Some(v)),
         None => (dqn.policy_net().clone(), o.episodes, None),
     };
-    let model = model_of(o, &spec, net)?;
+    Ok(MemberRun {
+        net,
+        records,
+        selected_episode,
+        selected_validation_return,
+        env_steps,
+        transitions,
+        updates: dqn.updates,
+    })
+}
+
+pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
+    let base: ObsSpec = o.config.sensors.paper_spec(o.sensor);
+    let spec = o.preset.obs_spec(o.sensor, &base);
+    let started = Instant::now(); // demonstrations included: they are training
+    let k = o.members.max(1);
+    let members: Vec<TrainOptions> = (0..k).map(|m| o.member(m)).collect();
+    let runs: Vec<MemberRun> = if k == 1 {
+        vec![train_member(&members[0], &progress_bar(o, None))?]
+    } else {
+        let multi = indicatif::MultiProgress::new();
+        let bars: Vec<_> = (0..k)
+            .map(|m| multi.add(progress_bar(o, Some(m))))
+            .collect();
+        std::thread::scope(|s| {
+            let handles: Vec<_> = members
+                .iter()
+                .zip(&bars)
+                .map(|(mo, bar)| s.spawn(move || train_member(mo, bar)))
+                .collect();
+            handles
+                .into_iter()
+                .map(|h| h.join().unwrap_or_else(|p| std::panic::resume_unwind(p)))
+                .collect::<anyhow::Result<Vec<_>>>()
+        })?
+    };
+    let wall = started.elapsed().as_secs_f64();
+
+    let mut model = model_of(o, &spec, runs[0].net.clone())?;
+    model.others = runs[1..].iter().map(|r| r.net.clone()).collect();
     if let Some(dir) = o.model_out.parent() {
         if !dir.as_os_str().is_empty() {
             std::fs::create_dir_all(dir)?;
         }
     }
     crate::service::files::save_model(&model, &o.model_out)?;
-    let (csv_path, png_path, sm) = write_curve(o, &records)?;
-    let tail = (sm.len() / 10).max(1);
+    let mut member_summaries = Vec::with_capacity(k);
+    for (mo, run) in members.iter().zip(&runs) {
+        let (csv, png, sm) = write_curve(mo, &run.records)?;
+        let tail = (sm.len() / 10).max(1);
+        member_summaries.push(MemberSummary {
+            seed: mo.seed,
+            updates: run.updates,
+            final_smoothed_return: sm[sm.len().saturating_sub(tail)..].iter().sum::<f64>()
+                / tail.min(sm.len()).max(1) as f64,
+            episodes_to_90pct: episodes_to_fraction(&sm, 0.9),
+            selected_episode: run.selected_episode,
+            selected_validation_return: run.selected_validation_return,
+            csv: csv.display().to_string(),
+            png: png.display().to_string(),
+        });
+    }
+    let first = member_summaries[0].clone();
+    let env_steps: u64 = runs.iter().map(|r| r.env_steps).sum();
+    let transitions: u64 = runs.iter().map(|r| r.transitions).sum();
     let summary = TrainSummary {
         kernels: crate::learn::kernels::isa().to_string(),
         preset: o.preset.name.clone(),
@@ -202,18 +320,18 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
         seed: o.seed,
         env_steps,
         transitions,
-        updates: dqn.updates,
+        updates: runs.iter().map(|r| r.updates).sum(),
         wall_time_s: wall,
         env_steps_per_s: env_steps as f64 / wall,
         transitions_per_s: transitions as f64 / wall,
-        final_smoothed_return: sm[sm.len().saturating_sub(tail)..].iter().sum::<f64>()
-            / tail.min(sm.len()).max(1) as f64,
-        episodes_to_90pct: episodes_to_fraction(&sm, 0.9),
-        selected_episode,
-        selected_validation_return: selected_val,
+        final_smoothed_return: first.final_smoothed_return,
+        episodes_to_90pct: first.episodes_to_90pct,
+        selected_episode: first.selected_episode,
+        selected_validation_return: first.selected_validation_return,
         model: o.model_out.display().to_string(),
-        csv: csv_path.display().to_string(),
-        png: png_path.display().to_string(),
+        csv: first.csv,
+        png: first.png,
+        members: member_summaries,
     };
     crate::service::files::write_atomic(
         &o.model_out.with_extension("json"),
@@ -227,6 +345,7 @@ pub fn train(o: &TrainOptions) -> anyhow::Result<TrainSummary> {
 fn report(
     bar: &indicatif::ProgressBar,
     rec: &EpisodeRecord,
+    seed: u64,
     episodes: usize,
     best: Option<(f64, usize)>,
     ret: f64,
@@ -246,6 +365,7 @@ fn report(
             episode_return = format!("{ret:.1}"),
             epsilon = eps,
             updates = rec.updates,
+            seed,
             "training"
         );
     }
@@ -347,12 +467,15 @@ fn validation_formations(
     }
 }
 
-fn progress_bar(o: &TrainOptions) -> indicatif::ProgressBar {
+fn progress_bar(o: &TrainOptions, member: Option<usize>) -> indicatif::ProgressBar {
     crate::app::progress_bar(
         o.progress,
         o.episodes,
         "{prefix} [{bar:30}] {pos}/{len} ep {msg} ({elapsed}, eta {eta})",
-        format!("train {} {}", o.preset.name, o.sensor),
+        match member {
+            Some(k) => format!("train {} {} member {k}", o.preset.name, o.sensor),
+            None => format!("train {} {}", o.preset.name, o.sensor),
+        },
     )
 }
 
@@ -366,7 +489,7 @@ fn validate(
 ) -> f64 {
     let f = AgentFactory {
         label: "validation".into(),
-        net: net.clone(),
+        nets: vec![std::sync::Arc::new(net.clone())],
         obs: spec.clone(),
     };
     let mut total = 0.0;
@@ -428,6 +551,7 @@ fn model_of(o: &TrainOptions, spec: &ObsSpec, net: QNet) -> anyhow::Result<Model
             episodes: o.episodes,
         },
         net,
+        others: Vec::new(),
     })
 }
 
@@ -492,11 +616,13 @@ fn write_csv(path: &Path, records: &[EpisodeRecord]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// A greedy agent as a policy factory: every vehicle gets its own copy of
-/// the network, and states are built with the layout it was trained on.
+/// A greedy agent as a policy factory: every vehicle gets its own
+/// [`AgentPolicy`] over the model's shared weights (every member of an
+/// ensemble, or the members of `--policy A.safetensors+B.safetensors`), and
+/// states are built with the layout they were trained on.
 pub struct AgentFactory {
     pub label: String,
-    pub net: QNet,
+    pub nets: Vec<std::sync::Arc<QNet>>,
     pub obs: ObsSpec,
 }
 
@@ -504,7 +630,7 @@ impl AgentFactory {
     pub fn from_model(label: String, model: &Model) -> AgentFactory {
         AgentFactory {
             label,
-            net: model.net.clone(),
+            nets: model.nets(),
             obs: model.info.obs.clone(),
         }
     }
@@ -515,32 +641,7 @@ impl PolicyFactory for AgentFactory {
         self.label.clone()
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(AgentPolicy::new(self.net.clone(), &self.obs))
-    }
-    fn obs_spec(&self) -> Option<ObsSpec> {
-        Some(self.obs.clone())
-    }
-}
-
-/// Several models' greedy ensemble as a policy factory (`--policy
-/// A.safetensors+B.safetensors`): every vehicle gets its own
-/// [`EnsemblePolicy`](crate::learn::EnsemblePolicy) over the members'
-/// shared weights.
-pub struct EnsembleFactory {
-    pub label: String,
-    pub nets: Vec<std::sync::Arc<QNet>>,
-    pub obs: ObsSpec,
-}
-
-impl PolicyFactory for EnsembleFactory {
-    fn label(&self) -> String {
-        self.label.clone()
-    }
-    fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
-        Box::new(crate::learn::EnsemblePolicy::new(
-            self.nets.clone(),
-            &self.obs,
-        ))
+        Box::new(AgentPolicy::ensemble(self.nets.clone(), &self.obs))
     }
     fn obs_spec(&self) -> Option<ObsSpec> {
         Some(self.obs.clone())

@@ -41,9 +41,16 @@ pub fn shipped_model(sensor: SensorKind) -> Result<model::Model, model::ModelErr
 /// thousand private copies of a 55-190 KB network no longer fit any cache,
 /// and every decision then streamed its weights from main memory.
 ///
+/// Over an ensemble of independently trained networks that read one state
+/// layout ([`ensemble`]), it decides by the greedy action of the members' Q
+/// values summed in member order, so the decision is reproducible, and one
+/// member decides exactly as a lone network does. Members trained from
+/// different seeds err on different formations, and their sum errs less.
+///
 /// [`shared`]: AgentPolicy::shared
+/// [`ensemble`]: AgentPolicy::ensemble
 pub struct AgentPolicy {
-    net: std::sync::Arc<QNet>,
+    nets: Vec<std::sync::Arc<QNet>>,
     sc: QScratch,
     spec: ObsSpec,
     buf: Vec<f32>,
@@ -55,47 +62,16 @@ impl AgentPolicy {
     }
     /// An instance over weights other instances also read.
     pub fn shared(net: std::sync::Arc<QNet>, spec: &ObsSpec) -> AgentPolicy {
+        AgentPolicy::ensemble(vec![net], spec)
+    }
+    /// An instance over every member of a model file.
+    pub fn of_model(m: &model::Model) -> AgentPolicy {
+        AgentPolicy::ensemble(m.nets(), &m.info.obs)
+    }
+    /// An instance over an ensemble's members (at least one), in order.
+    pub fn ensemble(nets: Vec<std::sync::Arc<QNet>>, spec: &ObsSpec) -> AgentPolicy {
+        assert!(!nets.is_empty(), "an agent needs at least one network");
         AgentPolicy {
-            net,
-            sc: QScratch::default(),
-            spec: spec.clone(),
-            buf: Vec::new(),
-        }
-    }
-    /// Greedy action for a state vector.
-    pub fn decide(&mut self, obs: &[f32]) -> Action {
-        if !self.spec.symmetric {
-            return self.net.greedy(obs, &mut self.sc);
-        }
-        self.buf.clear();
-        self.buf.extend_from_slice(obs);
-        let g = self.spec.canonicalise(&mut self.buf);
-        g.to_world(self.net.greedy(&self.buf, &mut self.sc))
-    }
-}
-
-impl Policy for AgentPolicy {
-    fn act(&mut self, view: &VehicleView<'_>) -> Action {
-        self.decide(view.obs)
-    }
-}
-
-/// One vehicle's controller over an ensemble of independently trained
-/// networks with one state layout: the greedy action of the members' Q
-/// values summed (in member order, so the decision is reproducible; one
-/// member decides exactly as [`AgentPolicy`] does). Members trained from
-/// different seeds err on different formations, and their sum errs less.
-pub struct EnsemblePolicy {
-    nets: Vec<std::sync::Arc<QNet>>,
-    sc: QScratch,
-    spec: ObsSpec,
-    buf: Vec<f32>,
-}
-
-impl EnsemblePolicy {
-    pub fn new(nets: Vec<std::sync::Arc<QNet>>, spec: &ObsSpec) -> EnsemblePolicy {
-        assert!(!nets.is_empty(), "an ensemble needs at least one member");
-        EnsemblePolicy {
             nets,
             sc: QScratch::default(),
             spec: spec.clone(),
@@ -103,8 +79,8 @@ impl EnsemblePolicy {
         }
     }
 
-    /// The summed Q values of every action for a state vector already in
-    /// the frame the members decide in.
+    /// The Q values of every action for a state vector already in the
+    /// frame the members decide in, summed over the members in order.
     fn q_sum(&mut self, state: &[f32]) -> [f32; Action::COUNT] {
         let mut q = [0.0f32; Action::COUNT];
         for net in &self.nets {
@@ -116,55 +92,88 @@ impl EnsemblePolicy {
         q
     }
 
-    pub fn decide(&mut self, obs: &[f32]) -> Action {
-        self.buf.clear();
-        self.buf.extend_from_slice(obs);
-        let g = self
-            .spec
-            .symmetric
-            .then(|| self.spec.canonicalise(&mut self.buf));
-        let state = std::mem::take(&mut self.buf);
-        let a = Action::from_index(dqn::argmax(&self.q_sum(&state)));
-        self.buf = state;
-        match g {
-            Some(g) => g.to_world(a),
-            None => a,
+    fn greedy(&mut self, state: &[f32]) -> Action {
+        if let [net] = self.nets.as_slice() {
+            return net.greedy(state, &mut self.sc);
         }
+        Action::from_index(dqn::argmax(&self.q_sum(state)))
+    }
+
+    /// Greedy action for a state vector.
+    pub fn decide(&mut self, obs: &[f32]) -> Action {
+        if !self.spec.symmetric {
+            return self.greedy(obs);
+        }
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        buf.extend_from_slice(obs);
+        let g = self.spec.canonicalise(&mut buf);
+        let a = g.to_world(self.greedy(&buf));
+        self.buf = buf;
+        a
+    }
+
+    /// The members' summed Q values of the five actions (paper order) for
+    /// a world-frame state, as [`decide`](Self::decide) ranks them.
+    pub fn q_values(&mut self, obs: &[f32]) -> [f32; Action::COUNT] {
+        let mut buf = std::mem::take(&mut self.buf);
+        buf.clear();
+        buf.extend_from_slice(obs);
+        let g = self.spec.canonicalise(&mut buf);
+        let q = self.q_sum(&buf);
+        self.buf = buf;
+        let mut world = [0.0f32; Action::COUNT];
+        for c in Action::ALL {
+            world[g.to_world(c).index()] = q[c.index()];
+        }
+        world
     }
 }
 
-impl Policy for EnsemblePolicy {
+impl Policy for AgentPolicy {
     fn act(&mut self, view: &VehicleView<'_>) -> Action {
         self.decide(view.obs)
     }
 }
 
 /// The decisions of many agent instances over one model's weights, in one
-/// forward pass: each vehicle's state vector is a row of the batch. A row's
-/// result depends on that row alone, and is bit for bit what
+/// forward pass per member: each vehicle's state vector is a row of the
+/// batch. A row's result depends on that row alone, and is bit for bit what
 /// [`AgentPolicy::decide`] gives on the same state (every kernel sums each
-/// output in the same order whatever the row count), so batching changes
-/// how fast the agents decide, never what: nothing one vehicle sees reaches
-/// another's decision. A single-row forward loads every weight once per
-/// multiply-add; four rows share each load.
+/// output in the same order whatever the row count, and members are summed
+/// in member order), so batching changes how fast the agents decide, never
+/// what: nothing one vehicle sees reaches another's decision. A single-row
+/// forward loads every weight once per multiply-add; four rows share each
+/// load.
 pub struct AgentBatch {
-    net: std::sync::Arc<QNet>,
+    nets: Vec<std::sync::Arc<QNet>>,
     spec: ObsSpec,
     states: Vec<f32>,
     syms: Vec<Square>,
     actions: Vec<Action>,
     sc: QScratch,
+    sum: Vec<f32>,
 }
 
 impl AgentBatch {
     pub fn new(net: std::sync::Arc<QNet>, spec: &ObsSpec) -> AgentBatch {
+        AgentBatch::ensemble(vec![net], spec)
+    }
+    /// Rows decided by every member of a model file.
+    pub fn of_model(m: &model::Model) -> AgentBatch {
+        AgentBatch::ensemble(m.nets(), &m.info.obs)
+    }
+    /// Rows decided by an ensemble's members (at least one), in order.
+    pub fn ensemble(nets: Vec<std::sync::Arc<QNet>>, spec: &ObsSpec) -> AgentBatch {
+        assert!(!nets.is_empty(), "an agent needs at least one network");
         AgentBatch {
-            net,
+            nets,
             spec: spec.clone(),
             states: Vec::new(),
             syms: Vec::new(),
             actions: Vec::new(),
             sc: QScratch::default(),
+            sum: Vec::new(),
         }
     }
 
@@ -197,8 +206,20 @@ impl AgentBatch {
         if rows == 0 {
             return;
         }
-        self.net.q_all(&self.states, rows, &mut self.sc);
-        let q = &self.sc.q;
+        let q = if let [net] = self.nets.as_slice() {
+            net.q_all(&self.states, rows, &mut self.sc);
+            &self.sc.q
+        } else {
+            self.sum.clear();
+            self.sum.resize(rows * Action::COUNT, 0.0);
+            for net in &self.nets {
+                net.q_all(&self.states, rows, &mut self.sc);
+                for (s, v) in self.sum.iter_mut().zip(&self.sc.q) {
+                    *s += *v;
+                }
+            }
+            &self.sum
+        };
         self.actions.extend(
             (q.chunks_exact(Action::COUNT).zip(&self.syms))
                 .map(|(qr, g)| g.to_world(Action::from_index(dqn::argmax(qr)))),
@@ -228,9 +249,8 @@ mod tests {
         biased.mlp.params[b + Action::Idle.index()] += 1e6;
         let biased = std::sync::Arc::new(biased);
         let mut one = AgentPolicy::shared(net.clone(), &m.info.obs);
-        let mut alone = EnsemblePolicy::new(vec![net.clone()], &m.info.obs);
-        let mut twice = EnsemblePolicy::new(vec![net.clone(), net.clone()], &m.info.obs);
-        let mut tilted = EnsemblePolicy::new(vec![net, biased], &m.info.obs);
+        let mut twice = AgentPolicy::ensemble(vec![net.clone(), net.clone()], &m.info.obs);
+        let mut tilted = AgentPolicy::ensemble(vec![net, biased], &m.info.obs);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let mut seen = std::collections::BTreeSet::new();
         for _ in 0..500 {
@@ -239,8 +259,13 @@ mod tests {
                 .collect();
             let a = one.decide(&s);
             seen.insert(a.index());
-            assert_eq!(alone.decide(&s), a);
             assert_eq!(twice.decide(&s), a);
+            let (q1, q2) = (one.q_values(&s), twice.q_values(&s));
+            assert_eq!(
+                q2,
+                q1.map(|v| v + v),
+                "twice one member sums to twice its Q"
+            );
             assert_eq!(tilted.decide(&s), Action::Idle);
         }
         assert!(seen.len() > 1, "the states reach only {seen:?}");
@@ -251,33 +276,42 @@ mod tests {
         for sensor in [SensorKind::Localization, SensorKind::Landmarks] {
             let m = shipped_model(sensor).unwrap();
             let net = std::sync::Arc::new(m.net.clone());
-            let mut batch = AgentBatch::new(net.clone(), &m.info.obs);
-            let mut one = AgentPolicy::shared(net, &m.info.obs);
+            // A second member: the first one's weights, each moved a little.
             let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
-            let d = m.info.obs.dim();
-            // Row counts around every kernel block size.
-            for rows in [1, 3, 4, 5, 8, 9, 17, 250] {
-                let states: Vec<Vec<f32>> = (0..rows)
-                    .map(|_| (0..d).map(|_| rng.random_range(-2.0..2.0)).collect())
-                    .collect();
-                batch.clear();
-                for s in &states {
-                    batch.next_row().copy_from_slice(s);
-                }
-                batch.decide();
-                let mut seen = std::collections::BTreeSet::new();
-                for (r, s) in states.iter().enumerate() {
-                    assert_eq!(
-                        batch.action(r),
-                        one.decide(s),
-                        "{sensor:?} row {r} of {rows}"
-                    );
-                    seen.insert(batch.action(r).index());
-                }
-                // Random states reach more than one action, so agreement
-                // above is not agreement on a constant.
-                if rows >= 17 {
-                    assert!(seen.len() > 1, "{sensor:?}: one action for {rows} states");
+            let mut other = m.net.clone();
+            for w in &mut other.mlp.params {
+                *w *= rng.random_range(0.8..1.2);
+            }
+            let other = std::sync::Arc::new(other);
+            for nets in [vec![net.clone()], vec![net.clone(), other]] {
+                let mut batch = AgentBatch::ensemble(nets.clone(), &m.info.obs);
+                let mut one = AgentPolicy::ensemble(nets.clone(), &m.info.obs);
+                let d = m.info.obs.dim();
+                // Row counts around every kernel block size.
+                for rows in [1, 3, 4, 5, 8, 9, 17, 250] {
+                    let states: Vec<Vec<f32>> = (0..rows)
+                        .map(|_| (0..d).map(|_| rng.random_range(-2.0..2.0)).collect())
+                        .collect();
+                    batch.clear();
+                    for s in &states {
+                        batch.next_row().copy_from_slice(s);
+                    }
+                    batch.decide();
+                    let mut seen = std::collections::BTreeSet::new();
+                    for (r, s) in states.iter().enumerate() {
+                        assert_eq!(
+                            batch.action(r),
+                            one.decide(s),
+                            "{sensor:?} {} member(s), row {r} of {rows}",
+                            nets.len()
+                        );
+                        seen.insert(batch.action(r).index());
+                    }
+                    // Random states reach more than one action, so agreement
+                    // above is not agreement on a constant.
+                    if rows >= 17 {
+                        assert!(seen.len() > 1, "{sensor:?}: one action for {rows} states");
+                    }
                 }
             }
         }

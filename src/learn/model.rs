@@ -3,10 +3,13 @@
 //! safetensors reader, PyTorch included.
 //!
 //! Tensors: `layers.{l}.weight` [out, in] and `layers.{l}.bias` [out], F32,
-//! row-major (PyTorch's `nn.Linear` layout). Metadata (all strings):
-//! `format`, `preset`, `sensor`, `head`, `hidden`, `actions`, `obs_layout`,
-//! `obs_spec` (JSON), `normalisation`, `dt`, `a_max`, `dqn_config` (JSON),
-//! `training_command`, `seed`, `episodes`.
+//! row-major (PyTorch's `nn.Linear` layout). An ensemble of K networks
+//! keeps its first member there, so a reader of one network still reads a
+//! whole trained network, and member k (1..K) as `members.{k}.layers.{l}.*`
+//! with the same sizes. Metadata (all strings): `format`, `preset`,
+//! `sensor`, `head`, `hidden`, `actions`, `obs_layout`, `obs_spec` (JSON),
+//! `normalisation`, `dt`, `a_max`, `dqn_config` (JSON), `training_command`,
+//! `seed`, `episodes`, `members` (K; absent means 1).
 
 use std::collections::HashMap;
 
@@ -36,7 +39,12 @@ pub struct ModelInfo {
 #[derive(Debug, Clone, PartialEq)]
 pub struct Model {
     pub info: ModelInfo,
+    /// The first (or only) network.
     pub net: QNet,
+    /// An ensemble's further members, in order: each reads the states `net`
+    /// reads through the same layer sizes, and the agent decides by the
+    /// greedy action of all members' summed Q values (empty: one network).
+    pub others: Vec<QNet>,
 }
 
 #[derive(Debug, thiserror::Error)]
@@ -68,25 +76,40 @@ fn actions_text() -> String {
 }
 
 impl Model {
+    /// Every member, the first one first, as the agents share them.
+    pub fn nets(&self) -> Vec<std::sync::Arc<QNet>> {
+        std::iter::once(&self.net)
+            .chain(&self.others)
+            .map(|n| std::sync::Arc::new(n.clone()))
+            .collect()
+    }
+
     pub fn to_bytes(&self) -> Result<Vec<u8>, safetensors::SafeTensorError> {
         let s = &self.net.mlp.shape;
         let mut bufs: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-        for l in 0..s.layers() {
-            let (w, b) = s.offsets(l);
-            let out = s.sizes[l + 1];
-            let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
-            let inp = s.sizes[l];
-            // Stored [in x out]; files hold PyTorch's [out x in].
-            let wt = &self.net.mlp.params[w..b];
-            let torch: Vec<f32> = (0..out * inp)
-                .map(|q| wt[(q % inp) * out + q / inp])
-                .collect();
-            bufs.push((format!("layers.{l}.weight"), vec![out, inp], bytes(&torch)));
-            bufs.push((
-                format!("layers.{l}.bias"),
-                vec![out],
-                bytes(&self.net.mlp.params[b..b + out]),
-            ));
+        for (k, net) in std::iter::once(&self.net).chain(&self.others).enumerate() {
+            let prefix = member_prefix(k);
+            for l in 0..s.layers() {
+                let (w, b) = s.offsets(l);
+                let out = s.sizes[l + 1];
+                let bytes = |v: &[f32]| v.iter().flat_map(|x| x.to_le_bytes()).collect::<Vec<u8>>();
+                let inp = s.sizes[l];
+                // Stored [in x out]; files hold PyTorch's [out x in].
+                let wt = &net.mlp.params[w..b];
+                let torch: Vec<f32> = (0..out * inp)
+                    .map(|q| wt[(q % inp) * out + q / inp])
+                    .collect();
+                bufs.push((
+                    format!("{prefix}layers.{l}.weight"),
+                    vec![out, inp],
+                    bytes(&torch),
+                ));
+                bufs.push((
+                    format!("{prefix}layers.{l}.bias"),
+                    vec![out],
+                    bytes(&net.mlp.params[b..b + out]),
+                ));
+            }
         }
         let views: Vec<(String, TensorView<'_>)> = bufs
             .iter()
@@ -130,6 +153,7 @@ impl Model {
         meta.insert("training_command".into(), i.training_command.clone());
         meta.insert("seed".into(), i.seed.to_string());
         meta.insert("episodes".into(), i.episodes.to_string());
+        meta.insert("members".into(), (1 + self.others.len()).to_string());
         safetensors::serialize(views, Some(meta))
     }
 
@@ -203,17 +227,7 @@ impl Model {
             Head::Multi => Action::COUNT,
         });
         let shape = Shape { sizes };
-        let params = read_params(&st, &shape, &content)?;
-        if params.iter().any(|v| !v.is_finite()) {
-            return Err(content("weights contain NaN or infinity".into()));
-        }
-        if st.len() != 2 * shape.layers() {
-            return Err(content(format!(
-                "{} tensors, expected {}",
-                st.len(),
-                2 * shape.layers()
-            )));
-        }
+        let mut nets = read_members(&st, &meta, &shape, head, state_dim, &content)?;
         let info = ModelInfo {
             preset: get("preset")?,
             obs,
@@ -228,13 +242,11 @@ impl Model {
                 .and_then(|s| s.parse().ok())
                 .unwrap_or(0),
         };
+        let net = nets.remove(0);
         Ok(Model {
             info,
-            net: QNet {
-                mlp: Mlp { shape, params },
-                head,
-                state_dim,
-            },
+            net,
+            others: nets,
         })
     }
 
@@ -271,11 +283,70 @@ impl Model {
     }
 }
 
+/// The most members a model file may hold: each costs a forward pass per
+/// decision.
+pub const MAX_MEMBERS: usize = 16;
+
+/// Where member `k`'s tensors are named: the first member where a reader of
+/// one network looks.
+fn member_prefix(k: usize) -> String {
+    if k == 0 {
+        String::new()
+    } else {
+        format!("members.{k}.")
+    }
+}
+
+/// Every member's network (one when the metadata names no `members`),
+/// the tensor count checked against the count first.
+fn read_members(
+    st: &SafeTensors<'_>,
+    meta: &HashMap<String, String>,
+    shape: &Shape,
+    head: Head,
+    state_dim: usize,
+    content: &dyn Fn(String) -> ModelError,
+) -> Result<Vec<QNet>, ModelError> {
+    let members = match meta.get("members") {
+        None => 1,
+        Some(m) => m
+            .parse::<usize>()
+            .ok()
+            .filter(|k| (1..=MAX_MEMBERS).contains(k))
+            .ok_or_else(|| content(format!("`members` {m}: give 1 to {MAX_MEMBERS}")))?,
+    };
+    if st.len() != 2 * shape.layers() * members {
+        return Err(content(format!(
+            "{} tensors, expected {} ({members} member(s) of {} layers)",
+            st.len(),
+            2 * shape.layers() * members,
+            shape.layers()
+        )));
+    }
+    let mut nets = Vec::with_capacity(members);
+    for k in 0..members {
+        let params = read_params(st, shape, &member_prefix(k), content)?;
+        if params.iter().any(|v| !v.is_finite()) {
+            return Err(content("weights contain NaN or infinity".into()));
+        }
+        nets.push(QNet {
+            mlp: Mlp {
+                shape: shape.clone(),
+                params,
+            },
+            head,
+            state_dim,
+        });
+    }
+    Ok(nets)
+}
+
 /// The weights of every layer, checked against the layout `shape` expects
 /// and turned from PyTorch's [out x in] into the in-memory [in x out].
 fn read_params(
     st: &SafeTensors<'_>,
     shape: &Shape,
+    prefix: &str,
     content: &dyn Fn(String) -> ModelError,
 ) -> Result<Vec<f32>, ModelError> {
     let mut params = vec![0.0f32; shape.param_count()];
@@ -284,11 +355,11 @@ fn read_params(
         let out = shape.sizes[l + 1];
         for (name, want, range) in [
             (
-                format!("layers.{l}.weight"),
+                format!("{prefix}layers.{l}.weight"),
                 vec![out, shape.sizes[l]],
                 w..b,
             ),
-            (format!("layers.{l}.bias"), vec![out], b..b + out),
+            (format!("{prefix}layers.{l}.bias"), vec![out], b..b + out),
         ] {
             let t = st
                 .tensor(&name)
@@ -346,6 +417,7 @@ mod tests {
                 episodes: 3,
             },
             net,
+            others: Vec::new(),
         }
     }
 
@@ -366,6 +438,43 @@ mod tests {
                 b.q.iter().map(|x| x.to_bits()).collect::<Vec<_>>()
             );
         }
+    }
+
+    #[test]
+    fn an_ensemble_round_trips_with_its_first_member_where_one_network_is() {
+        let mut m = model(Head::Multi);
+        let mut r = crate::core::rng::stream(10, "model-test", 0);
+        let mut cfg = DqnConfig::paper();
+        cfg.head = Head::Multi;
+        m.others = (0..2)
+            .map(|_| QNet::new(&cfg, m.info.obs.dim(), &mut r))
+            .collect();
+        let bytes = m.to_bytes().unwrap();
+        let back = Model::from_bytes("e.safetensors", &bytes).unwrap();
+        assert_eq!(back, m);
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let mut names = st.names();
+        names.sort();
+        assert!(names.contains(&"layers.0.weight"), "{names:?}");
+        assert!(names.contains(&"members.2.layers.0.weight"));
+        assert_eq!(st.len(), 3 * 2 * m.net.mlp.shape.layers());
+        // A member count that disagrees with the tensors is refused.
+        let lone = Model {
+            others: Vec::new(),
+            ..m.clone()
+        };
+        let (_, header) = SafeTensors::read_metadata(&lone.to_bytes().unwrap()).unwrap();
+        assert_eq!(header.metadata().as_ref().unwrap()["members"], "1");
+        let mut meta = header.metadata().clone().unwrap();
+        meta.insert("members".into(), "2".into());
+        let views: Vec<(String, TensorView<'_>)> = st
+            .tensors()
+            .into_iter()
+            .filter(|(n, _)| n.starts_with("layers."))
+            .collect();
+        let forged = safetensors::serialize(views, Some(meta)).unwrap();
+        let err = Model::from_bytes("f.safetensors", &forged).unwrap_err();
+        assert!(err.to_string().contains("2 member(s)"), "{err}");
     }
 
     #[test]

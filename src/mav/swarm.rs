@@ -132,7 +132,7 @@ impl Swarm {
             .enumerate()
             .map(|(i, c)| Vehicle::new(sysid_base + i as u8, i, c))
             .collect();
-        let batch = AgentBatch::new(Arc::new(model.net.clone()), &model.info.obs);
+        let batch = AgentBatch::of_model(model);
         let spec = model.info.obs.clone();
         Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),

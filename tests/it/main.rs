@@ -4,6 +4,7 @@
 
 mod cli;
 mod demos;
+mod ensembles;
 mod fence;
 mod gateway;
 mod gcs_client;

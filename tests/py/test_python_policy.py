@@ -19,17 +19,25 @@ MODELS = os.path.join(ROOT, "models")
 
 
 def numpy_q(path, states, head):
-    """Q(s, .) from the safetensors tensors alone: ReLU MLP, PyTorch layout;
-    the paper's single head reads state + one-hot action, one row each."""
+    """Q(s, .) from the safetensors tensors alone: ReLU MLP, PyTorch layout,
+    an ensemble's members (``members.{k}.layers.*``) summed; the paper's
+    single head reads state + one-hot action, one row each."""
     t = load_file(path)
-    layers = [(t[f"layers.{i}.weight"], t[f"layers.{i}.bias"]) for i in range(len(t) // 2)]
+    members = 1 + len({k.split(".")[1] for k in t if k.startswith("members.")})
+    prefixes = [""] + [f"members.{k}." for k in range(1, members)]
+    depth = sum(1 for k in t if k.startswith("layers.")) // 2
+    nets = [[(t[f"{p}layers.{i}.weight"], t[f"{p}layers.{i}.bias"]) for i in range(depth)] for p in prefixes]
 
     def forward(x):
-        for i, (w, b) in enumerate(layers):
-            x = x @ w.T + b
-            if i < len(layers) - 1:
-                x = np.maximum(x, 0)
-        return x
+        total = 0
+        for layers in nets:
+            y = x
+            for i, (w, b) in enumerate(layers):
+                y = y @ w.T + b
+                if i < len(layers) - 1:
+                    y = np.maximum(y, 0)
+            total = total + y
+        return total
 
     if head == "multi":
         return forward(states)
@@ -52,6 +60,30 @@ def test_q_values_are_the_file_tensors_forward(name):
     assert q.shape == (len(states), 5)
     assert np.allclose(q, numpy_q(path, states, pol.head), rtol=1e-5, atol=1e-5)
     assert np.array_equal(pol.act(states), np.argmax(q, axis=1))
+
+
+@pytest.mark.parametrize("sensor", ["localization", "landmarks"])
+def test_an_ensembles_q_values_are_its_members_summed(sensor, tmp_path):
+    ens = swarmgate.load_policy(os.path.join(MODELS, f"{sensor}.safetensors"))
+    assert ens.members == 2 and ens.metadata["members"] == 2
+    env = swarmgate.parallel_env(formation="figure-eight-5", sensor=sensor, preset=ens.preset, seed=3)
+    ens.check(env)
+    # Each member as a model of its own, with the ensemble's own state spec
+    # (canonical frame included; the env's spec leaves that to the agent).
+    parts = [swarmgate.Policy(_core.save_policy(str(tmp_path / f"m{k}.safetensors"),
+                                                [(w.copy(), b.copy()) for w, b in ens.weights(k)],
+                                                ens.metadata["obs_spec"], ens.preset, "", 0, 0))
+             for k in range(ens.members)]
+    assert not np.array_equal(ens.weights(0)[0][0], ens.weights(1)[0][0])
+    obs, _ = env.reset()
+    rng = np.random.default_rng(1)
+    states = np.concatenate([np.stack(list(obs.values())), rng.normal(size=(40, len(ens.layout))).astype(np.float32)])
+    q = ens.q_values(states)
+    assert np.allclose(q, parts[0].q_values(states) + parts[1].q_values(states), rtol=1e-5, atol=1e-5)
+    assert not np.allclose(q, 2 * parts[0].q_values(states), rtol=1e-3, atol=1e-3)
+    assert np.array_equal(ens.act(states), np.argmax(q, axis=1))
+    with pytest.raises(ValueError, match="2 member"):
+        ens.weights(2)
 
 
 def python_return(policy, formation, sensor, seeds):

@@ -189,7 +189,7 @@ impl AgentLink {
             sysid,
             library,
             default_formation: formation,
-            agent: AgentPolicy::new(model.net.clone(), &model.info.obs),
+            agent: AgentPolicy::of_model(model),
             spec: model.info.obs.clone(),
             a_max: model.info.a_max,
             dt: model.info.dt,
