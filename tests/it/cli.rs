@@ -306,27 +306,14 @@ fn train_writes_model_csv_png_and_is_deterministic() {
     let d = tempfile::tempdir().unwrap();
     let preset = write(d.path(), "small.json", SMALL_PRESET);
     let go = |name: &str, seed: &str| {
-        let out = d.path().join(format!("{name}.safetensors"));
-        run(&[
-            "train",
-            "--preset",
-            preset.to_str().unwrap(),
-            "--episodes",
-            "4",
-            "--seed",
+        let ckpt = d.path().join(format!("{name}-ckpt"));
+        train_small(
+            d.path(),
+            &preset,
+            name,
             seed,
-            "--validate-every",
-            "2",
-            "--validation-seeds",
-            "1",
-            "--out",
-            out.to_str().unwrap(),
-            "--checkpoints",
-            d.path().join(format!("{name}-ckpt")).to_str().unwrap(),
-        ])
-        .ok()
-        .stdout_has("trained small / localization: 4 episodes");
-        out
+            &["--checkpoints", ckpt.to_str().unwrap()],
+        )
     };
     let a = go("a", "3");
     let b = go("b", "3");

@@ -5,30 +5,6 @@
 use super::*;
 use crate::cli::SMALL_PRESET;
 
-fn train(d: &Path, preset: &Path, name: &str, seed: &str, extra: &[&str]) -> PathBuf {
-    let out = d.join(format!("{name}.safetensors"));
-    let mut args = vec![
-        "train",
-        "--preset",
-        preset.to_str().unwrap(),
-        "--episodes",
-        "4",
-        "--seed",
-        seed,
-        "--validate-every",
-        "2",
-        "--validation-seeds",
-        "1",
-        "--out",
-        out.to_str().unwrap(),
-    ];
-    args.extend_from_slice(extra);
-    run(&args)
-        .ok()
-        .stdout_has("trained small / localization: 4 episodes");
-    out
-}
-
 /// The file's JSON header and its tensor bytes by name.
 fn tensors(p: &Path) -> (serde_json::Value, Vec<(String, Vec<u8>)>) {
     let b = std::fs::read(p).unwrap();
@@ -54,10 +30,10 @@ fn tensors(p: &Path) -> (serde_json::Value, Vec<(String, Vec<u8>)>) {
 fn members_train_as_their_lone_seeds_and_the_model_decides_by_their_sum() {
     let d = tempfile::tempdir().unwrap();
     let preset = write(d.path(), "small.json", SMALL_PRESET);
-    let lone3 = train(d.path(), &preset, "lone3", "3", &[]);
-    let lone4 = train(d.path(), &preset, "lone4", "4", &[]);
+    let lone3 = train_small(d.path(), &preset, "lone3", "3", &[]);
+    let lone4 = train_small(d.path(), &preset, "lone4", "4", &[]);
     let ckpt = d.path().join("ens-ckpt");
-    let ens = train(
+    let ens = train_small(
         d.path(),
         &preset,
         "ens",

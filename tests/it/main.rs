@@ -103,3 +103,29 @@ pub fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
     std::fs::write(&p, text).unwrap();
     p
 }
+
+/// `swarmgate train` of a preset file for 4 episodes, validating every 2,
+/// into `d/NAME.safetensors` (with `extra` flags); the model's path.
+pub fn train_small(d: &Path, preset: &Path, name: &str, seed: &str, extra: &[&str]) -> PathBuf {
+    let out = d.join(format!("{name}.safetensors"));
+    let mut args = vec![
+        "train",
+        "--preset",
+        preset.to_str().unwrap(),
+        "--episodes",
+        "4",
+        "--seed",
+        seed,
+        "--validate-every",
+        "2",
+        "--validation-seeds",
+        "1",
+        "--out",
+        out.to_str().unwrap(),
+    ];
+    args.extend_from_slice(extra);
+    run(&args)
+        .ok()
+        .stdout_has("trained small / localization: 4 episodes");
+    out
+}
