@@ -687,28 +687,11 @@ fn train_on_generated_formations_validates_on_a_set_kept_apart() {
         .ok();
     }
     let go = |name: &str, val: Option<&std::path::Path>| {
-        let out = d.path().join(format!("{name}.safetensors"));
-        let mut args = vec![
-            "train",
-            "--preset",
-            preset.to_str().unwrap(),
-            "--episodes",
-            "4",
-            "--seed",
-            "3",
-            "--validate-every",
-            "2",
-            "--validation-seeds",
-            "1",
-            "--set",
-            tr.to_str().unwrap(),
-            "--out",
-            out.to_str().unwrap(),
-        ];
+        let mut extra = vec!["--set", tr.to_str().unwrap()];
         if let Some(v) = val {
-            args.extend(["--validation-set", v.to_str().unwrap()]);
+            extra.extend(["--validation-set", v.to_str().unwrap()]);
         }
-        run(&args).ok();
+        let out = train_small(d.path(), &preset, name, "3", &extra);
         let csv = std::fs::read_to_string(out.with_extension("csv")).unwrap();
         csv.lines()
             .skip(1)
