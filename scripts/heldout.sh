@@ -6,8 +6,9 @@
 # on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
 # eval.json, score_distribution.png). The oracle's episodes are cached in
 # target/oracle-cache, so a second run (new models, same settings) costs
-# seconds; a cold run took 763 s on two cores of an earlier machine, and
-# 1,342 s on this project's current 2-core machine with two-network agents.
+# seconds. A cold run takes 704 s on this project's current 2-core machine
+# (1,342 s before the oracle's diamond bound; 763 s on an earlier machine
+# with one-network agents and the disc bound).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet

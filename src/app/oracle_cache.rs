@@ -23,7 +23,7 @@ use crate::service::files;
 
 /// Bumped whenever the oracle's planner would choose differently, so old
 /// entries are never read for a new planner.
-pub const ORACLE_REVISION: u32 = 3;
+pub const ORACLE_REVISION: u32 = 4;
 
 #[derive(Debug, Clone, Serialize, Deserialize)]
 struct Cached {

@@ -140,10 +140,10 @@ pub fn plan_episode(
     let (mp, mv) = (MERGE_POS, params.a_max * params.dt);
     let key = |st: &VehicleState| {
         (
-            (st.pos.x / mp).round() as i64,
-            (st.pos.y / mp).round() as i64,
-            (st.vel.x / mv).round() as i64,
-            (st.vel.y / mv).round() as i64,
+            round(st.pos.x / mp),
+            round(st.pos.y / mp),
+            round(st.vel.x / mv),
+            round(st.vel.y / mv),
         )
     };
     for j in 0..n {
@@ -213,6 +213,22 @@ pub fn plan_episode(
         idx = parent as usize;
     }
     (plan, best)
+}
+
+/// `x.round() as i64` (half away from zero, saturating), without the libm
+/// call that `round` is on baseline x86-64, where it took a tenth of the
+/// search. Below 2^52 in magnitude `x - trunc(x)` is exact, so the result is
+/// the same for every x; above, x is already an integer.
+fn round(x: f64) -> i64 {
+    let i = x as i64;
+    let f = x - i as f64;
+    if f >= 0.5 {
+        i.saturating_add(1)
+    } else if f <= -0.5 {
+        i.saturating_sub(1)
+    } else {
+        i
+    }
 }
 
 /// Cuts `cand` to the `width` best by score, anchors always kept.
@@ -346,6 +362,34 @@ mod tests {
             r += sim::reward(st.pos, tr.pos(0, j + 1));
         }
         r
+    }
+
+    #[test]
+    fn round_is_std_round() {
+        let edges = [
+            0.0,
+            -0.0,
+            0.5,
+            -0.5,
+            1.5,
+            -2.5,
+            0.49999999999999994,
+            -0.49999999999999994,
+            4503599627370495.5,
+            4503599627370497.0,
+            1e300,
+            -1e300,
+            f64::MAX,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NAN,
+        ];
+        for x in edges {
+            assert_eq!(round(x), x.round() as i64, "{x}");
+        }
+        proptest::proptest!(|(x in -1e6f64..1e6)| {
+            proptest::prop_assert_eq!(round(x), x.round() as i64);
+        });
     }
 
     #[test]

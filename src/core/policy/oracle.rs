@@ -12,10 +12,14 @@
 //! says which setting won.
 //!
 //! Search is a depth-first branch and bound. The bound is exact, not a
-//! heuristic: over tau seconds, any acceleration of norm <= a_max moves the
-//! vehicle at most a_max tau^2 / 2 from its coasting position p + v tau, so
-//! the distance to the slot can be no less than |p + v tau - s| minus that,
-//! and the reward no more than the clipped reward of that distance. A branch
+//! heuristic: the five actions' accelerations lie in the diamond
+//! |ax| + |ay| <= a_max, so over tau seconds any sequence of them moves the
+//! vehicle from its coasting position p + v tau by a vector in the diamond of
+//! "radius" a_max tau^2 / 2. The distance to the slot can be no less than the
+//! distance from s - (p + v tau) to that diamond, and the reward no more than
+//! the clipped reward of that distance (the disc of the same radius, which
+//! any acceleration of norm <= a_max allows, gives a looser bound: measured,
+//! the diamond saves a tenth of the search). A branch
 //! whose accumulated reward plus this bound cannot beat the best sequence so
 //! far is skipped; the result is the same as the full enumeration.
 //!
@@ -29,7 +33,7 @@ use serde::Serialize;
 
 use super::{Classical, ClassicalGains, Policy, VehicleView};
 use crate::core::formation::SlotTrack;
-use crate::core::sim::{self, Action, SimParams, VehicleState};
+use crate::core::sim::{self, Action, SimParams, Vec2, VehicleState};
 
 /// One point of the oracle's grid.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -244,7 +248,7 @@ impl Oracle {
         if let (true, Some(g)) = (steps > 0, self.classical) {
             search.offer(s, k, classical_rollout(g, s, track, slot, k, steps, params));
         }
-        search.descend(0, *s, k, (0.0, 0.0), None, self.last);
+        search.run(*s, k, self.last);
         (search.best_first, search.best.0, search.best_plan)
     }
 }
@@ -278,6 +282,29 @@ pub(super) fn classical_rollout(
         .collect()
 }
 
+/// Metres added to the diamond's radius in the bound: far above the
+/// rounding of distances of a few hundred metres (1e-13), far below anything
+/// a plan could gain.
+const BOUND_SLACK: f64 = 1e-9;
+
+/// Distance from `q` to the square of "radius" `r` turned 45 degrees
+/// ({|x| + |y| <= r}). The five actions' accelerations span that diamond
+/// (their convex hull) scaled by a_max, so it holds every displacement from
+/// the coasting point that any action sequence can make: a bound up to
+/// 1/sqrt(2) tighter than the disc of radius r along the diagonals.
+fn distance_to_diamond(q: Vec2, r: f64) -> f64 {
+    let (x, y) = (q.x.abs(), q.y.abs());
+    if x + y <= r {
+        0.0
+    } else if x - y >= r {
+        ((x - r) * (x - r) + y * y).sqrt()
+    } else if y - x >= r {
+        (x * x + (y - r) * (y - r)).sqrt()
+    } else {
+        (x + y - r) * std::f64::consts::FRAC_1_SQRT_2
+    }
+}
+
 impl Search<'_> {
     /// Takes a whole plan as the best so far if it beats the best.
     fn offer(&mut self, s: &VehicleState, k: usize, plan: Vec<Action>) {
@@ -305,14 +332,20 @@ impl Search<'_> {
         for j in 1..=m {
             let tau = j as f64 * dt;
             let coast = s.pos + s.vel * tau;
-            let d =
-                ((coast - self.track.pos(self.slot, k + j)).norm() - half_a * tau * tau).max(0.0);
+            // A constant action ends exactly on a vertex of the diamond, so
+            // the bound can equal a branch's return but for rounding; the
+            // slack keeps it above, so a branch is cut only when it is
+            // really behind, never on a rounding tie.
+            let r = half_a * tau * tau + BOUND_SLACK;
+            let d = distance_to_diamond(self.track.pos(self.slot, k + j) - coast, r);
             ub += sim::reward_from_distance(d);
             raw -= d;
         }
         (ub, raw)
     }
 
+    /// Searches the subtree of a node whose bound has passed (the root's is
+    /// checked by the caller, [`Search::run`]).
     fn descend(
         &mut self,
         level: usize,
@@ -322,11 +355,7 @@ impl Search<'_> {
         first: Option<Action>,
         prefer: Action,
     ) {
-        let remaining_steps: usize = self.holds[level..]
-            .iter()
-            .sum::<usize>()
-            .min(self.k_end.saturating_sub(k));
-        if level == self.holds.len() || remaining_steps == 0 {
+        if self.is_leaf(level, k) {
             if acc.0 > self.best.0 || (acc.0 == self.best.0 && acc.1 > self.best.1) {
                 self.best = acc;
                 self.best_first = first.unwrap_or(Action::Idle);
@@ -337,30 +366,76 @@ impl Search<'_> {
             }
             return;
         }
-        // The bound costs one pass over the remaining steps; it pays off only
-        // where a subtree with two or more levels below would be pruned.
-        if self.holds.len() - level >= 2 {
-            let (ub, raw) = self.bound(&s, k, remaining_steps);
-            let (c, r) = (acc.0 + ub, acc.1 + raw);
-            if c < self.best.0 || (c == self.best.0 && r <= self.best.1) {
+        let hold = self.holds[level].min(self.k_end - k);
+        let mut order = [prefer; 5];
+        for (o, a) in order[1..]
+            .iter_mut()
+            .zip(Action::ALL.into_iter().filter(|a| *a != prefer))
+        {
+            *o = a;
+        }
+        // The five children's holds run side by side: five independent
+        // chains of additions instead of one after the other, and one read
+        // of the slot per step. Each child's arithmetic is the same as alone.
+        let acc_of = order.map(|a| a.acceleration(self.params.a_max));
+        let mut st = [s; 5];
+        let mut r = [acc; 5];
+        for j in 1..=hold {
+            let slot = self.track.pos(self.slot, k + j);
+            for i in 0..5 {
+                sim::integrate(&mut st[i], acc_of[i], self.params.dt);
+                let d = (st[i].pos - slot).norm();
+                r[i].0 += sim::reward_from_distance(d);
+                r[i].1 -= d;
+            }
+        }
+        // Each child's optimistic total: its return plus its bound (with the
+        // diamond the bound pays at every level, the last one included,
+        // where it costs one hold's steps against the five children's
+        // five), or for a leaf its return. A child is searched only if
+        // that total can still beat the best plan, as it stands then.
+        let kc = k + hold;
+        let mut score = r;
+        for i in 0..5 {
+            if !self.is_leaf(level + 1, kc) {
+                let (ub, raw) = self.bound(&st[i], kc, self.remaining(level + 1, kc));
+                score[i] = (r[i].0 + ub, r[i].1 + raw);
+            }
+        }
+        for i in 0..5 {
+            let (c, raw) = score[i];
+            if c < self.best.0 || (c == self.best.0 && raw <= self.best.1) {
+                continue;
+            }
+            let a = order[i];
+            self.path.push((a, hold));
+            self.descend(level + 1, st[i], kc, r[i], Some(first.unwrap_or(a)), a);
+            self.path.pop();
+        }
+    }
+
+    /// Steps the hold schedule still covers from `level` at step `k`.
+    fn remaining(&self, level: usize, k: usize) -> usize {
+        self.holds[level..]
+            .iter()
+            .sum::<usize>()
+            .min(self.k_end.saturating_sub(k))
+    }
+
+    fn is_leaf(&self, level: usize, k: usize) -> bool {
+        level == self.holds.len() || self.remaining(level, k) == 0
+    }
+
+    /// The search from `s` at `k`, unless the root's bound cannot beat the
+    /// candidates already offered.
+    fn run(&mut self, s: VehicleState, k: usize, prefer: Action) {
+        if !self.is_leaf(0, k) {
+            let (c, raw) = self.bound(&s, k, self.remaining(0, k));
+            if c < self.best.0 || (c == self.best.0 && raw <= self.best.1) {
                 return;
             }
         }
-        let hold = self.holds[level].min(self.k_end - k);
-        let order = std::iter::once(prefer).chain(Action::ALL.into_iter().filter(|a| *a != prefer));
-        for a in order {
-            let mut st = s;
-            let mut r = acc;
-            for j in 1..=hold {
-                sim::step(&mut st, a, self.params);
-                let d = (st.pos - self.track.pos(self.slot, k + j)).norm();
-                r.0 += sim::reward_from_distance(d);
-                r.1 -= d;
-            }
-            self.path.push((a, hold));
-            self.descend(level + 1, st, k + hold, r, Some(first.unwrap_or(a)), a);
-            self.path.pop();
-        }
+        self.descend(0, s, k, (0.0, 0.0), None, prefer);
     }
 }
 
@@ -377,7 +452,6 @@ impl Policy for Oracle {
 mod tests {
     use super::*;
     use crate::core::formation::Formation;
-    use crate::core::sim::Vec2;
 
     /// Full enumeration without pruning, for comparison.
     fn brute(s: VehicleState, tr: &SlotTrack, k: usize, holds: &[usize], p: &SimParams) -> f64 {
@@ -424,6 +498,31 @@ mod tests {
             let s = VehicleState { pos, vel };
             let (_, got) = o.plan(&s, &tr, 0, k, &p);
             let want = brute(s, &tr, k, &setting.holds, &p);
+            assert!((got - want).abs() < 1e-9, "k={k}: {got} vs {want}");
+        }
+        // A slot faster than the vehicle can follow, from random states near
+        // and far: the clipped plateau, where the bound is loosest and ties
+        // are decided by the raw distance sum.
+        use rand::{Rng, SeedableRng};
+        let f = Formation::from_toml_str(
+            "f",
+            "f",
+            "vehicles = 1\n[parametric]\nx = \"12*sin(0.9*t)\"\ny = \"6*cos(1.3*t)\"\n",
+        )
+        .unwrap();
+        let fast = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + 60);
+        let holds = [1, 1, 2, 4, 3];
+        let o = Oracle::new(OracleSetting::new(&holds));
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
+        for _ in 0..40 {
+            let k = rng.random_range(0..p.episode_steps);
+            let s = VehicleState {
+                pos: fast.pos(0, k)
+                    + Vec2::new(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)),
+                vel: Vec2::new(rng.random_range(-4.0..4.0), rng.random_range(-4.0..4.0)),
+            };
+            let (_, got) = o.plan(&s, &fast, 0, k, &p);
+            let want = brute(s, &fast, k, &holds, &p);
             assert!((got - want).abs() < 1e-9, "k={k}: {got} vs {want}");
         }
     }
@@ -488,6 +587,51 @@ mod tests {
             sim::step(&mut s, a, &p);
         }
         assert!((s.pos - Vec2::new(5.0, -3.0)).norm() < 0.3, "{:?}", s.pos);
+    }
+
+    #[test]
+    fn the_diamond_holds_every_action_sequence() {
+        // Every reachable point lies in the diamond about the coasting point
+        // (the bound is valid), and the diamond's distance is the smallest
+        // over its boundary (the bound is what it says).
+        use rand::{Rng, SeedableRng};
+        let p = SimParams::default();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        for _ in 0..200 {
+            let s0 = VehicleState {
+                pos: Vec2::new(rng.random_range(-5.0..5.0), rng.random_range(-5.0..5.0)),
+                vel: Vec2::new(rng.random_range(-3.0..3.0), rng.random_range(-3.0..3.0)),
+            };
+            let mut st = s0;
+            for j in 1..=60 {
+                sim::step(&mut st, Action::ALL[rng.random_range(0..5)], &p);
+                let tau = j as f64 * p.dt;
+                let coast = s0.pos + s0.vel * tau;
+                let r = 0.5 * p.a_max * tau * tau;
+                assert!(distance_to_diamond(st.pos - coast, r) < 1e-9);
+                let q = Vec2::new(rng.random_range(-20.0..20.0), rng.random_range(-20.0..20.0));
+                assert!(distance_to_diamond(q - coast, r) <= (q - st.pos).norm() + 1e-9);
+            }
+        }
+        for q in [
+            Vec2::new(3.0, 0.5),
+            Vec2::new(-1.0, 2.5),
+            Vec2::new(0.2, -4.0),
+        ] {
+            let r = 1.5;
+            let edge = (0..40_000)
+                .map(|i| {
+                    let t = i as f64 / 10_000.0;
+                    let (u, v) = (t % 1.0, (t as usize) % 4);
+                    let e = [(1.0, 0.0), (0.0, 1.0), (-1.0, 0.0), (0.0, -1.0)];
+                    let (a, b) = (e[v], e[(v + 1) % 4]);
+                    let pt = Vec2::new(a.0 + u * (b.0 - a.0), a.1 + u * (b.1 - a.1)) * r;
+                    (q - pt).norm()
+                })
+                .fold(f64::INFINITY, f64::min);
+            assert!((distance_to_diamond(q, r) - edge).abs() < 1e-3, "{q:?}");
+        }
+        assert_eq!(distance_to_diamond(Vec2::new(0.5, -0.5), 1.5), 0.0);
     }
 
     #[test]
