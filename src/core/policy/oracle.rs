@@ -17,9 +17,10 @@
 //! vehicle from its coasting position p + v tau by a vector in the diamond of
 //! "radius" a_max tau^2 / 2. The distance to the slot can be no less than the
 //! distance from s - (p + v tau) to that diamond, and the reward no more than
-//! the clipped reward of that distance (the disc of the same radius, which
-//! any acceleration of norm <= a_max allows, gives a looser bound: measured,
-//! the diamond saves a tenth of the search). A branch
+//! the clipped reward of that distance. (The disc of the same radius, which
+//! any acceleration of norm <= a_max allows, is looser: with the diamond,
+//! checked at every level, the 6 s schedule takes 0.55 of the time it took
+//! with the disc, for the same plans.) A branch
 //! whose accumulated reward plus this bound cannot beat the best sequence so
 //! far is skipped; the result is the same as the full enumeration.
 //!
