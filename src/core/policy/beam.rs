@@ -216,8 +216,8 @@ pub fn plan_episode(
 }
 
 /// `x.round() as i64` (half away from zero, saturating), without the libm
-/// call that `round` is on baseline x86-64, where it took a tenth of the
-/// search. Below 2^52 in magnitude `x - trunc(x)` is exact, so the result is
+/// call that `round` is on baseline x86-64, where it took 7.5% of the
+/// search's time. Below 2^52 in magnitude `x - trunc(x)` is exact, so the result is
 /// the same for every x; above, x is already an integer.
 fn round(x: f64) -> i64 {
     let i = x as i64;

@@ -357,7 +357,7 @@ impl Search<'_> {
         prefer: Action,
     ) {
         if self.is_leaf(level, k) {
-            if acc.0 > self.best.0 || (acc.0 == self.best.0 && acc.1 > self.best.1) {
+            if !self.cannot_beat(acc) {
                 self.best = acc;
                 self.best_first = first.unwrap_or(Action::Idle);
                 self.best_plan.clear();
@@ -397,15 +397,15 @@ impl Search<'_> {
         // that total can still beat the best plan, as it stands then.
         let kc = k + hold;
         let mut score = r;
-        for i in 0..5 {
-            if !self.is_leaf(level + 1, kc) {
-                let (ub, raw) = self.bound(&st[i], kc, self.remaining(level + 1, kc));
+        if !self.is_leaf(level + 1, kc) {
+            let steps = self.remaining(level + 1, kc);
+            for i in 0..5 {
+                let (ub, raw) = self.bound(&st[i], kc, steps);
                 score[i] = (r[i].0 + ub, r[i].1 + raw);
             }
         }
         for i in 0..5 {
-            let (c, raw) = score[i];
-            if c < self.best.0 || (c == self.best.0 && raw <= self.best.1) {
+            if self.cannot_beat(score[i]) {
                 continue;
             }
             let a = order[i];
@@ -423,6 +423,12 @@ impl Search<'_> {
             .min(self.k_end.saturating_sub(k))
     }
 
+    /// Whether a (clipped, raw) total, as an upper bound or as a leaf's
+    /// return, falls short of the best plan or only ties it.
+    fn cannot_beat(&self, (c, raw): (f64, f64)) -> bool {
+        c < self.best.0 || (c == self.best.0 && raw <= self.best.1)
+    }
+
     fn is_leaf(&self, level: usize, k: usize) -> bool {
         level == self.holds.len() || self.remaining(level, k) == 0
     }
@@ -431,8 +437,7 @@ impl Search<'_> {
     /// candidates already offered.
     fn run(&mut self, s: VehicleState, k: usize, prefer: Action) {
         if !self.is_leaf(0, k) {
-            let (c, raw) = self.bound(&s, k, self.remaining(0, k));
-            if c < self.best.0 || (c == self.best.0 && raw <= self.best.1) {
+            if self.cannot_beat(self.bound(&s, k, self.remaining(0, k))) {
                 return;
             }
         }
