@@ -436,10 +436,8 @@ impl Search<'_> {
     /// The search from `s` at `k`, unless the root's bound cannot beat the
     /// candidates already offered.
     fn run(&mut self, s: VehicleState, k: usize, prefer: Action) {
-        if !self.is_leaf(0, k) {
-            if self.cannot_beat(self.bound(&s, k, self.remaining(0, k))) {
-                return;
-            }
+        if !self.is_leaf(0, k) && self.cannot_beat(self.bound(&s, k, self.remaining(0, k))) {
+            return;
         }
         self.descend(0, s, k, (0.0, 0.0), None, prefer);
     }
