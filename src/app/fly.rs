@@ -181,8 +181,18 @@ pub(super) fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
         format!("{}x real time", o.config.clock.speedup)
     };
     eprintln!("  clock: {clock}; stop with Ctrl-C");
-    let rt = tokio::runtime::Builder::new_multi_thread()
-        .worker_threads(2)
+    // At real time one thread carries the hub and its sockets: a second
+    // thread only adds a wake-up across threads per batch of frames, which
+    // cost a quarter of the CPU at 250 vehicles (measured). Run faster than
+    // real time, the sockets' work beside the simulation's is worth it.
+    let mut rt = if o.config.clock.lockstep || o.config.clock.speedup > 1.0 {
+        let mut b = tokio::runtime::Builder::new_multi_thread();
+        b.worker_threads(2);
+        b
+    } else {
+        tokio::runtime::Builder::new_current_thread()
+    };
+    let rt = rt
         .enable_all()
         .build()
         .map_err(|e| CliError::Runtime(e.into()))?;

@@ -15,6 +15,7 @@ pub mod router;
 pub mod signing;
 pub mod swarm;
 pub mod time;
+pub mod timers;
 pub mod url;
 pub mod vehicle;
 

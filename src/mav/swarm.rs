@@ -24,6 +24,7 @@ use crate::learn::AgentBatch;
 use crate::mav::codec::{self, RawFrame};
 use crate::mav::mission::Peer;
 use crate::mav::router::{LinkId, Local, Router};
+use crate::mav::timers::Timers;
 use crate::mav::vehicle::{Ctx, Mode, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
 
 /// The in-process pilot's address (system 0 never sends on a link).
@@ -116,6 +117,12 @@ pub struct Swarm {
     /// Simulation time of the last ground-station HEARTBEAT (the GCS
     /// failsafe's input; None until one was heard, as ArduPilot arms it).
     pub gcs_heartbeat_us: Option<u64>,
+    /// Which vehicles `handle_timeout` visits: those with a timer due and
+    /// those something reached since their last visit.
+    timers: Timers,
+    /// The keep-alive gap of the last `handle_timeout` (part of each
+    /// vehicle's due time).
+    keepalive_us: u64,
 }
 
 impl Swarm {
@@ -132,6 +139,7 @@ impl Swarm {
             .enumerate()
             .map(|(i, c)| Vehicle::new(sysid_base + i as u8, i, c))
             .collect();
+        let n = vehicles.len();
         let batch = AgentBatch::of_model(model);
         let spec = model.info.obs.clone();
         Swarm {
@@ -161,6 +169,8 @@ impl Swarm {
             out: VecDeque::new(),
             stats: SwarmStats::default(),
             gcs_heartbeat_us: None,
+            timers: Timers::new(n),
+            keepalive_us: u64::MAX,
         }
     }
 
@@ -168,9 +178,10 @@ impl Swarm {
         self.out.pop_front()
     }
 
-    /// Earliest link time at which `handle_timeout` has work.
+    /// Link time at which `handle_timeout` next has work (never later than
+    /// that; it can be earlier). Constant time in the swarm's size.
     pub fn poll_timeout(&self) -> Option<u64> {
-        self.vehicles.iter().filter_map(|v| v.poll_timeout()).min()
+        self.timers.poll()
     }
 
     pub fn vehicle_by_sysid(&self, sysid: u8) -> Option<&Vehicle> {
@@ -277,6 +288,7 @@ impl Swarm {
         }
         for i in targets {
             self.flush(i);
+            self.timers.touch(i);
         }
         self.update_running();
     }
@@ -292,13 +304,24 @@ impl Swarm {
             library: &self.library,
             running: &self.running,
         };
-        for v in self.vehicles.iter_mut() {
+        if keepalive_us != self.keepalive_us {
+            self.keepalive_us = keepalive_us;
+            self.timers.touch_all();
+        }
+        // Only the vehicles due: a vehicle with no timer due and nothing
+        // new since its last visit would do nothing here.
+        let due = self.timers.take_due(link_us);
+        for &i in &due {
+            let v = &mut self.vehicles[i];
             v.handle_timeout(&ctx);
             v.keep_alive(&ctx, keepalive_us);
         }
-        for i in 0..self.vehicles.len() {
+        for &i in &due {
             self.flush(i);
+            let next = self.vehicles[i].next_due(keepalive_us);
+            self.timers.set(i, Some(next));
         }
+        self.timers.give_back(due);
     }
 
     /// One control period for every vehicle: each agent instance sees only
@@ -428,6 +451,7 @@ impl Swarm {
         for i in 0..self.vehicles.len() {
             self.flush(i);
         }
+        self.timers.touch_all();
         self.update_running();
     }
 
@@ -515,6 +539,7 @@ impl Swarm {
             self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd)
         };
         self.flush(i);
+        self.timers.touch(i);
         self.update_running();
         r
     }

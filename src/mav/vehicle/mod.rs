@@ -467,6 +467,15 @@ impl Vehicle {
         }
     }
 
+    /// Earliest link time at which `handle_timeout` or `keep_alive` (with
+    /// gap `keepalive_us`) has work, unless a message or a step comes first.
+    pub fn next_due(&self, keepalive_us: Micros) -> Micros {
+        let hb = self
+            .last_hb_us
+            .map_or(0, |t| t.saturating_add(keepalive_us));
+        self.poll_timeout().map_or(hb, |t| t.min(hb))
+    }
+
     fn send(&mut self, to: Option<Peer>, m: MavMessage) {
         self.out.push((to, m));
     }
