@@ -1,9 +1,9 @@
 //! When each vehicle of a swarm next has timer work, kept so that a pass
 //! visits only the vehicles due. A swarm of hundreds wakes every few
 //! milliseconds for some vehicle's telemetry; visiting all of them each
-//! time cost more than the telemetry itself (measured: 250 vehicles spent
-//! about 200 ns each per wake-up, most of it cache misses on vehicles with
-//! nothing to do).
+//! time was a sizeable part of a real-time run (at 250 vehicles, waking a
+//! fifth as often saved about 2 points of a core, roughly 250 ns a vehicle
+//! per wake-up, most of it on vehicles with nothing to do).
 //!
 //! A min-heap with lazy deletion: every change of a vehicle's due time
 //! pushes an entry, and entries that no longer match `due` are dropped when
