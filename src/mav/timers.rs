@@ -45,6 +45,20 @@ impl Timers {
                 self.heap.push(Reverse((at, i)));
             }
         }
+        // A vehicle touched every step while its next timer is far off
+        // leaves a stale entry per step; past a bound the heap is rebuilt
+        // from `due`, one entry per vehicle, so memory stays O(n).
+        if self.heap.len() > 4 * self.due.len() + 64 {
+            self.heap = (self.due.iter().enumerate())
+                .filter(|(_, &at)| at != Micros::MAX)
+                .map(|(i, &at)| Reverse((at, i)))
+                .collect();
+        }
+    }
+
+    /// Entries in the heap, stale ones included.
+    pub fn queued(&self) -> usize {
+        self.heap.len()
     }
 
     /// Something reached vehicle `i` (a message, a step): visit it on the
@@ -110,6 +124,24 @@ mod tests {
     }
 
     #[test]
+    fn touching_every_step_keeps_the_heap_bounded() {
+        let mut t = Timers::new(250);
+        let mut now = 0;
+        for _ in 0..10_000 {
+            t.touch_all();
+            let due = t.take_due(now);
+            for &i in &due {
+                // A timer far off, the same after every visit.
+                t.set(i, Some(1_000_000_000));
+            }
+            t.give_back(due);
+            now += 100_000;
+            assert!(t.queued() <= 4 * 250 + 64 + 1);
+        }
+        assert_eq!(t.poll(), Some(1_000_000_000));
+    }
+
+    #[test]
     fn a_moved_due_time_counts_only_where_it_is_now() {
         let mut t = Timers::new(1);
         t.take_due(0);
@@ -148,6 +180,7 @@ mod tests {
                 t.give_back(got);
                 t.set(i, at);
                 due[i] = at;
+                prop_assert!(t.queued() <= 4 * 6 + 64 + 1);
             }
         }
     }
