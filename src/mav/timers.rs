@@ -57,7 +57,8 @@ impl Timers {
     }
 
     /// Entries in the heap, stale ones included.
-    pub fn queued(&self) -> usize {
+    #[cfg(test)]
+    fn queued(&self) -> usize {
         self.heap.len()
     }
 
