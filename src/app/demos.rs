@@ -13,7 +13,7 @@ use std::collections::VecDeque;
 use rand::Rng;
 
 use crate::app::train::{n_step_return, TrainOptions};
-use crate::core::env::SwarmEnv;
+use crate::core::env::{PreparedFormation, SwarmEnv};
 use crate::core::policy::{Beam, BeamSearch, Policy, VehicleView};
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, Square};
@@ -89,6 +89,28 @@ pub fn maybe_rollin(
         transitions = dqn.demonstrations(),
         "learner roll-in: demonstrations added"
     );
+}
+
+/// The formation a demonstration episode flies when infeasible ones are
+/// weighted (None: weight 1, drawn as training episodes draw theirs, so
+/// the unweighted demonstrations stay as they were).
+fn demo_formation(set: &[PreparedFormation], weight: f32, seed: u64) -> Option<usize> {
+    if weight == 1.0 || set.is_empty() {
+        return None;
+    }
+    let w = |f: &PreparedFormation| match f.formation.feasible {
+        Some(false) => f64::from(weight),
+        _ => 1.0,
+    };
+    let total: f64 = set.iter().map(w).sum();
+    let mut x = rng::stream(seed, "demo-formation", 0).random_range(0.0..total);
+    for (i, f) in set.iter().enumerate() {
+        x -= w(f);
+        if x < 0.0 {
+            return Some(i);
+        }
+    }
+    Some(set.len() - 1)
 }
 
 fn push_rows(replay: &mut Replay, rows: &[DemoRow]) {
@@ -189,7 +211,11 @@ fn demo_episode(
         (v, g)
     };
     let mut rows = Vec::new();
-    env.reset(rng::derive(o.seed, "demo-episode", ep as u64));
+    let seed = rng::derive(o.seed, "demo-episode", ep as u64);
+    match demo_formation(env.formations(), d.infeasible_weight, seed) {
+        Some(idx) => env.reset_with(idx, seed),
+        None => env.reset(seed),
+    };
     let n = env.vehicles();
     let steps = env.params.episode_steps;
     // The learner hands over somewhere in the first three quarters, so
@@ -250,4 +276,55 @@ fn demo_episode(
         }
     }
     rows
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::formation::{FormationSet, SetName};
+    use crate::core::sensors::SensorKind;
+    use crate::core::sim::SimParams;
+
+    fn test_set() -> Vec<PreparedFormation> {
+        let set = FormationSet::embedded(SetName::Test).unwrap();
+        let env = SwarmEnv::new(
+            &set,
+            SimParams::default(),
+            ObsSpec::paper(SensorKind::Localization),
+        );
+        env.formations().to_vec()
+    }
+
+    #[test]
+    fn weight_one_leaves_the_draw_to_the_episode_seed() {
+        let set = test_set();
+        assert!((0..50).all(|s| demo_formation(&set, 1.0, s).is_none()));
+    }
+
+    #[test]
+    fn infeasible_formations_are_drawn_by_their_weight() {
+        let set = test_set();
+        let infeasible = |i: usize| set[i].formation.feasible == Some(false);
+        let bad = (0..set.len()).filter(|&i| infeasible(i)).count();
+        assert!(bad >= 1 && bad < set.len(), "F_test mixes both kinds");
+        let draws = 4000;
+        let share = |w: f32| {
+            let hits = (0..draws)
+                .map(|s| demo_formation(&set, w, s).unwrap())
+                .filter(|&i| infeasible(i))
+                .count();
+            hits as f64 / draws as f64
+        };
+        // Expected: bad * w / (bad * w + good).
+        let expect = |w: f64| bad as f64 * w / (bad as f64 * w + (set.len() - bad) as f64);
+        for w in [0.5f32, 3.0, 9.0] {
+            let (got, want) = (share(w), expect(f64::from(w)));
+            assert!(
+                (got - want).abs() < 0.03,
+                "weight {w}: {got} against {want}"
+            );
+        }
+        // The same seed draws the same formation.
+        assert!((0..100).all(|s| demo_formation(&set, 3.0, s) == demo_formation(&set, 3.0, s)));
+    }
 }

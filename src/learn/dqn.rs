@@ -181,6 +181,15 @@ pub struct Demo {
     /// Episodes per roll-in round.
     #[serde(default)]
     pub rollin_episodes: usize,
+    /// How much likelier a demonstration (or roll-in) episode is to fly a
+    /// formation marked infeasible than a feasible one (1: all alike, as
+    /// training episodes draw them).
+    #[serde(default = "one")]
+    pub infeasible_weight: f32,
+}
+
+fn one() -> f32 {
+    1.0
 }
 
 impl DqnConfig {
@@ -694,6 +703,7 @@ mod tests {
             weight: 1.0,
             rollin_every: 0,
             rollin_episodes: 0,
+            infeasible_weight: 1.0,
         });
         cfg.optim = plain_adam();
         let mut dqn = Dqn::new(cfg, 2, 5);

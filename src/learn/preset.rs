@@ -109,6 +109,7 @@ impl Preset {
             weight: 1.0,
             rollin_every: 150,
             rollin_episodes: 20,
+            infeasible_weight: 1.0,
         });
         Preset {
             name: "tuned".into(),
@@ -214,6 +215,11 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
     ] {
         bad(v.is_finite() && v >= 0.0, k, "must be a number >= 0");
     }
+    bad(
+        demo.infeasible_weight.is_finite() && demo.infeasible_weight > 0.0,
+        "dqn.demo.infeasible_weight",
+        "must be a number > 0",
+    );
     bad(
         head == Head::Multi,
         "dqn.demo",

@@ -74,6 +74,13 @@ fn training_from_demonstrations_is_deterministic_whatever_the_threads() {
         r#""fraction":1.5"#,
         &["dqn.demo.fraction", "must be in [0, 1]"],
     );
+    refused(
+        d.path(),
+        &demo,
+        r#""weight":1.0}"#,
+        r#""weight":1.0,"infeasible_weight":0}"#,
+        &["dqn.demo.infeasible_weight", "must be a number > 0"],
+    );
 }
 
 #[test]
