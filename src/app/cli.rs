@@ -310,7 +310,9 @@ pub enum FormationsAction {
 #[derive(Args, Debug)]
 pub struct EvalArgs {
     /// Comma-separated policies: random, classical, oracle (the oracle grid),
-    /// agent (the shipped model for --sensor), or .safetensors model files.
+    /// agent (the shipped model for --sensor), .safetensors model files, or
+    /// models joined by + (their ensemble); an agent written AGENT@rollout
+    /// decides by rollouts of itself (--rollout-horizon, --rollout-candidates).
     #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
     pub policy: Vec<String>,
     /// Formation set: train, test, a directory, one formation file, or gen:FAMILY:SEED:COUNT (generated in memory).
@@ -345,6 +347,15 @@ pub struct EvalArgs {
     /// the episode seed, so a figure never changes by being cached.
     #[arg(long, value_name = "DIR")]
     pub oracle_cache: Option<PathBuf>,
+    /// For agents written AGENT@rollout: how far each rollout flies, s
+    /// (default: to the episode's end, where no vehicle can do worse than
+    /// the greedy agent).
+    #[arg(long, value_name = "SECONDS")]
+    pub rollout_horizon: Option<f64>,
+    /// For agents written AGENT@rollout: first actions tried per decision,
+    /// the agent's own and the next best by its Q values (1 to 5).
+    #[arg(long, value_name = "N", default_value_t = 2)]
+    pub rollout_candidates: usize,
     #[command(flatten)]
     pub source: FormationSource,
 }

@@ -41,6 +41,10 @@ pub trait PolicyFactory: Send + Sync {
     fn obs_spec(&self) -> Option<ObsSpec> {
         None
     }
+    /// The same agent deciding by rollouts of itself, if this is an agent.
+    fn with_rollout(&self, _: crate::learn::rollout::Rollout) -> Option<Arc<dyn PolicyFactory>> {
+        None
+    }
 }
 
 pub struct RandomFactory;

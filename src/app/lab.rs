@@ -10,6 +10,8 @@ use crate::config::eval::Config;
 use crate::core::diag::SourceErrors;
 use crate::core::formation::{Formation, FormationSet, SetName, SlotTrack};
 use crate::core::sensors::SensorKind;
+use crate::core::sim::Action;
+use crate::learn::rollout::Rollout;
 use crate::learn::Preset;
 use crate::service::files;
 
@@ -143,8 +145,14 @@ pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
     let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
     let mut oracle = false;
     let mut sensors: Vec<SensorKind> = Vec::new();
+    let rollout = rollout_settings(&a, &config)?;
     for p in &a.policy {
-        match p.trim() {
+        let (name, improved) = match p.trim().strip_suffix("@rollout") {
+            Some(n) => (n.trim(), true),
+            None => (p.trim(), false),
+        };
+        let before = policies.len();
+        match name {
             "random" => policies.push(Arc::new(RandomFactory)),
             "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
             "oracle" => oracle = true,
@@ -169,8 +177,20 @@ pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
             }
             other => {
                 return Err(CliError::Usage(format!(
-                    "--policy: unknown policy `{other}` (random, classical, oracle, a .safetensors model, or models joined by + for their ensemble)"
+                    "--policy: unknown policy `{other}` (random, classical, oracle, agent, a .safetensors model, or models joined by + for their ensemble; an agent may end in @rollout)"
                 )))
+            }
+        }
+        if improved {
+            let agent = (policies.len() > before).then(|| policies.pop()).flatten();
+            match agent.and_then(|f| f.with_rollout(rollout)) {
+                Some(f) => policies.push(f),
+                None => {
+                    return Err(CliError::Usage(format!(
+                        "--policy `{}`: @rollout follows an agent (agent, a .safetensors model or an ensemble)",
+                        p.trim()
+                    )))
+                }
             }
         }
     }
@@ -339,6 +359,31 @@ fn load_policy_model(
     Ok(model)
 }
 
+/// The rollouts of `--policy AGENT@rollout`, checked.
+fn rollout_settings(a: &EvalArgs, config: &Config) -> Result<Rollout, CliError> {
+    let horizon = match a.rollout_horizon {
+        None => usize::MAX,
+        Some(s) if s.is_finite() && s >= config.sim.dt => (s / config.sim.dt).round() as usize,
+        Some(s) => {
+            return Err(CliError::Usage(format!(
+                "--rollout-horizon {s}: must be a number of seconds >= one control step ({} s)",
+                config.sim.dt
+            )))
+        }
+    };
+    if !(1..=Action::COUNT).contains(&a.rollout_candidates) {
+        return Err(CliError::Usage(format!(
+            "--rollout-candidates {}: must be 1 to {}",
+            a.rollout_candidates,
+            Action::COUNT
+        )));
+    }
+    Ok(Rollout {
+        horizon,
+        candidates: a.rollout_candidates,
+    })
+}
+
 /// `A.safetensors+B.safetensors+...`: the members' ensemble. Every member
 /// must read the same state vector (sensor, layout, scales), or their Q
 /// values would answer different questions.
@@ -381,6 +426,7 @@ fn ensemble_policy(
         label: format!("{} (ensemble {})", models[0].info.preset, stems.join("+")),
         nets: models.iter().flat_map(|m| m.nets()).collect(),
         obs: first.clone(),
+        rollout: None,
     };
     Ok((factory, first.sensor))
 }

@@ -20,6 +20,7 @@ use crate::core::sensors::{ObsSpec, SensorKind, Square};
 use crate::core::sim::Action;
 use crate::learn::dqn::{learning_reward, Dqn, QNet};
 use crate::learn::model::{Model, ModelInfo};
+use crate::learn::rollout::Rollout;
 use crate::learn::{AgentPolicy, Preset};
 
 #[derive(Clone)]
@@ -491,6 +492,7 @@ fn validate(
         label: "validation".into(),
         nets: vec![std::sync::Arc::new(net.clone())],
         obs: spec.clone(),
+        rollout: None,
     };
     let mut total = 0.0;
     let mut count = 0;
@@ -624,6 +626,11 @@ pub struct AgentFactory {
     pub label: String,
     pub nets: Vec<std::sync::Arc<QNet>>,
     pub obs: ObsSpec,
+    /// Decide by rollouts of the agent ([`RolloutPolicy`]); None: the
+    /// greedy agent alone.
+    ///
+    /// [`RolloutPolicy`]: crate::learn::rollout::RolloutPolicy
+    pub rollout: Option<Rollout>,
 }
 
 impl AgentFactory {
@@ -632,6 +639,7 @@ impl AgentFactory {
             label,
             nets: model.nets(),
             obs: model.info.obs.clone(),
+            rollout: None,
         }
     }
 }
@@ -641,9 +649,24 @@ impl PolicyFactory for AgentFactory {
         self.label.clone()
     }
     fn make(&self, _: usize, _: u64) -> Box<dyn Policy> {
+        if let Some(r) = self.rollout {
+            return Box::new(crate::learn::rollout::RolloutPolicy::new(
+                self.nets.clone(),
+                &self.obs,
+                r,
+            ));
+        }
         Box::new(AgentPolicy::ensemble(self.nets.clone(), &self.obs))
     }
     fn obs_spec(&self) -> Option<ObsSpec> {
         Some(self.obs.clone())
+    }
+    fn with_rollout(&self, r: Rollout) -> Option<std::sync::Arc<dyn PolicyFactory>> {
+        Some(std::sync::Arc::new(AgentFactory {
+            label: format!("{} {}", self.label, r.label()),
+            nets: self.nets.clone(),
+            obs: self.obs.clone(),
+            rollout: Some(r),
+        }))
     }
 }

@@ -9,6 +9,7 @@ pub mod nn;
 pub mod optim;
 pub mod preset;
 pub mod replay;
+pub mod rollout;
 
 use crate::core::policy::{Policy, VehicleView};
 use crate::core::sensors::{ObsSpec, SensorKind, Square};

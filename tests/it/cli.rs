@@ -83,6 +83,27 @@ fn bad_config_names_file_line_and_key_and_exits_2() {
     run(&["eval", "--policy", "magic"])
         .fails_with(2)
         .stderr_has("unknown policy `magic`");
+    run(&["eval", "--policy", "classical@rollout"])
+        .fails_with(2)
+        .stderr_has("@rollout follows an agent");
+    run(&[
+        "eval",
+        "--policy",
+        "agent@rollout",
+        "--rollout-candidates",
+        "6",
+    ])
+    .fails_with(2)
+    .stderr_has("--rollout-candidates 6: must be 1 to 5");
+    run(&[
+        "eval",
+        "--policy",
+        "agent@rollout",
+        "--rollout-horizon",
+        "0",
+    ])
+    .fails_with(2)
+    .stderr_has("--rollout-horizon 0: must be");
     run(&["eval", "--formation", "nope"])
         .fails_with(2)
         .stderr_has("available: ");

@@ -14,6 +14,7 @@ mod lossy;
 mod networks;
 mod props;
 mod results;
+mod rollout;
 mod scripts;
 mod swarm;
 mod swarm_flight;

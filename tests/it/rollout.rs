@@ -1,0 +1,64 @@
+//! The rollout agent's promise: with rollouts to the end of the episode,
+//! no vehicle's episode return is below the greedy agent's, whatever the
+//! number of candidates, because the agent's own flight is always one of
+//! them and the one chosen is kept as the next step's own flight.
+
+use std::sync::Arc;
+
+use swarmgate::app::eval::{run_episode, PolicyFactory};
+use swarmgate::app::train::AgentFactory;
+use swarmgate::config::eval::Config;
+use swarmgate::core::env::{prepare, TRACK_MARGIN_STEPS};
+use swarmgate::core::formation::Formation;
+use swarmgate::core::rng;
+use swarmgate::core::sensors::SensorKind;
+use swarmgate::learn::rollout::Rollout;
+
+/// Three vehicles on a ring of 8 m turning at 0.7 rad/s: each slot needs
+/// 3.9 m/s^2 against the 2 available, so the agent cannot simply track it
+/// and a better flight exists.
+fn fast_ring() -> Arc<Formation> {
+    let text = "vehicles = 3\n[parametric]\n\
+                x = \"30 + 8*cos(0.7*t + 2.0944*i)\"\n\
+                y = \"-20 + 8*sin(0.7*t + 2.0944*i)\"\n";
+    Arc::new(Formation::from_toml_str("ring.toml", "ring", text).expect("formation loads"))
+}
+
+fn returns(factory: &dyn PolicyFactory, seed: u64) -> Vec<f64> {
+    let mut cfg = Config::default();
+    cfg.sim.episode_steps = 120;
+    let spec = factory.obs_spec().expect("an agent reads its own layout");
+    let extra = TRACK_MARGIN_STEPS.max(spec.preview.iter().copied().max().unwrap_or(0) + 1);
+    let pf = prepare(&fast_ring(), &cfg.sim, extra);
+    let seed = rng::derive(11, "rollout-test", seed);
+    run_episode(&pf, &cfg.sim, &spec, seed, factory, &cfg.eval, false).vehicle_returns
+}
+
+#[test]
+fn rollouts_to_the_end_never_fly_worse_than_the_agent() {
+    let model =
+        swarmgate::learn::shipped_model(SensorKind::Localization).expect("shipped model loads");
+    let agent = AgentFactory::from_model("agent".into(), &model);
+    let mut gained = 0.0;
+    for seed in 0..2 {
+        let base = returns(&agent, seed);
+        for candidates in [2, 5] {
+            let r = Rollout {
+                horizon: 10_000,
+                candidates,
+            };
+            let improved = agent.with_rollout(r).expect("an agent takes rollouts");
+            let got = returns(improved.as_ref(), seed);
+            for (v, (g, b)) in got.iter().zip(&base).enumerate() {
+                assert!(
+                    g >= &(b - 1e-9),
+                    "seed {seed}, {candidates} candidates, vehicle {v}: {g} < {b}"
+                );
+                gained += g - b;
+            }
+        }
+    }
+    // Not a check that cannot fail: on this ring the rollouts do find
+    // better flights than the greedy agent's.
+    assert!(gained > 1.0, "the rollouts gained {gained} return in all");
+}
