@@ -25,7 +25,7 @@ use crate::core::env::{prepare, PreparedFormation, SwarmEnv, TRACK_MARGIN_STEPS}
 use crate::core::formation::FormationSet;
 use crate::core::policy::{
     Beam, BeamSearch, Classical, ClassicalGains, Oracle, OracleSetting, Policy, RandomPolicy,
-    VehicleView,
+    SwarmPolicy, VehicleView,
 };
 use crate::core::rng;
 use crate::core::sensors::ObsSpec;
@@ -36,6 +36,11 @@ pub trait PolicyFactory: Send + Sync {
     /// Row label in tables and file names.
     fn label(&self) -> String;
     fn make(&self, vehicle: usize, episode_seed: u64) -> Box<dyn Policy>;
+    /// Every vehicle's instance at once, deciding in one batch, if this
+    /// policy offers that (the same decisions as `make`'s, faster).
+    fn make_swarm(&self, _vehicles: usize, _episode_seed: u64) -> Option<Box<dyn SwarmPolicy>> {
+        None
+    }
     /// The state layout this policy reads, if it is not the plan's (a model
     /// records its own).
     fn obs_spec(&self) -> Option<ObsSpec> {
@@ -118,7 +123,11 @@ pub fn run_episode(
     let mut env = SwarmEnv::from_prepared(vec![pf.clone()], params.clone(), spec.clone());
     env.reset_with(0, seed);
     let n = env.vehicles();
-    let mut policies: Vec<Box<dyn Policy>> = (0..n).map(|i| factory.make(i, seed)).collect();
+    let mut swarm = factory.make_swarm(n, seed);
+    let mut policies: Vec<Box<dyn Policy>> = match swarm {
+        Some(_) => Vec::new(),
+        None => (0..n).map(|i| factory.make(i, seed)).collect(),
+    };
     let track = pf.track.clone();
     let mut returns = vec![0.0; n];
     let mut reach: Vec<Option<f64>> = vec![None; n];
@@ -131,17 +140,26 @@ pub fn run_episode(
     let (mut pos, mut min_sep) = (Vec::with_capacity(n), f64::INFINITY);
     while !env.done() {
         let k = env.step_index();
-        for (i, a) in actions.iter_mut().enumerate() {
-            let view = VehicleView {
+        // One step's views (they borrow the environment the step moves).
+        let views: Vec<VehicleView<'_>> = (0..n)
+            .map(|i| VehicleView {
                 state: &env.states()[i],
                 slot: i,
                 k,
                 track: &track,
                 obs: env.observation(i),
                 params,
-            };
-            *a = policies[i].act(&view);
+            })
+            .collect();
+        match swarm.as_mut() {
+            Some(s) => s.act_all(&views, &mut actions),
+            None => {
+                for ((a, p), view) in actions.iter_mut().zip(&mut policies).zip(&views) {
+                    *a = p.act(view);
+                }
+            }
         }
+        drop(views);
         let (rewards, _) = env.step(&actions);
         for (ret, r) in returns.iter_mut().zip(rewards) {
             *ret += r;

@@ -658,6 +658,14 @@ impl PolicyFactory for AgentFactory {
         }
         Box::new(AgentPolicy::ensemble(self.nets.clone(), &self.obs))
     }
+    fn make_swarm(&self, _: usize, _: u64) -> Option<Box<dyn crate::core::policy::SwarmPolicy>> {
+        let r = self.rollout?;
+        Some(Box::new(crate::learn::rollout::RolloutSwarm::new(
+            self.nets.clone(),
+            &self.obs,
+            r,
+        )))
+    }
     fn obs_spec(&self) -> Option<ObsSpec> {
         Some(self.obs.clone())
     }

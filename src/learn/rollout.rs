@@ -16,10 +16,19 @@
 //! the agent's summed Q values: `candidates` 5 tries every action, 2 one
 //! more than the agent's own.
 //!
+//! Every vehicle of a swarm is at the same step, so their flights all have
+//! the same length and are flown side by side, one row each of one forward
+//! pass per step ([`RolloutSwarm`]). A row's result depends on that row
+//! alone (see [`AgentBatch`]), so this changes how fast the vehicles
+//! decide, never what: each still flies only its own slot and state.
+//!
 //! It reads the true state, as the baselines do: a rollout must start where
 //! the vehicle is (with localization that is the agent's own reading).
 
-use crate::core::policy::{Policy, VehicleView};
+use std::collections::VecDeque;
+use std::sync::Arc;
+
+use crate::core::policy::{Policy, SwarmPolicy, VehicleView};
 use crate::core::sensors::ObsSpec;
 use crate::core::sim::{self, Action, VehicleState};
 use crate::learn::dqn::QNet;
@@ -58,55 +67,71 @@ struct Waypoint {
     tail: f64,
 }
 
-pub struct RolloutPolicy {
+/// What one vehicle's rollout agent carries from step to step.
+struct Vehicle {
     own: AgentPolicy,
-    batch: AgentBatch,
-    spec: ObsSpec,
-    cfg: Rollout,
     /// The rest of the flight chosen a step ago, nearest step first.
-    kept: std::collections::VecDeque<Waypoint>,
+    kept: VecDeque<Waypoint>,
 }
 
-/// One candidate's flight: its first action, its return, and its steps
-/// after the first.
+/// One candidate's flight: whose it is, its first action, its return, and
+/// its steps after the first.
 struct Flight {
+    vehicle: usize,
     first: Action,
     ret: f64,
     path: Vec<Waypoint>,
 }
 
-impl RolloutPolicy {
-    pub fn new(nets: Vec<std::sync::Arc<QNet>>, spec: &ObsSpec, cfg: Rollout) -> RolloutPolicy {
-        RolloutPolicy {
-            own: AgentPolicy::ensemble(nets.clone(), spec),
-            batch: AgentBatch::ensemble(nets, spec),
+/// Rollout agents for a whole swarm, one per vehicle, their flights flown
+/// in one batch per step.
+pub struct RolloutSwarm {
+    nets: Vec<Arc<QNet>>,
+    vehicles: Vec<Vehicle>,
+    batch: AgentBatch,
+    spec: ObsSpec,
+    cfg: Rollout,
+}
+
+impl RolloutSwarm {
+    pub fn new(nets: Vec<Arc<QNet>>, spec: &ObsSpec, cfg: Rollout) -> RolloutSwarm {
+        RolloutSwarm {
+            batch: AgentBatch::ensemble(nets.clone(), spec),
+            nets,
+            vehicles: Vec::new(),
             spec: spec.clone(),
             cfg,
-            kept: Default::default(),
         }
     }
 
     /// The other candidates' first actions, by falling summed Q (ties in
     /// action order).
-    fn others(&mut self, obs: &[f32], own: Action) -> Vec<Action> {
-        let q = self.own.q_values(obs);
+    fn others(&mut self, i: usize, obs: &[f32], own: Action) -> Vec<Action> {
+        let q = self.vehicles[i].own.q_values(obs);
         let mut rest: Vec<Action> = Action::ALL.into_iter().filter(|&a| a != own).collect();
         rest.sort_by(|a, b| q[b.index()].total_cmp(&q[a.index()]));
         rest.truncate(self.cfg.candidates.clamp(1, Action::COUNT) - 1);
         rest
     }
 
-    /// Flies every first action for `h` steps, the agent deciding after
-    /// the first, all of them in one batch per step.
-    fn fly(&mut self, v: &VehicleView<'_>, firsts: &[Action], h: usize) -> Vec<Flight> {
+    /// Flies every (vehicle, first action) for `h` steps, each vehicle's
+    /// agent deciding after the first, all of them in one batch per step.
+    fn fly(
+        &mut self,
+        views: &[VehicleView<'_>],
+        firsts: &[(usize, Action)],
+        h: usize,
+    ) -> Vec<Flight> {
         let mut states: Vec<VehicleState> = Vec::with_capacity(firsts.len());
         let mut fl: Vec<Flight> = Vec::with_capacity(firsts.len());
-        for &a in firsts {
+        for &(i, a) in firsts {
+            let v = &views[i];
             let mut s = *v.state;
             sim::step(&mut s, a, v.params);
             states.push(s);
             let r = sim::reward(s.pos, v.track.pos(v.slot, v.k + 1));
             fl.push(Flight {
+                vehicle: i,
                 first: a,
                 ret: r,
                 path: Vec::with_capacity(h),
@@ -114,13 +139,15 @@ impl RolloutPolicy {
         }
         for t in 1..h {
             self.batch.clear();
-            for s in &states {
+            for (s, f) in states.iter().zip(&fl) {
+                let v = &views[f.vehicle];
                 self.spec
                     .observe(s, v.track, v.slot, v.k + t, self.batch.next_row());
             }
             self.batch.decide();
-            for (i, (s, f)) in states.iter_mut().zip(&mut fl).enumerate() {
-                let a = self.batch.action(i);
+            for (row, (s, f)) in states.iter_mut().zip(&mut fl).enumerate() {
+                let v = &views[f.vehicle];
+                let a = self.batch.action(row);
                 let at = *s;
                 sim::step(s, a, v.params);
                 let r = sim::reward(s.pos, v.track.pos(v.slot, v.k + t + 1));
@@ -146,51 +173,103 @@ impl RolloutPolicy {
     }
 }
 
-impl Policy for RolloutPolicy {
-    fn act(&mut self, v: &VehicleView<'_>) -> Action {
-        let own = self.own.decide(v.obs);
-        let h = self
-            .cfg
-            .horizon
-            .min(v.params.episode_steps.saturating_sub(v.k));
-        // The agent's own flight from here is the rest of the one chosen a
-        // step ago, if the vehicle is where that flight put it and it ends
-        // where a new flight would.
-        let kept = match self.kept.pop_front() {
-            Some(w) if w.k == v.k && w.end == v.k + h && w.state == *v.state && w.action == own => {
-                Some(w.tail)
-            }
-            _ => {
-                self.kept.clear();
-                None
-            }
-        };
-        if h < 2 || self.cfg.candidates < 2 {
-            return own;
+impl SwarmPolicy for RolloutSwarm {
+    fn act_all(&mut self, views: &[VehicleView<'_>], out: &mut [Action]) {
+        while self.vehicles.len() < views.len() {
+            self.vehicles.push(Vehicle {
+                own: AgentPolicy::ensemble(self.nets.clone(), &self.spec),
+                kept: VecDeque::new(),
+            });
         }
-        // The agent's own flight is flown beside the others unless it was
-        // kept.
-        let mut firsts = self.others(v.obs, own);
-        if kept.is_none() {
-            firsts.insert(0, own);
+        // Each vehicle's own action, and the return of its own flight if
+        // the rest of the one chosen a step ago is it: the vehicle is where
+        // that flight put it and it ends where a new flight would.
+        let mut own = Vec::with_capacity(views.len());
+        let mut kept = Vec::with_capacity(views.len());
+        let mut firsts: Vec<(usize, Action, usize)> = Vec::new();
+        for (i, v) in views.iter().enumerate() {
+            let a = self.vehicles[i].own.decide(v.obs);
+            let h = self
+                .cfg
+                .horizon
+                .min(v.params.episode_steps.saturating_sub(v.k));
+            let kv = &mut self.vehicles[i].kept;
+            let k = match kv.pop_front() {
+                Some(w)
+                    if w.k == v.k && w.end == v.k + h && w.state == *v.state && w.action == a =>
+                {
+                    Some(w.tail)
+                }
+                _ => {
+                    kv.clear();
+                    None
+                }
+            };
+            own.push(a);
+            kept.push(k);
+            out[i] = a;
+            if h < 2 || self.cfg.candidates < 2 {
+                continue;
+            }
+            // The agent's own flight is flown beside the others unless it
+            // was kept.
+            if k.is_none() {
+                firsts.push((i, a, h));
+            }
+            for b in self.others(i, v.obs, a) {
+                firsts.push((i, b, h));
+            }
         }
-        let flights = self.fly(v, &firsts, h);
-        let (mut best, mut best_ret) = (None, kept.unwrap_or(f64::NEG_INFINITY));
-        for (i, f) in flights.iter().enumerate() {
+        // Flights of one length are flown together (in a swarm that is
+        // all of them: every vehicle is at the same step).
+        let mut lengths: Vec<usize> = firsts.iter().map(|f| f.2).collect();
+        lengths.sort_unstable();
+        lengths.dedup();
+        let mut flights = Vec::with_capacity(firsts.len());
+        for h in lengths {
+            let these: Vec<(usize, Action)> = firsts
+                .iter()
+                .filter(|f| f.2 == h)
+                .map(|f| (f.0, f.1))
+                .collect();
+            flights.extend(self.fly(views, &these, h));
+        }
+        let mut best: Vec<(Option<usize>, f64)> = kept
+            .iter()
+            .map(|k| (None, k.unwrap_or(f64::NEG_INFINITY)))
+            .collect();
+        for (n, f) in flights.iter().enumerate() {
+            let (b, ret) = &mut best[f.vehicle];
             // The agent's own action wins ties: only a strictly better
             // flight replaces it.
-            if f.first == own || f.ret > best_ret + 1e-9 {
-                best = Some(i);
-                best_ret = f.ret;
+            if f.first == own[f.vehicle] || f.ret > *ret + 1e-9 {
+                *b = Some(n);
+                *ret = f.ret;
             }
         }
-        match best {
-            Some(i) => {
-                let f = &flights[i];
-                self.kept = f.path.iter().copied().collect();
-                f.first
+        for (i, (b, _)) in best.into_iter().enumerate() {
+            if let Some(n) = b {
+                let f = &flights[n];
+                self.vehicles[i].kept = f.path.iter().copied().collect();
+                out[i] = f.first;
             }
-            None => own,
         }
+    }
+}
+
+/// One vehicle's rollout agent on its own (a swarm of one).
+pub struct RolloutPolicy(RolloutSwarm);
+
+impl RolloutPolicy {
+    pub fn new(nets: Vec<Arc<QNet>>, spec: &ObsSpec, cfg: Rollout) -> RolloutPolicy {
+        RolloutPolicy(RolloutSwarm::new(nets, spec, cfg))
+    }
+}
+
+impl Policy for RolloutPolicy {
+    fn act(&mut self, v: &VehicleView<'_>) -> Action {
+        let mut a = [Action::Idle];
+        self.0.act_all(std::slice::from_ref(v), &mut a);
+        a[0]
     }
 }

@@ -62,3 +62,36 @@ fn rollouts_to_the_end_never_fly_worse_than_the_agent() {
     // better flights than the greedy agent's.
     assert!(gained > 1.0, "the rollouts gained {gained} return in all");
 }
+
+/// The same factory with its batched swarm hidden, so `run_episode` makes
+/// one rollout agent per vehicle, each flying its own flights alone.
+struct OneByOne(Arc<dyn PolicyFactory>);
+impl PolicyFactory for OneByOne {
+    fn label(&self) -> String {
+        self.0.label()
+    }
+    fn make(&self, vehicle: usize, seed: u64) -> Box<dyn swarmgate::core::policy::Policy> {
+        self.0.make(vehicle, seed)
+    }
+    fn obs_spec(&self) -> Option<swarmgate::core::sensors::ObsSpec> {
+        self.0.obs_spec()
+    }
+}
+
+#[test]
+fn flying_the_swarm_in_one_batch_changes_no_decision() {
+    let model =
+        swarmgate::learn::shipped_model(SensorKind::Landmarks).expect("shipped model loads");
+    let agent = AgentFactory::from_model("agent".into(), &model);
+    let r = Rollout {
+        horizon: 10_000,
+        candidates: 3,
+    };
+    let batched = agent.with_rollout(r).expect("an agent takes rollouts");
+    assert!(batched.make_swarm(3, 0).is_some(), "the rollout agent batches its swarm");
+    let alone = OneByOne(batched.clone());
+    let (a, b) = (returns(batched.as_ref(), 2), returns(&alone, 2));
+    // Bit for bit: a row of the batch depends on that row alone.
+    assert_eq!(a, b, "batched returns {a:?}, one by one {b:?}");
+    assert_ne!(a, returns(&agent, 2), "the rollouts change the flight");
+}

@@ -39,3 +39,11 @@ pub trait Policy: Send {
     /// Picks the action for this step.
     fn act(&mut self, view: &VehicleView<'_>) -> Action;
 }
+
+/// Every vehicle's controller of one swarm, deciding together for speed
+/// only: vehicle `i`'s action must depend on `views[i]` and its own past
+/// alone, exactly as if it had its own [`Policy`] instance.
+pub trait SwarmPolicy: Send {
+    /// Picks `out[i]` for `views[i]`, every vehicle at this step.
+    fn act_all(&mut self, views: &[VehicleView<'_>], out: &mut [Action]);
+}
