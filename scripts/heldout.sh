@@ -17,5 +17,5 @@ set=${HELDOUT_SET:-gen:all:9100:120}
 out=docs/results/heldout
 mkdir -p "$out"
 "$bin" eval --set "$set" --seeds "${SEEDS:-2}" --config config/heldout.toml \
-  --policy "random,classical,models/paper-localization.safetensors,models/paper-landmarks.safetensors,models/paper-relative-localization.safetensors,models/paper-relative-landmarks.safetensors,models/localization.safetensors,models/landmarks.safetensors,oracle" \
+  --policy "random,classical,models/paper-localization.safetensors,models/paper-landmarks.safetensors,models/paper-relative-localization.safetensors,models/paper-relative-landmarks.safetensors,models/localization.safetensors,models/landmarks.safetensors,models/localization.safetensors@rollout,models/landmarks.safetensors@rollout,oracle" \
   --oracle-cache target/oracle-cache --no-plots --out "$out"
