@@ -111,6 +111,18 @@ fn bench_baselines(c: &mut Criterion) {
             width: 2048,
             gains: ClassicalGains::default(),
             receding: None,
+            polish: 0,
+        };
+        b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
+    });
+    // The same plan polished by the local search (config/ceiling.toml's
+    // reach): what `[oracle] polish` adds per vehicle and episode.
+    g.bench_function("beam2048_polish40_plan_300_steps", |b| {
+        let search = BeamSearch {
+            width: 2048,
+            gains: ClassicalGains::default(),
+            receding: None,
+            polish: 40,
         };
         b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
     });

@@ -89,6 +89,7 @@ impl PolicyFactory for OracleFactory {
                 width: self.0.beam,
                 gains: self.1,
                 receding: (!self.0.anchor.is_empty()).then(|| OracleSetting::new(&self.0.anchor)),
+                polish: self.0.polish,
             }))
         } else {
             Box::new(Oracle::warm(self.0.clone(), self.1))

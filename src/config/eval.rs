@@ -65,6 +65,9 @@ pub struct OracleConfig {
     /// Hold schedule of the receding-horizon oracle whose rollout anchors
     /// every beam (`[]`: the classical rollout alone).
     pub beam_anchor: Vec<usize>,
+    /// The beams' plans are polished by a local search whose paired moves
+    /// span at most this many steps (0: not polished).
+    pub polish: usize,
 }
 
 /// The largest beam width accepted: a million-state beam already takes
@@ -77,6 +80,7 @@ impl Default for OracleConfig {
             grid: default_grid().into_iter().map(|s| s.holds).collect(),
             beam: vec![DEFAULT_BEAM],
             beam_anchor: DEFAULT_BEAM_ANCHOR.to_vec(),
+            polish: DEFAULT_POLISH,
         }
     }
 }
@@ -84,6 +88,10 @@ impl Default for OracleConfig {
 /// The shipped beam width and anchor (config/eval.toml).
 pub const DEFAULT_BEAM: usize = 2048;
 pub const DEFAULT_BEAM_ANCHOR: [usize; 0] = [];
+/// The shipped reach of the local search on the beam's plan.
+pub const DEFAULT_POLISH: usize = 0;
+/// The longest reach accepted (a whole default episode).
+pub const MAX_POLISH: usize = 400;
 
 impl OracleConfig {
     pub fn settings(&self) -> Vec<OracleSetting> {
@@ -93,7 +101,7 @@ impl OracleConfig {
             .chain(
                 self.beam
                     .iter()
-                    .map(|&w| OracleSetting::beam(w, &self.beam_anchor)),
+                    .map(|&w| OracleSetting::beam(w, &self.beam_anchor).polished(self.polish)),
             )
             .collect()
     }
@@ -120,6 +128,15 @@ impl OracleConfig {
             if !(1..=MAX_BEAM).contains(&w) {
                 bad("beam", format!("a beam width is 1 to {MAX_BEAM}, got {w}"));
             }
+        }
+        if self.polish > MAX_POLISH {
+            bad(
+                "polish",
+                format!(
+                    "the local search reach is 0 to {MAX_POLISH} steps, got {}",
+                    self.polish
+                ),
+            );
         }
         for h in &self.grid {
             let text: Vec<String> = h.iter().map(|x| x.to_string()).collect();
@@ -305,6 +322,11 @@ mod tests {
         );
         let e = Config::from_toml_str("c.toml", "[oracle]\ngrid = []\nbeam = []\n").unwrap_err();
         assert_eq!(e.0[0].key.as_str(), "oracle.grid");
+        let e = Config::from_toml_str("c.toml", "[oracle]\n\npolish = 401\n").unwrap_err();
+        assert_eq!((e.0[0].line, e.0[0].key.as_str()), (3, "oracle.polish"));
+        let c = Config::from_toml_str("c.toml", "[oracle]\nbeam = [16]\npolish = 40\n").unwrap();
+        let names: Vec<String> = c.oracle.settings().into_iter().map(|s| s.name).collect();
+        assert!(names.contains(&"beam16+polish40".to_string()), "{names:?}");
         let c = Config::from_toml_str(
             "c.toml",
             "[oracle]\ngrid = []\nbeam = [16]\nbeam_anchor = [1, 2]\n",

@@ -88,7 +88,10 @@ fn flying_the_swarm_in_one_batch_changes_no_decision() {
         candidates: 3,
     };
     let batched = agent.with_rollout(r).expect("an agent takes rollouts");
-    assert!(batched.make_swarm(3, 0).is_some(), "the rollout agent batches its swarm");
+    assert!(
+        batched.make_swarm(3, 0).is_some(),
+        "the rollout agent batches its swarm"
+    );
     let alone = OneByOne(batched.clone());
     let (a, b) = (returns(batched.as_ref(), 2), returns(&alone, 2));
     // Bit for bit: a row of the batch depends on that row alone.

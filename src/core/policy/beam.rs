@@ -75,6 +75,9 @@ pub struct BeamSearch {
     pub gains: ClassicalGains,
     /// The receding-horizon setting whose rollout is an anchor, if any.
     pub receding: Option<OracleSetting>,
+    /// The reach of the local search run on the plan found
+    /// ([`super::polish`]); 0, none.
+    pub polish: usize,
 }
 
 /// The receding-horizon oracle's actions from `s` at `k0` to the episode's end.
@@ -211,6 +214,10 @@ pub fn plan_episode(
         let (parent, a) = layer[idx];
         plan[j] = a;
         idx = parent as usize;
+    }
+    if search.polish > 0 {
+        let ret = super::polish::polish(&mut plan, s, track, slot, k0, params, search.polish);
+        return (plan, ret);
     }
     (plan, best)
 }
@@ -351,6 +358,7 @@ mod tests {
             width,
             gains: ClassicalGains::default(),
             receding: None,
+            polish: 0,
         }
     }
 
@@ -422,6 +430,7 @@ mod tests {
         let r_rh = fly(&rh, s, &tr, &p);
         let search = BeamSearch {
             receding: Some(setting),
+            polish: 0,
             ..bs(2)
         };
         let (plan, ret) = plan_episode(&search, &s, &tr, 0, 0, &p);

@@ -10,6 +10,7 @@
 pub mod beam;
 pub mod classical;
 pub mod oracle;
+pub mod polish;
 pub mod random;
 
 use crate::core::formation::SlotTrack;

@@ -49,6 +49,10 @@ pub struct OracleSetting {
     /// For a beam: the hold schedule of the receding-horizon oracle whose
     /// rollout anchors it (empty: the classical rollout alone).
     pub anchor: Vec<usize>,
+    /// For a beam: how far apart (steps) the two changes of a paired move
+    /// of the local search on its plan may be ([`super::polish`]); 0, no
+    /// local search.
+    pub polish: usize,
 }
 
 impl OracleSetting {
@@ -69,6 +73,7 @@ impl OracleSetting {
             holds: holds.to_vec(),
             beam: 0,
             anchor: Vec::new(),
+            polish: 0,
         }
     }
 
@@ -86,7 +91,18 @@ impl OracleSetting {
             holds: Vec::new(),
             beam: width,
             anchor: anchor.to_vec(),
+            polish: 0,
         }
+    }
+
+    /// This beam with its plan polished by local search (`reach` > 0), a
+    /// setting of its own name (and so of its own cache entries).
+    pub fn polished(mut self, reach: usize) -> OracleSetting {
+        if self.beam > 0 && reach > 0 {
+            self.polish = reach;
+            self.name = format!("{}+polish{reach}", self.name);
+        }
+        self
     }
 
     /// Planning horizon in steps; a beam plans to the episode's end.
