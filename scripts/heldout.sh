@@ -1,14 +1,14 @@
 #!/usr/bin/env bash
 # The held-out benchmark: 120 generated formations (generator seed 9100, all
 # six families, regenerated in memory from the seed), both shipped tuned
-# agents, the paper and paper-relative agents against random, classical and the oracle, two
-# episodes per formation. Reported once per shipped model: nothing is chosen
-# on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
+# agents greedy and with decision-time rollouts (@rollout, 2 candidates), the
+# paper and paper-relative agents against random, classical and the oracle,
+# two episodes per formation. Reported once per shipped model: nothing is
+# chosen on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
 # eval.json, score_distribution.png). The oracle's episodes are cached in
-# target/oracle-cache, so a second run (new models, same settings) costs
-# seconds. A cold run takes 704 s on this project's current 2-core machine
-# (1,342 s before the oracle's diamond bound; 763 s on an earlier machine
-# with one-network agents and the disc bound).
+# target/oracle-cache, so a second run (same settings) pays only for the
+# policies. A cold run took 1,551 s on an AMD EPYC (Zen 4) 2-core machine,
+# about half of it the rollout rows; 704 s without them on an earlier one.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
