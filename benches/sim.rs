@@ -106,26 +106,22 @@ fn bench_baselines(c: &mut Criterion) {
     // The whole-episode beam plans 300 steps from step 100 in one call; it
     // is paid once per vehicle and episode, not per step.
     g.sample_size(10);
-    g.bench_function("beam2048_plan_300_steps", |b| {
+    // Polished by the local search at config/ceiling.toml's reach, it
+    // shows what `[oracle] polish` adds per vehicle and episode.
+    for (name, polish) in [
+        ("beam2048_plan_300_steps", 0),
+        ("beam2048_polish40_plan_300_steps", 40),
+    ] {
         let search = BeamSearch {
             width: 2048,
             gains: ClassicalGains::default(),
             receding: None,
-            polish: 0,
+            polish,
         };
-        b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
-    });
-    // The same plan polished by the local search (config/ceiling.toml's
-    // reach): what `[oracle] polish` adds per vehicle and episode.
-    g.bench_function("beam2048_polish40_plan_300_steps", |b| {
-        let search = BeamSearch {
-            width: 2048,
-            gains: ClassicalGains::default(),
-            receding: None,
-            polish: 40,
-        };
-        b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
-    });
+        g.bench_function(name, |b| {
+            b.iter(|| black_box(plan_episode(&search, &state, &track, 0, 100, &p).1))
+        });
+    }
     g.finish();
 }
 
