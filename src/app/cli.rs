@@ -356,6 +356,11 @@ pub struct EvalArgs {
     /// the agent's own and the next best by its Q values (1 to 5).
     #[arg(long, value_name = "N", default_value_t = 2)]
     pub rollout_candidates: usize,
+    /// For agents written AGENT@rollout: stop trying other first actions
+    /// while the agent's own flight stays within this many metres of its
+    /// slot on average for the rest of the episode (default: always try).
+    #[arg(long, value_name = "METRES")]
+    pub rollout_within: Option<f64>,
     #[command(flatten)]
     pub source: FormationSource,
 }

@@ -378,9 +378,19 @@ fn rollout_settings(a: &EvalArgs, config: &Config) -> Result<Rollout, CliError> 
             Action::COUNT
         )));
     }
+    let within = match a.rollout_within {
+        None => 0.0,
+        Some(m) if m.is_finite() && m > 0.0 && m < 2.0 => m,
+        Some(m) => {
+            return Err(CliError::Usage(format!(
+                "--rollout-within {m}: must be a distance in metres above 0 and below 2 (the reward's clip)"
+            )))
+        }
+    };
     Ok(Rollout {
         horizon,
         candidates: a.rollout_candidates,
+        within,
     })
 }
 

@@ -35,12 +35,17 @@ use crate::learn::dqn::QNet;
 use crate::learn::{AgentBatch, AgentPolicy};
 
 /// How far and how wide a rollout agent looks.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Rollout {
     /// Steps flown after each candidate (capped at the episode's end).
     pub horizon: usize,
     /// Candidate first actions, the agent's own included (1 to 5).
     pub candidates: usize,
+    /// A vehicle stops trying other first actions while its own flight
+    /// keeps it within this many metres of its slot on average for the
+    /// rest of the episode (its return then lies within this much per step
+    /// of the best any flight can have); 0, it always tries them.
+    pub within: f64,
 }
 
 impl Rollout {
@@ -51,7 +56,14 @@ impl Rollout {
         } else {
             format!("{} steps", self.horizon)
         };
-        format!("@rollout ({} of 5, {far})", self.candidates)
+        if self.within > 0.0 {
+            format!(
+                "@rollout ({} of 5, {far}, within {} m)",
+                self.candidates, self.within
+            )
+        } else {
+            format!("@rollout ({} of 5, {far})", self.candidates)
+        }
     }
 }
 
@@ -209,6 +221,11 @@ impl SwarmPolicy for RolloutSwarm {
             kept.push(k);
             out[i] = a;
             if h < 2 || self.cfg.candidates < 2 {
+                continue;
+            }
+            // Every step's reward is at most 1, so a kept flight this close
+            // to h leaves at most `within` per step for any other to gain.
+            if k.is_some_and(|t| self.cfg.within > 0.0 && t >= h as f64 * (1.0 - self.cfg.within)) {
                 continue;
             }
             // The agent's own flight is flown beside the others unless it

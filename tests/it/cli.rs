@@ -104,6 +104,11 @@ fn bad_config_names_file_line_and_key_and_exits_2() {
     ])
     .fails_with(2)
     .stderr_has("--rollout-horizon 0: must be");
+    for m in ["0", "2", "inf"] {
+        run(&["eval", "--policy", "agent@rollout", "--rollout-within", m])
+            .fails_with(2)
+            .stderr_has(&format!("--rollout-within {m}: must be"));
+    }
     run(&["eval", "--formation", "nope"])
         .fails_with(2)
         .stderr_has("available: ");

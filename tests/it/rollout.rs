@@ -42,17 +42,20 @@ fn rollouts_to_the_end_never_fly_worse_than_the_agent() {
     let mut gained = 0.0;
     for seed in 0..2 {
         let base = returns(&agent, seed);
-        for candidates in [2, 5] {
+        // Stopping the search while the own flight is close enough keeps
+        // the promise: the own action is still taken unless beaten.
+        for (candidates, within) in [(2, 0.0), (5, 0.0), (2, 0.05)] {
             let r = Rollout {
                 horizon: 10_000,
                 candidates,
+                within,
             };
             let improved = agent.with_rollout(r).expect("an agent takes rollouts");
             let got = returns(improved.as_ref(), seed);
             for (v, (g, b)) in got.iter().zip(&base).enumerate() {
                 assert!(
                     g >= &(b - 1e-9),
-                    "seed {seed}, {candidates} candidates, vehicle {v}: {g} < {b}"
+                    "seed {seed}, {candidates} candidates within {within}, vehicle {v}: {g} < {b}"
                 );
                 gained += g - b;
             }
@@ -86,6 +89,7 @@ fn flying_the_swarm_in_one_batch_changes_no_decision() {
     let r = Rollout {
         horizon: 10_000,
         candidates: 3,
+        within: 0.0,
     };
     let batched = agent.with_rollout(r).expect("an agent takes rollouts");
     assert!(
