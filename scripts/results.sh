@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Regenerates the README's results section: every F_test
-# formation, both sensors, random / classical / paper / tuned / oracle, over
+# formation, both sensors, random / classical / paper / tuned (greedy and
+# with decision-time rollouts, @rollout) / oracle, over
 # the same 10 fixed-seed episodes; trajectory figures of the shipped agent on
 # the figure-eight and the infeasible star; learning curves. Nothing in the
 # section is typed by hand: this script writes it between the markers.
@@ -12,7 +13,7 @@ seeds=${SEEDS:-10}
 mkdir -p docs/results docs/figures
 for s in localization landmarks; do
   "$bin" eval --set test --seeds "$seeds" --sensor "$s" \
-    --policy "random,classical,models/paper-$s.safetensors,models/paper-relative-$s.safetensors,models/$s.safetensors,oracle" \
+    --policy "random,classical,models/paper-$s.safetensors,models/paper-relative-$s.safetensors,models/$s.safetensors,models/$s.safetensors@rollout,oracle" \
     --oracle-cache target/oracle-cache --out "docs/results/$s" > /dev/null
   for f in figure-eight-5 acute-star-5; do
     cp "docs/results/$s/traj_${f}_tuned__${s}_.png" "docs/figures/agent_${s}_${f}.png"
