@@ -103,6 +103,8 @@ pub struct RolloutSwarm {
     batch: AgentBatch,
     spec: ObsSpec,
     cfg: Rollout,
+    /// Flights begun so far (what the rollouts cost).
+    flown: usize,
 }
 
 impl RolloutSwarm {
@@ -113,7 +115,13 @@ impl RolloutSwarm {
             vehicles: Vec::new(),
             spec: spec.clone(),
             cfg,
+            flown: 0,
         }
+    }
+
+    /// How many flights the swarm has begun so far.
+    pub fn flights_flown(&self) -> usize {
+        self.flown
     }
 
     /// The other candidates' first actions, by falling summed Q (ties in
@@ -134,6 +142,7 @@ impl RolloutSwarm {
         firsts: &[(usize, Action)],
         h: usize,
     ) -> Vec<Flight> {
+        self.flown += firsts.len();
         let mut states: Vec<VehicleState> = Vec::with_capacity(firsts.len());
         let mut fl: Vec<Flight> = Vec::with_capacity(firsts.len());
         for &(i, a) in firsts {
@@ -288,5 +297,79 @@ impl Policy for RolloutPolicy {
         let mut a = [Action::Idle];
         self.0.act_all(std::slice::from_ref(v), &mut a);
         a[0]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::core::formation::{Formation, SlotTrack};
+    use crate::core::sensors::SensorKind;
+    use crate::core::sim::{SimParams, Vec2};
+
+    /// Flies one vehicle on a slow ring (0.8 m/s, well within reach) from
+    /// 1 m off its slot; returns its return and the swarm's flights.
+    fn fly(within: Option<f64>) -> (f64, usize) {
+        let m = crate::learn::shipped_model(SensorKind::Localization).unwrap();
+        let text = "vehicles = 1\n[parametric]\nx = \"8*cos(0.1*t)\"\ny = \"8*sin(0.1*t)\"\n";
+        let f = Formation::from_toml_str("r.toml", "r", text).unwrap();
+        let p = SimParams {
+            episode_steps: 150,
+            ..SimParams::default()
+        };
+        let extra = m.info.obs.preview.iter().copied().max().unwrap_or(0) + 2;
+        let track = SlotTrack::new(&f, 0.0, p.dt, p.episode_steps + extra);
+        let spec = &m.info.obs;
+        let mut greedy = AgentPolicy::of_model(&m);
+        let mut swarm = within.map(|w| {
+            let cfg = Rollout {
+                horizon: usize::MAX,
+                candidates: 2,
+                within: w,
+            };
+            RolloutSwarm::new(m.nets(), spec, cfg)
+        });
+        let mut st = VehicleState::at_rest(Vec2::new(9.0, 0.0));
+        let mut obs = vec![0.0f32; spec.dim()];
+        let mut ret = 0.0;
+        for k in 0..p.episode_steps {
+            spec.observe(&st, &track, 0, k, &mut obs);
+            let view = VehicleView {
+                state: &st,
+                slot: 0,
+                k,
+                track: &track,
+                obs: &obs,
+                params: &p,
+            };
+            let a = match swarm.as_mut() {
+                Some(sw) => {
+                    let mut a = [Action::Idle];
+                    sw.act_all(std::slice::from_ref(&view), &mut a);
+                    a[0]
+                }
+                None => greedy.decide(&obs),
+            };
+            sim::step(&mut st, a, &p);
+            ret += sim::reward(st.pos, track.pos(0, k + 1));
+        }
+        (ret, swarm.map_or(0, |s| s.flights_flown()))
+    }
+
+    #[test]
+    fn stopping_within_a_distance_flies_fewer_flights_and_keeps_the_promise() {
+        let (greedy, _) = fly(None);
+        let (all, flown_all) = fly(Some(0.0));
+        let (near, flown_near) = fly(Some(0.05));
+        assert!(
+            all >= greedy - 1e-9 && near >= greedy - 1e-9,
+            "{all} {near} < {greedy}"
+        );
+        // Once the vehicle holds its slot, its own flight is within 5 cm
+        // on average and the other candidate is no longer flown.
+        assert!(
+            flown_near < flown_all / 2,
+            "{flown_near} flights within 0.05 m, {flown_all} without"
+        );
     }
 }
