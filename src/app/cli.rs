@@ -175,6 +175,10 @@ pub struct SitlArgs {
     pub model: Option<PathBuf>,
     #[arg(long, value_enum)]
     pub sensor: Option<SensorKind>,
+    /// Fly the agents with decision-time rollouts over this many seconds
+    /// (2 candidate actions each step; 0: the greedy agents, the default).
+    #[arg(long, value_name = "SECONDS")]
+    pub rollout_horizon: Option<f64>,
     /// Library formation flown in the formation mode (while FORM_ID = -1).
     #[arg(long)]
     pub formation: Option<String>,

@@ -34,6 +34,7 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
         endpoints: a.endpoints.clone(),
         rates: a.rates.clone(),
         model: a.model.as_ref().map(|p| p.display().to_string()),
+        rollout: a.rollout_horizon,
         duration: a.duration,
         groups: a.groups.clone(),
     };

@@ -78,6 +78,12 @@ pub struct GroupSection {
     pub origin: [f64; 2],
 }
 
+/// The shortest and longest rollout horizons, s: two control steps (one
+/// step leaves no other action to try), and a minute (each vehicle flies
+/// one flight that long every step).
+pub const ROLLOUT_MIN: f64 = 0.2;
+pub const ROLLOUT_MAX: f64 = 60.0;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwarmSection {
@@ -93,6 +99,9 @@ pub struct SwarmSection {
     pub takeoff_alt: f64,
     pub mission_speed: f64,
     pub control: Control,
+    /// Decision-time rollouts of the agents over this many seconds (0:
+    /// the greedy agents).
+    pub rollout: f64,
 }
 
 impl Default for SwarmSection {
@@ -110,6 +119,7 @@ impl Default for SwarmSection {
             takeoff_alt: 10.0,
             mission_speed: 3.0,
             control: Control::Agent,
+            rollout: 0.0,
         }
     }
 }
@@ -214,6 +224,8 @@ pub struct SitlFlags {
     pub rates: Vec<String>,
     /// Model file path over `swarm.model`.
     pub model: Option<String>,
+    /// Rollout horizon, s, over `swarm.rollout`.
+    pub rollout: Option<f64>,
     /// Simulation seconds to run (flag only).
     pub duration: Option<f64>,
     /// `FORMATION:COUNT[@NORTH,EAST]`, replacing the `[[group]]` tables
@@ -395,6 +407,10 @@ impl SitlPlan {
             c.swarm.model = m.clone();
             set.insert("swarm.model".into(), "--model");
         }
+        if let Some(r) = f.rollout {
+            c.swarm.rollout = r;
+            set.insert("swarm.rollout".into(), "--rollout-horizon");
+        }
         for r in &f.rates {
             let Some((name, hz)) = r.split_once('=') else {
                 errs.push(flag_error("--rate", format!("`{r}`: expected NAME=HZ")));
@@ -513,6 +529,15 @@ impl SitlConfig {
             if !(v.is_finite() && v >= lo && v <= hi) {
                 bad(k, format!("must be in [{lo}, {hi}], got {v}"));
             }
+        }
+        let r = s.rollout;
+        if !(r == 0.0 || (r.is_finite() && (ROLLOUT_MIN..=ROLLOUT_MAX).contains(&r))) {
+            bad(
+                "swarm.rollout",
+                format!(
+                    "a horizon in seconds, 0 (off) or in [{ROLLOUT_MIN}, {ROLLOUT_MAX}], got {r}"
+                ),
+            );
         }
         for (k, g) in self.group.iter().enumerate() {
             if g.vehicles == 0 {

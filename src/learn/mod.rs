@@ -195,6 +195,13 @@ impl AgentBatch {
         &mut self.states[at..]
     }
 
+    /// Row `row`'s state vector as filled (before [`decide`](Self::decide)
+    /// turns it into the canonical frame).
+    pub fn row(&self, row: usize) -> &[f32] {
+        let d = self.spec.dim();
+        &self.states[row * d..(row + 1) * d]
+    }
+
     /// Decides every row (in the canonical frame when the spec is
     /// `symmetric`, the action turned back to the world).
     pub fn decide(&mut self) {

@@ -2,19 +2,21 @@
 //! algorithm: Bertsekas, Tsitsiklis and Wu, J. Heuristics 1997; Tesauro and
 //! Galperin, NIPS 1996). At each step a vehicle takes each candidate first
 //! action, flies its own greedy policy from there to the end of the
-//! episode against its own slot's known future, and takes the candidate
-//! whose flight scores best. A vehicle's dynamics are deterministic and its
-//! reward depends on its own path only, so every rollout is exact.
+//! episode (or for a fixed horizon) against its own slot's known future,
+//! and takes the candidate whose flight scores best. A vehicle's dynamics
+//! are deterministic and its reward depends on its own path only, so every
+//! rollout is exact.
 //!
 //! The agent's own action is always a candidate, and the flight chosen at
 //! one step is, from the next step on, the agent's own flight from where
-//! the vehicle then is (its return is kept, not flown again). So the
-//! return promised at each step never falls, and with rollouts to the end
-//! of the episode the vehicle's episode return is at least the greedy
-//! agent's (the rollout algorithm's cost improvement). On a tie the agent's
-//! own action is kept. The other candidates are the next best actions by
-//! the agent's summed Q values: `candidates` 5 tries every action, 2 one
-//! more than the agent's own.
+//! the vehicle then is (its return is kept, not flown again; with a fixed
+//! horizon it is flown one step further). So with rollouts to the end of
+//! the episode the return promised at each step never falls, and the
+//! vehicle's episode return is at least the greedy agent's (the rollout
+//! algorithm's cost improvement); a fixed horizon keeps no such promise.
+//! On a tie the agent's own action is kept. The other candidates are the
+//! next best actions by the agent's summed Q values: `candidates` 5 tries
+//! every action, 2 one more than the agent's own.
 //!
 //! Every vehicle of a swarm is at the same step, so their flights all have
 //! the same length and are flown side by side, one row each of one forward
@@ -24,13 +26,16 @@
 //!
 //! It reads the true state, as the baselines do: a rollout must start where
 //! the vehicle is (with localization that is the agent's own reading).
+//! What a vehicle's future looks like to it is a [`Course`]: an episode's
+//! slot track in `eval`, the slot's target function in the SITL.
 
 use std::collections::VecDeque;
 use std::sync::Arc;
 
+use crate::core::formation::SlotTrack;
 use crate::core::policy::{Policy, SwarmPolicy, VehicleView};
 use crate::core::sensors::ObsSpec;
-use crate::core::sim::{self, Action, VehicleState};
+use crate::core::sim::{self, Action, SimParams, Vec2, VehicleState};
 use crate::learn::dqn::QNet;
 use crate::learn::{AgentBatch, AgentPolicy};
 
@@ -67,6 +72,50 @@ impl Rollout {
     }
 }
 
+/// One vehicle's future as its rollouts see it, `m` control steps from the
+/// decision (m = 0 is now).
+pub trait Course {
+    /// The agent's state vector m steps from now with the vehicle in `s`.
+    fn observe(&self, spec: &ObsSpec, s: &VehicleState, m: usize, out: &mut [f32]);
+    /// Where the slot is m steps from now (the reward's reference).
+    fn slot(&self, m: usize) -> Vec2;
+}
+
+/// An episode's slot track from step `k` on.
+pub struct TrackCourse<'a> {
+    pub track: &'a SlotTrack,
+    pub slot: usize,
+    pub k: usize,
+}
+
+impl Course for TrackCourse<'_> {
+    fn observe(&self, spec: &ObsSpec, s: &VehicleState, m: usize, out: &mut [f32]) {
+        spec.observe(s, self.track, self.slot, self.k + m, out);
+    }
+    fn slot(&self, m: usize) -> Vec2 {
+        self.track.pos(self.slot, self.k + m)
+    }
+}
+
+/// What one vehicle decides from.
+pub struct Decision<'a> {
+    /// Which vehicle: its agent and its kept flight.
+    pub id: usize,
+    /// The control step now (any count that rises by one per step).
+    pub k: usize,
+    /// What the vehicle's course is: a kept flight is used only on the
+    /// course it was flown on.
+    pub course_key: u64,
+    pub state: &'a VehicleState,
+    /// The agent's state vector now.
+    pub obs: &'a [f32],
+    pub course: &'a dyn Course,
+    /// The control period and action size.
+    pub params: &'a SimParams,
+    /// Control steps left to the episode's end (usize::MAX: no end).
+    pub left: usize,
+}
+
 /// One step of a flight: the step index, the state there, the agent's
 /// action there and the return from there to the flight's end.
 #[derive(Debug, Clone, Copy)]
@@ -84,15 +133,19 @@ struct Vehicle {
     own: AgentPolicy,
     /// The rest of the flight chosen a step ago, nearest step first.
     kept: VecDeque<Waypoint>,
+    /// Where that flight ends, and the course it was flown on.
+    last: VehicleState,
+    course_key: u64,
 }
 
-/// One candidate's flight: whose it is, its first action, its return, and
-/// its steps after the first.
+/// One candidate's flight: whose it is, its first action, its return, its
+/// steps after the first and where it ends.
 struct Flight {
-    vehicle: usize,
+    decision: usize,
     first: Action,
     ret: f64,
     path: Vec<Waypoint>,
+    last: VehicleState,
 }
 
 /// Rollout agents for a whole swarm, one per vehicle, their flights flown
@@ -103,8 +156,9 @@ pub struct RolloutSwarm {
     batch: AgentBatch,
     spec: ObsSpec,
     cfg: Rollout,
-    /// Flights begun so far (what the rollouts cost).
+    /// Flights begun so far (what the rollouts cost), and decisions made.
     flown: usize,
+    decided: usize,
 }
 
 impl RolloutSwarm {
@@ -116,6 +170,7 @@ impl RolloutSwarm {
             spec: spec.clone(),
             cfg,
             flown: 0,
+            decided: 0,
         }
     }
 
@@ -124,59 +179,63 @@ impl RolloutSwarm {
         self.flown
     }
 
+    /// How many decisions the swarm has made so far (one per vehicle and
+    /// step).
+    pub fn decisions(&self) -> usize {
+        self.decided
+    }
+
+    /// The settings it decides with.
+    pub fn settings(&self) -> Rollout {
+        self.cfg
+    }
+
     /// The other candidates' first actions, by falling summed Q (ties in
     /// action order).
-    fn others(&mut self, i: usize, obs: &[f32], own: Action) -> Vec<Action> {
-        let q = self.vehicles[i].own.q_values(obs);
+    fn others(&mut self, id: usize, obs: &[f32], own: Action) -> Vec<Action> {
+        let q = self.vehicles[id].own.q_values(obs);
         let mut rest: Vec<Action> = Action::ALL.into_iter().filter(|&a| a != own).collect();
         rest.sort_by(|a, b| q[b.index()].total_cmp(&q[a.index()]));
         rest.truncate(self.cfg.candidates.clamp(1, Action::COUNT) - 1);
         rest
     }
 
-    /// Flies every (vehicle, first action) for `h` steps, each vehicle's
+    /// Flies every (decision, first action) for `h` steps, each vehicle's
     /// agent deciding after the first, all of them in one batch per step.
-    fn fly(
-        &mut self,
-        views: &[VehicleView<'_>],
-        firsts: &[(usize, Action)],
-        h: usize,
-    ) -> Vec<Flight> {
+    fn fly(&mut self, ds: &[Decision<'_>], firsts: &[(usize, Action)], h: usize) -> Vec<Flight> {
         self.flown += firsts.len();
-        let mut states: Vec<VehicleState> = Vec::with_capacity(firsts.len());
         let mut fl: Vec<Flight> = Vec::with_capacity(firsts.len());
-        for &(i, a) in firsts {
-            let v = &views[i];
-            let mut s = *v.state;
-            sim::step(&mut s, a, v.params);
-            states.push(s);
-            let r = sim::reward(s.pos, v.track.pos(v.slot, v.k + 1));
+        for &(n, a) in firsts {
+            let d = &ds[n];
+            let mut s = *d.state;
+            sim::step(&mut s, a, d.params);
             fl.push(Flight {
-                vehicle: i,
+                decision: n,
                 first: a,
-                ret: r,
+                ret: sim::reward(s.pos, d.course.slot(1)),
                 path: Vec::with_capacity(h),
+                last: s,
             });
         }
         for t in 1..h {
             self.batch.clear();
-            for (s, f) in states.iter().zip(&fl) {
-                let v = &views[f.vehicle];
-                self.spec
-                    .observe(s, v.track, v.slot, v.k + t, self.batch.next_row());
+            for f in &fl {
+                let d = &ds[f.decision];
+                d.course
+                    .observe(&self.spec, &f.last, t, self.batch.next_row());
             }
             self.batch.decide();
-            for (row, (s, f)) in states.iter_mut().zip(&mut fl).enumerate() {
-                let v = &views[f.vehicle];
+            for (row, f) in fl.iter_mut().enumerate() {
+                let d = &ds[f.decision];
                 let a = self.batch.action(row);
-                let at = *s;
-                sim::step(s, a, v.params);
-                let r = sim::reward(s.pos, v.track.pos(v.slot, v.k + t + 1));
+                let at = f.last;
+                sim::step(&mut f.last, a, d.params);
+                let r = sim::reward(f.last.pos, d.course.slot(t + 1));
                 f.ret += r;
                 // The reward for now; made the return from here on below.
                 f.path.push(Waypoint {
-                    k: v.k + t,
-                    end: v.k + h,
+                    k: d.k + t,
+                    end: d.k + h,
                     state: at,
                     action: a,
                     tail: r,
@@ -192,58 +251,122 @@ impl RolloutSwarm {
         }
         fl
     }
-}
 
-impl SwarmPolicy for RolloutSwarm {
-    fn act_all(&mut self, views: &[VehicleView<'_>], out: &mut [Action]) {
-        while self.vehicles.len() < views.len() {
+    /// Flies the kept flights of `ds[n]` for `(n, _)` in `ext` one step
+    /// further (a fixed horizon moves on by a step each step), in one batch;
+    /// returns each one's return from now to its new end.
+    fn extend(&mut self, ds: &[Decision<'_>], ext: &[usize]) -> Vec<f64> {
+        self.batch.clear();
+        for &n in ext {
+            let d = &ds[n];
+            let v = &self.vehicles[d.id];
+            let m = v.kept.back().map_or(0, |w| w.end - d.k);
+            d.course
+                .observe(&self.spec, &v.last, m, self.batch.next_row());
+        }
+        self.batch.decide();
+        let mut out = Vec::with_capacity(ext.len());
+        for (row, &n) in ext.iter().enumerate() {
+            let d = &ds[n];
+            let a = self.batch.action(row);
+            let v = &mut self.vehicles[d.id];
+            let end = v.kept.back().map_or(d.k, |w| w.end);
+            let at = v.last;
+            sim::step(&mut v.last, a, d.params);
+            let r = sim::reward(v.last.pos, d.course.slot(end - d.k + 1));
+            for w in v.kept.iter_mut() {
+                w.end = end + 1;
+                w.tail += r;
+            }
+            v.kept.push_back(Waypoint {
+                k: end,
+                end: end + 1,
+                state: at,
+                action: a,
+                tail: r,
+            });
+            out.push(v.kept.front().map_or(r, |w| w.tail));
+        }
+        out
+    }
+
+    /// Each decision's action into `out` (one per decision, in order).
+    pub fn decide(&mut self, ds: &[Decision<'_>], out: &mut [Action]) {
+        self.decided += ds.len();
+        let top = ds.iter().map(|d| d.id + 1).max().unwrap_or(0);
+        while self.vehicles.len() < top {
             self.vehicles.push(Vehicle {
                 own: AgentPolicy::ensemble(self.nets.clone(), &self.spec),
                 kept: VecDeque::new(),
+                last: VehicleState::at_rest(Vec2::zeros()),
+                course_key: 0,
             });
         }
         // Each vehicle's own action, and the return of its own flight if
         // the rest of the one chosen a step ago is it: the vehicle is where
-        // that flight put it and it ends where a new flight would.
-        let mut own = Vec::with_capacity(views.len());
-        let mut kept = Vec::with_capacity(views.len());
-        let mut firsts: Vec<(usize, Action, usize)> = Vec::new();
-        for (i, v) in views.iter().enumerate() {
-            let a = self.vehicles[i].own.decide(v.obs);
-            let h = self
-                .cfg
-                .horizon
-                .min(v.params.episode_steps.saturating_sub(v.k));
-            let kv = &mut self.vehicles[i].kept;
-            let k = match kv.pop_front() {
-                Some(w)
-                    if w.k == v.k && w.end == v.k + h && w.state == *v.state && w.action == a =>
-                {
-                    Some(w.tail)
+        // that flight put it, on the same course, and it ends where a new
+        // flight would (or a step short, with a fixed horizon).
+        let mut own = Vec::with_capacity(ds.len());
+        let mut kept: Vec<Option<f64>> = Vec::with_capacity(ds.len());
+        let mut ext = Vec::new();
+        let mut hs = Vec::with_capacity(ds.len());
+        for (n, d) in ds.iter().enumerate() {
+            let a = self.vehicles[d.id].own.decide(d.obs);
+            let h = self.cfg.horizon.min(d.left);
+            let v = &mut self.vehicles[d.id];
+            let same = v.course_key == d.course_key;
+            let k = match v.kept.pop_front() {
+                Some(w) if same && w.k == d.k && w.state == *d.state && w.action == a => {
+                    if w.end == d.k + h {
+                        Some(w.tail)
+                    } else if w.end + 1 == d.k + h && h >= 2 {
+                        ext.push(n);
+                        // The return so far; the extension adds its step.
+                        v.kept.push_front(w);
+                        Some(f64::NAN)
+                    } else {
+                        v.kept.clear();
+                        None
+                    }
                 }
                 _ => {
-                    kv.clear();
+                    v.kept.clear();
                     None
                 }
             };
             own.push(a);
             kept.push(k);
-            out[i] = a;
+            hs.push(h);
+            out[n] = a;
+        }
+        if !ext.is_empty() {
+            for (n, ret) in ext.clone().into_iter().zip(self.extend(ds, &ext)) {
+                // The front waypoint is now (it is dropped: the rest is
+                // the flight from the next step on).
+                let v = &mut self.vehicles[ds[n].id];
+                v.kept.pop_front();
+                kept[n] = Some(ret);
+            }
+        }
+        let mut firsts: Vec<(usize, Action, usize)> = Vec::new();
+        for (n, d) in ds.iter().enumerate() {
+            let h = hs[n];
             if h < 2 || self.cfg.candidates < 2 {
                 continue;
             }
             // Every step's reward is at most 1, so a kept flight this close
             // to h leaves at most `within` per step for any other to gain.
+            let k = kept[n];
             if k.is_some_and(|t| self.cfg.within > 0.0 && t >= h as f64 * (1.0 - self.cfg.within)) {
                 continue;
             }
             // The agent's own flight is flown beside the others unless it
             // was kept.
             if k.is_none() {
-                firsts.push((i, a, h));
+                firsts.push((n, own[n], h));
             }
-            for b in self.others(i, v.obs, a) {
-                firsts.push((i, b, h));
+            for b in self.others(d.id, d.obs, own[n]) {
+                firsts.push((n, b, h));
             }
         }
         // Flights of one length are flown together (in a swarm that is
@@ -258,28 +381,60 @@ impl SwarmPolicy for RolloutSwarm {
                 .filter(|f| f.2 == h)
                 .map(|f| (f.0, f.1))
                 .collect();
-            flights.extend(self.fly(views, &these, h));
+            flights.extend(self.fly(ds, &these, h));
         }
         let mut best: Vec<(Option<usize>, f64)> = kept
             .iter()
             .map(|k| (None, k.unwrap_or(f64::NEG_INFINITY)))
             .collect();
-        for (n, f) in flights.iter().enumerate() {
-            let (b, ret) = &mut best[f.vehicle];
+        for (j, f) in flights.iter().enumerate() {
+            let (b, ret) = &mut best[f.decision];
             // The agent's own action wins ties: only a strictly better
             // flight replaces it.
-            if f.first == own[f.vehicle] || f.ret > *ret + 1e-9 {
-                *b = Some(n);
+            if f.first == own[f.decision] || f.ret > *ret + 1e-9 {
+                *b = Some(j);
                 *ret = f.ret;
             }
         }
-        for (i, (b, _)) in best.into_iter().enumerate() {
-            if let Some(n) = b {
-                let f = &flights[n];
-                self.vehicles[i].kept = f.path.iter().copied().collect();
-                out[i] = f.first;
+        for (n, (b, _)) in best.into_iter().enumerate() {
+            let v = &mut self.vehicles[ds[n].id];
+            v.course_key = ds[n].course_key;
+            if let Some(j) = b {
+                let f = &flights[j];
+                v.kept = f.path.iter().copied().collect();
+                v.last = f.last;
+                out[n] = f.first;
             }
         }
+    }
+}
+
+impl SwarmPolicy for RolloutSwarm {
+    fn act_all(&mut self, views: &[VehicleView<'_>], out: &mut [Action]) {
+        let courses: Vec<TrackCourse<'_>> = views
+            .iter()
+            .map(|v| TrackCourse {
+                track: v.track,
+                slot: v.slot,
+                k: v.k,
+            })
+            .collect();
+        let ds: Vec<Decision<'_>> = views
+            .iter()
+            .zip(&courses)
+            .enumerate()
+            .map(|(i, (v, c))| Decision {
+                id: i,
+                k: v.k,
+                course_key: 0,
+                state: v.state,
+                obs: v.obs,
+                course: c,
+                params: v.params,
+                left: v.params.episode_steps.saturating_sub(v.k),
+            })
+            .collect();
+        self.decide(&ds, out);
     }
 }
 

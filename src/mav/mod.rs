@@ -9,6 +9,7 @@ pub mod companion;
 pub mod faults;
 pub mod fence;
 pub mod ftp;
+pub mod lookahead;
 pub mod mission;
 pub mod params;
 pub mod router;

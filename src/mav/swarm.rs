@@ -22,10 +22,11 @@ use crate::core::sim::Vec2;
 use crate::learn::model::Model;
 use crate::learn::AgentBatch;
 use crate::mav::codec::{self, RawFrame};
+use crate::mav::lookahead::Lookahead;
 use crate::mav::mission::Peer;
 use crate::mav::router::{LinkId, Local, Router};
 use crate::mav::timers::Timers;
-use crate::mav::vehicle::{Ctx, Mode, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
+use crate::mav::vehicle::{Ctx, Mode, SlotMemo, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
 
 /// The in-process pilot's address (system 0 never sends on a link).
 pub const LOCAL_PEER: Peer = Peer {
@@ -80,6 +81,10 @@ pub struct Swarm {
     /// The vehicles' agents: one model's weights, each vehicle's state one
     /// row of the step's forward pass (rows never mix, see `AgentBatch`).
     batch: AgentBatch,
+    /// Decision-time rollouts for the agents (None: the greedy agents),
+    /// and their actions this step, one per agent row.
+    lookahead: Option<Lookahead>,
+    lookahead_actions: Vec<crate::core::sim::Action>,
     /// What flies each vehicle this step.
     controls: Vec<Control>,
     /// The (formation, origin) pairs `update_running` has keyed this step.
@@ -89,7 +94,7 @@ pub struct Swarm {
     /// Vehicles currently flown by the catch-up guard.
     pub guarded: Vec<bool>,
     /// Each vehicle's slot samples, evaluated once each (see `SlotMemo`).
-    memos: Vec<crate::mav::vehicle::SlotMemo>,
+    memos: Vec<SlotMemo>,
     /// The current step's slot samples for the agent's state: (steps
     /// ahead, position in the formation frame).
     ahead: Vec<(usize, Vec2)>,
@@ -155,6 +160,8 @@ impl Swarm {
             guard_gains: crate::core::policy::ClassicalGains::default(),
             spec,
             batch,
+            lookahead: None,
+            lookahead_actions: Vec::new(),
             controls: Vec::new(),
             seen_groups: Vec::new(),
             vehicles,
@@ -172,6 +179,26 @@ impl Swarm {
             timers: Timers::new(n),
             keepalive_us: u64::MAX,
         }
+    }
+
+    /// Flies the agents with decision-time rollouts of `horizon` control
+    /// steps and `candidates` first actions (horizon 0: the greedy agents).
+    pub fn set_rollout(&mut self, model: &Model, horizon: usize, candidates: usize) {
+        if horizon == 0 {
+            self.lookahead = None;
+            return;
+        }
+        let la = Lookahead::new(model, horizon, candidates, self.vehicles.len());
+        self.memos = (0..self.vehicles.len())
+            .map(|_| SlotMemo::with_steps(la.span()))
+            .collect();
+        self.lookahead = Some(la);
+    }
+
+    /// The rollout agents' decisions made and flights begun so far (0, 0
+    /// with the greedy agents).
+    pub fn rollout_counts(&self) -> (usize, usize) {
+        self.lookahead.as_ref().map_or((0, 0), |l| l.counts())
     }
 
     pub fn poll_transmit(&mut self) -> Option<Outgoing> {
@@ -360,6 +387,9 @@ impl Swarm {
         // setpoint notice now comes before other vehicles' step logs).
         self.batch.clear();
         self.controls.clear();
+        if let Some(la) = self.lookahead.as_mut() {
+            la.clear();
+        }
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let _span = self.spans[i].enter();
             // External setpoints (gateway mode) come first when in force.
@@ -407,33 +437,23 @@ impl Swarm {
                 self.controls.push(Control::Accel(a));
                 continue;
             }
-            let tgt = &v.target;
-            // Seen from the target's formation frame (see
-            // `Target::frame_origin`): a mission 100 m from home looks
-            // to the agent like a formation at the origin.
-            let o = tgt.frame_origin(t);
-            let local = crate::core::sim::VehicleState {
-                pos: v.state.pos - o,
-                vel: v.state.vel,
-            };
-            self.ahead.clear();
-            for j in std::iter::once(0).chain(self.spec.preview.iter().copied()) {
-                let p = memo.at(tgt, t + j as u64 * dt, dt);
-                self.ahead.push((j, p - o));
-            }
-            let ahead = &self.ahead;
             self.controls.push(Control::Agent);
-            self.spec.observe_at(
-                &local,
-                |j| match ahead.iter().find(|(k, _)| *k == j) {
-                    Some((_, p)) => *p,
-                    None => tgt.at(t + j as u64 * dt) - o,
-                },
-                vel,
-                self.batch.next_row(),
-            );
+            let rows = Rows {
+                spec: &self.spec,
+                ahead: &mut self.ahead,
+                batch: &mut self.batch,
+                lookahead: self.lookahead.as_mut(),
+            };
+            rows.push(v, i, memo, t, dt, vel);
         }
-        self.batch.decide();
+        match self.lookahead.as_mut() {
+            Some(la) => {
+                let batch = &self.batch;
+                let k = (t / dt.max(1)) as usize;
+                la.decide(k, |n| batch.row(n), &mut self.lookahead_actions);
+            }
+            None => self.batch.decide(),
+        }
         let mut row = 0;
         for (i, v) in self.vehicles.iter_mut().enumerate() {
             let _span = self.spans[i].enter();
@@ -441,7 +461,11 @@ impl Swarm {
                 Control::Accel(a) => a,
                 Control::Agent => {
                     row += 1;
-                    self.batch.action(row - 1).acceleration(v.cfg.a_max)
+                    let a = match self.lookahead {
+                        Some(_) => self.lookahead_actions[row - 1],
+                        None => self.batch.action(row - 1),
+                    };
+                    a.acceleration(v.cfg.a_max)
                 }
             };
             v.step(&ctx, accel);
@@ -550,5 +574,53 @@ impl Swarm {
             .iter()
             .map(|v| (v.target.at(self.sim_us) - v.state.pos).norm())
             .collect()
+    }
+}
+
+/// Where a step's agent rows go: the batch, and the rollout agents' courses
+/// when they fly.
+struct Rows<'a> {
+    spec: &'a ObsSpec,
+    ahead: &'a mut Vec<(usize, Vec2)>,
+    batch: &'a mut AgentBatch,
+    lookahead: Option<&'a mut Lookahead>,
+}
+
+impl Rows<'_> {
+    /// Vehicle `v`'s (index `i`) state vector now as the batch's next row;
+    /// `vel` is its slot's velocity.
+    fn push(self, v: &Vehicle, i: usize, memo: &mut SlotMemo, t: u64, dt: u64, vel: Vec2) {
+        let tgt = &v.target;
+        // Seen from the target's formation frame (see
+        // `Target::frame_origin`): a mission 100 m from home looks
+        // to the agent like a formation at the origin.
+        let o = tgt.frame_origin(t);
+        let local = crate::core::sim::VehicleState {
+            pos: v.state.pos - o,
+            vel: v.state.vel,
+        };
+        self.ahead.clear();
+        for j in std::iter::once(0).chain(self.spec.preview.iter().copied()) {
+            let p = memo.at(tgt, t + j as u64 * dt, dt);
+            self.ahead.push((j, p - o));
+        }
+        let ahead = &*self.ahead;
+        self.spec.observe_at(
+            &local,
+            |j| match ahead.iter().find(|(k, _)| *k == j) {
+                Some((_, p)) => *p,
+                None => tgt.at(t + j as u64 * dt) - o,
+            },
+            vel,
+            self.batch.next_row(),
+        );
+        if let Some(la) = self.lookahead {
+            let params = crate::core::sim::SimParams {
+                dt: v.cfg.dt,
+                a_max: v.cfg.a_max,
+                ..Default::default()
+            };
+            la.want(i, v.state, params, tgt, memo, t, dt);
+        }
     }
 }

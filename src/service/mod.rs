@@ -238,7 +238,15 @@ fn spawn_points(cfg: &SitlConfig, seats: &[(String, crate::mav::params::Seat)]) 
 pub fn build_swarm(o: &SitlOptions) -> Swarm {
     let info = &o.model.info;
     let cfgs = vehicle_configs(&o.config, &o.library, info.dt, info.a_max, boot_unix_us(o));
-    Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone())
+    let mut swarm = Swarm::new(o.config.swarm.sysid_base, cfgs, &o.model, o.library.clone());
+    with_rollouts(&mut swarm, o);
+    swarm
+}
+
+/// The agents' decision-time rollouts as configured (`swarm.rollout`).
+fn with_rollouts(swarm: &mut Swarm, o: &SitlOptions) {
+    let steps = (o.config.swarm.rollout / o.model.info.dt).round() as usize;
+    swarm.set_rollout(&o.model, steps, 2);
 }
 
 /// One swarm per network, from one list of vehicles (one spawn grid, one
@@ -249,7 +257,9 @@ pub fn build_swarms(o: &SitlOptions, nets: &[NetworkOptions]) -> Vec<Swarm> {
     nets.iter()
         .map(|n| {
             let mine: Vec<VehicleConfig> = cfgs.drain(..n.vehicles.min(cfgs.len())).collect();
-            Swarm::new(n.sysid_base, mine, &o.model, o.library.clone())
+            let mut swarm = Swarm::new(n.sysid_base, mine, &o.model, o.library.clone());
+            with_rollouts(&mut swarm, o);
+            swarm
         })
         .collect()
 }

@@ -250,6 +250,8 @@ fn log_stats(network: usize, urls: &[EndpointUrl], eps: &[EndpointStats], swarm:
         unknown_target = r.unknown_target,
         sysid_conflicts = r.sysid_conflicts,
         undecodable = swarm.stats.undecodable,
+        rollout_decisions = swarm.rollout_counts().0,
+        rollout_flights = swarm.rollout_counts().1,
         "swarm counters"
     );
 }

@@ -532,6 +532,8 @@ fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
         "47,8",
         "--speedup",
         "0",
+        "--rollout-horizon",
+        "0.05",
         "--model",
         d.path().join("none.safetensors").to_str().unwrap(),
     ])
@@ -546,6 +548,7 @@ fn sitl_reports_every_file_and_flag_error_at_once_each_naming_its_source() {
         .stderr_has("command line: key `--rate`: unknown stream `WARP_DRIVE`")
         .stderr_has("command line: key `--home`: `47,8`: expected LAT,LON,ALT")
         .stderr_has("command line: key `--speedup`: must be in (0, 1000]")
+        .stderr_has("command line: key `--rollout-horizon`: a horizon in seconds, 0 (off) or in [0.2, 60], got 0.05")
         .stderr_has("command line: key `--model`:")
         .stderr_has("cannot read model");
 }

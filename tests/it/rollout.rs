@@ -102,3 +102,53 @@ fn flying_the_swarm_in_one_batch_changes_no_decision() {
     assert_eq!(a, b, "batched returns {a:?}, one by one {b:?}");
     assert_ne!(a, returns(&agent, 2), "the rollouts change the flight");
 }
+
+/// Flies five vehicles round the acute star in the SITL's formation mode
+/// for `steps` steps; returns the swarm's summed paper return over them and
+/// its rollout (decisions, flights).
+fn sitl_star(rollout: f64, steps: usize) -> (f64, (usize, usize)) {
+    let mut o = crate::swarm::options(5, "ardupilot");
+    o.config.swarm.formation = "acute-star-5".into();
+    o.config.swarm.rollout = rollout;
+    let mut g = crate::swarm::Gcs::with(&o);
+    g.launch();
+    g.ok(
+        0,
+        mavlink::dialects::common::MavCmd::MAV_CMD_DO_SET_MODE,
+        [1.0, 23.0, 0.0, 0.0, 0.0, 0.0, 0.0],
+    );
+    let mut ret = 0.0;
+    for _ in 0..steps {
+        g.fly(1);
+        let t = g.swarm.sim_us;
+        for v in &g.swarm.vehicles {
+            ret += swarmgate::core::sim::reward(v.state.pos, v.target.at(t));
+        }
+    }
+    (ret, g.swarm.rollout_counts())
+}
+
+#[test]
+fn sitl_rollouts_fly_their_own_flight_on_and_beat_the_greedy_agents() {
+    let (greedy, none) = sitl_star(0.0, 300);
+    assert_eq!(none, (0, 0));
+    let (rolled, (decisions, flights)) = sitl_star(10.0, 300);
+    eprintln!(
+        "return {rolled} with rollouts, {greedy} greedy; {decisions} decisions, {flights} flights"
+    );
+    // The agents decide most steps (the catch-up guard flies a vehicle
+    // while its slot is over 12 m away).
+    assert!(decisions >= 5 * 200, "{decisions} decisions");
+    // The course a rollout flies is exactly what the vehicle then flies:
+    // the flight kept from a step ago is the agent's own from where the
+    // vehicle is, so each decision flies one new flight (the other
+    // candidate), not two. A course off by anything would double it.
+    assert!(
+        flights * 100 < decisions * 105,
+        "{flights} flights for {decisions} decisions"
+    );
+    assert!(
+        rolled > greedy + 10.0,
+        "return {rolled} with rollouts, {greedy} greedy"
+    );
+}

@@ -52,6 +52,9 @@ pub struct SlotMemo {
     key: Option<(Arc<Formation>, usize, [u64; 2], u64)>,
     /// Direct-mapped by control step: (time, slot position).
     table: Vec<Option<(u64, Vec2)>>,
+    /// The table's size when more than `MEMO_STEPS` (rollouts read further
+    /// ahead than the agent's preview).
+    steps: usize,
 }
 
 /// Slots of the direct-mapped table: more than the 82 steps a step of the
@@ -60,6 +63,14 @@ pub struct SlotMemo {
 const MEMO_STEPS: usize = 128;
 
 impl SlotMemo {
+    /// A memo holding at least `steps` consecutive samples.
+    pub fn with_steps(steps: usize) -> SlotMemo {
+        SlotMemo {
+            steps,
+            ..SlotMemo::default()
+        }
+    }
+
     /// `tgt.at(t_us)`, from the table when it holds that time; `dt_us` is
     /// the control period the times are multiples of.
     pub fn at(&mut self, tgt: &Target, t_us: u64, dt_us: u64) -> Vec2 {
@@ -82,9 +93,9 @@ impl SlotMemo {
                 *epoch_us,
             ));
             self.table.clear();
-            self.table.resize(MEMO_STEPS, None);
+            self.table.resize(MEMO_STEPS.max(self.steps), None);
         }
-        let cell = (t_us / dt_us.max(1)) as usize % MEMO_STEPS;
+        let cell = (t_us / dt_us.max(1)) as usize % self.table.len();
         match self.table[cell] {
             Some((t, p)) if t == t_us => p,
             _ => {
