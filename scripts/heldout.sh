@@ -1,14 +1,19 @@
 #!/usr/bin/env bash
 # The held-out benchmark: 120 generated formations (generator seed 9100, all
 # six families, regenerated in memory from the seed), both shipped tuned
-# agents greedy and with decision-time rollouts (@rollout, 2 candidates), the
-# paper and paper-relative agents against random, classical and the oracle,
-# two episodes per formation. Reported once per shipped model: nothing is
+# agents greedy and with decision-time rollouts over 10 s (@rollout, 2
+# candidates, the horizon the SITL's --rollout-horizon 10 flies), the paper
+# and paper-relative agents against random, classical and the oracle, two
+# episodes per formation. Reported once per shipped model: nothing is
 # chosen on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
-# eval.json, score_distribution.png). The oracle's episodes are cached in
-# target/oracle-cache, so a second run (same settings) pays only for the
-# policies. A cold run took 1,551 s on an AMD EPYC (Zen 4) 2-core machine,
-# about half of it the rollout rows; 704 s without them on an earlier one.
+# eval.json, score_distribution.png).
+#
+# The oracle's episodes are read from the committed cache
+# docs/results/heldout/oracle-cache (keyed by the formation's sampled slot
+# positions bit for bit, every setting, the planner's revision and the
+# episode seed; a changed formation or setting misses and is computed), so
+# a run pays for the policies only. ORACLE_CACHE=DIR names another cache
+# (an empty one recomputes the oracle: about 20 minutes more on 2 cores).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
@@ -18,4 +23,5 @@ out=docs/results/heldout
 mkdir -p "$out"
 "$bin" eval --set "$set" --seeds "${SEEDS:-2}" --config config/heldout.toml \
   --policy "random,classical,models/paper-localization.safetensors,models/paper-landmarks.safetensors,models/paper-relative-localization.safetensors,models/paper-relative-landmarks.safetensors,models/localization.safetensors,models/landmarks.safetensors,models/localization.safetensors@rollout,models/landmarks.safetensors@rollout,oracle" \
-  --oracle-cache target/oracle-cache --no-plots --out "$out"
+  --rollout-horizon 10 \
+  --oracle-cache "${ORACLE_CACHE:-$out/oracle-cache}" --no-plots --out "$out"

@@ -9,6 +9,7 @@ mod fence;
 mod gateway;
 mod gcs_client;
 mod groups;
+mod heldout;
 mod invariance;
 mod lossy;
 mod networks;
