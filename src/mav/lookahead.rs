@@ -28,7 +28,6 @@ pub struct TargetCourse {
 impl TargetCourse {
     /// Samples `tgt` from `t_us` on: what observing and rewarding up to
     /// `horizon` steps ahead with a preview of `preview` steps reads.
-    #[allow(clippy::too_many_arguments)]
     pub fn sample(
         &mut self,
         tgt: &Target,
