@@ -90,6 +90,15 @@ class Swarm:
         if len(results) < self.n or any(r != M.MAV_RESULT_ACCEPTED for r in results.values()):
             raise SystemExit(f"MISSION_START to component {self.comp}: acks {results}")
 
+    def get_param(self, sysid, name):
+        for _ in range(3):
+            self.link.mav.param_request_read_send(sysid, self.comp, name.encode(), -1)
+            v = self.wait("PARAM_VALUE", lambda m: m.get_srcSystem() == sysid and m.get_srcComponent() == self.comp
+                          and m.param_id == name, 2)
+            if v is not None:
+                return v.param_value
+        raise SystemExit(f"no PARAM_VALUE for {name} from {sysid}")
+
     def set_param(self, sysid, name, value, kind=M.MAV_PARAM_TYPE_REAL32):
         for _ in range(3):
             self.link.mav.param_set_send(sysid, self.comp, name.encode(), float(value), kind)
@@ -123,16 +132,18 @@ class Swarm:
             up.add(m.get_srcSystem())
         print(f"all {self.n} vehicles at {alt:.0f} m")
 
-    def distances(self, window=1.0):
+    def distances(self, window=1.0, since_ms=0):
         """Each vehicle's distance to its slot, from LOCAL_POSITION_NED and
         POSITION_TARGET_LOCAL_NED (the slot the agent tracks) of the same
-        instant (matched by time_boot_ms)."""
+        instant (matched by time_boot_ms, from `since_ms` on)."""
         pos, tgt = {}, {}
         end = time.time() + window
         while time.time() < end:
             m = self.wait(["LOCAL_POSITION_NED", "POSITION_TARGET_LOCAL_NED"], timeout=end - time.time())
             if m is None:
                 break
+            if m.time_boot_ms < since_ms:
+                continue
             if m.get_type() == "LOCAL_POSITION_NED":
                 if m.get_srcComponent() != 1:
                     continue

@@ -95,6 +95,7 @@ pub fn target_key(tgt: &Target) -> u64 {
             .hash(&mut h),
         Target::Path {
             points,
+            profile,
             speed,
             epoch_us,
             shape,
@@ -102,6 +103,7 @@ pub fn target_key(tgt: &Target) -> u64 {
         } => (
             2u8,
             points.as_ptr() as usize,
+            std::sync::Arc::as_ptr(profile) as usize,
             points.len(),
             speed.to_bits(),
             *epoch_us,

@@ -564,6 +564,77 @@ fn waypoint_missions_start_together_on_a_broadcast_mission_start() {
 }
 
 #[test]
+fn a_fast_mission_with_sharp_corners_is_flown_on_its_slot_within_the_acceleration_limit() {
+    // A zig-zag at 4.5 m/s with 44-degree corners: a slot at a constant
+    // speed would turn on the spot, and no vehicle could stay with it.
+    let mut g = Gcs::new(1, "ardupilot");
+    g.launch();
+    let speed = MISSION_ITEM_INT_DATA {
+        seq: 1,
+        command: MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        frame: MavFrame::MAV_FRAME_MISSION,
+        param1: 1.0,
+        param2: 4.5,
+        param3: -1.0,
+        target_component: 1,
+        autocontinue: 1,
+        ..Default::default()
+    };
+    let corners = [
+        (0.0, 0.0),
+        (25.0, 10.0),
+        (0.0, 20.0),
+        (25.0, 30.0),
+        (0.0, 40.0),
+    ];
+    let mut items = vec![wp(0, 0.0, 0.0), speed];
+    for (n, e) in corners {
+        items.push(wp(items.len() as u16, n, e));
+    }
+    assert_eq!(
+        upload(&mut g, 1, &items),
+        MavMissionResult::MAV_MISSION_ACCEPTED
+    );
+    g.ok(0, MavCmd::MAV_CMD_MISSION_START, P0);
+    g.take();
+    let accel = g.swarm.vehicles[0]
+        .params
+        .value(swarmgate::mav::params::P::MPC_ACC_HOR);
+    let dt = g.swarm.step_us as f64 * 1e-6;
+    let (mut worst, mut fastest, mut hardest) = (0.0f64, 0.0f64, 0.0f64);
+    let mut slots = std::collections::VecDeque::new();
+    let mut reached = vec![];
+    for k in 0..1200 {
+        g.fly(1);
+        // After the FORM_ASSEMBLE wait of 10 s at the first waypoint.
+        if k >= 120 {
+            worst = worst.max(g.swarm.slot_errors()[0]);
+        }
+        let v = &g.swarm.vehicles[0];
+        slots.push_back(v.target.at(g.swarm.sim_us));
+        if slots.len() == 3 {
+            let (a, b, c) = (slots[0], slots[1], slots[2]);
+            hardest = hardest.max(((c - b * 2.0 + a) / (dt * dt)).norm());
+            fastest = fastest.max((c - b).norm() / dt);
+            slots.pop_front();
+        }
+        reached.extend(g.take().into_iter().filter_map(|(_, m)| match m {
+            MavMessage::MISSION_ITEM_REACHED(r) => Some(r.seq),
+            _ => None,
+        }));
+    }
+    // The speed item is reached as the mission starts, with the command's ack.
+    assert_eq!(reached, vec![2, 3, 4, 5, 6], "every waypoint, in order");
+    assert!(fastest > 4.4 && fastest < 4.5 + 1e-6, "cruise {fastest}");
+    // Finite differences see a step in acceleration as a little more.
+    assert!(
+        hardest <= accel * 1.1,
+        "the slot asked {hardest} m/s^2 (limit {accel})"
+    );
+    assert!(worst < 0.3, "the vehicle fell {worst} m behind its slot");
+}
+
+#[test]
 fn mission_upload_survives_loss_and_a_bad_upload_keeps_the_old_plan() {
     let mut g = Gcs::new(1, "ardupilot");
     g.drop_every = 4; // 25% of frames lost each way

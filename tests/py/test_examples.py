@@ -11,13 +11,21 @@ import pytest
 from conftest import BIN, ROOT, free_udp_port
 
 
-@pytest.mark.parametrize("script", ["formation_library.py", "waypoint_missions.py", "centre_mission.py"])
+@pytest.mark.parametrize("script", [
+    "formation_library.py",
+    "waypoint_missions.py",
+    "centre_mission.py",
+    # Sharp corners at 4.5 m/s: the slot rounds them within the vehicle's
+    # acceleration, so the agent stays with it the whole way.
+    "waypoint_missions.py --path zigzag --speed 4.5 --max-error 0.5",
+])
 def test_example_reaches_its_goal(script):
     port = free_udp_port()
     sitl = subprocess.Popen([BIN, "sitl", "--speedup", "8", "--endpoint", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", script), "--connect", f"udpin:127.0.0.1:{port}"],
+        name, *args = script.split()
+        r = subprocess.run([sys.executable, os.path.join(ROOT, "examples", name), *args, "--connect", f"udpin:127.0.0.1:{port}"],
                            capture_output=True, text=True, timeout=240)
     finally:
         sitl.send_signal(signal.SIGINT)

@@ -127,7 +127,8 @@ impl AgentLink {
                 } else {
                     None
                 };
-                Target::path(points, items, speed, st.epoch_us, shape)
+                let motion = path_motion(&self.params);
+                Target::path(points, items, speed, motion, st.epoch_us, shape)
             }
         };
         tracing::info!(

@@ -40,7 +40,7 @@ use crate::learn::AgentPolicy;
 use crate::mav::mission::{self, Missions, Peer};
 use crate::mav::params::{self, Encoding, Params, P};
 use crate::mav::vehicle::geo::Geo;
-use crate::mav::vehicle::{plan_path, Flavour, PathPlan, Target};
+use crate::mav::vehicle::{path_motion, plan_path, Flavour, PathPlan, Target};
 
 /// Our component id: MAV_COMP_ID_ONBOARD_COMPUTER.
 pub const COMPID: u8 = 191;

@@ -19,6 +19,7 @@ mod flight;
 pub mod geo;
 mod modes;
 pub mod path;
+pub mod profile;
 mod telemetry;
 #[cfg(test)]
 mod tests;
@@ -40,7 +41,7 @@ pub use commands::{Command, RAW_ACK_MARK};
 pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
-pub use path::{group_key, plan_path, PathPlan, SlotMemo, Target};
+pub use path::{group_key, path_motion, plan_path, PathPlan, SlotMemo, Target};
 
 /// A waypoint is reached when the vehicle is this close to its slot after
 /// the slot passed the waypoint, m.
@@ -499,6 +500,12 @@ impl Vehicle {
                 chunk_seq: 0,
             }),
         );
+    }
+
+    /// How a mission's slot moves along its path: the most it
+    /// accelerates (m/s^2) and how close it passes each corner (m).
+    pub fn path_motion(&self) -> (f64, f64) {
+        path_motion(&self.params)
     }
 
     pub fn speed(&self) -> f64 {

@@ -64,6 +64,7 @@ impl Vehicle {
                     vec![self.state.pos, home],
                     vec![],
                     self.speed(),
+                    self.path_motion(),
                     ctx.sim_us,
                     None,
                 );
@@ -230,7 +231,8 @@ impl Vehicle {
         // Vehicles first gather at their start slots for FORM_ASSEMBLE
         // seconds, then every slot sets off at the same instant.
         let wait_us = (self.params.value(P::FORM_ASSEMBLE).max(0.0) * 1e6) as u64;
-        self.target = Target::path(points, items, speed, ctx.sim_us + wait_us, shape);
+        let motion = self.path_motion();
+        self.target = Target::path(points, items, speed, motion, ctx.sim_us + wait_us, shape);
         self.set_mission_current(current);
         true
     }

@@ -1,5 +1,6 @@
 //! What the slot follows (`Target`) and the geometry of mission paths.
 
+use super::profile::PathProfile;
 use super::*;
 
 /// What the vehicle's slot follows.
@@ -14,11 +15,11 @@ pub enum Target {
         origin: Vec2,
         epoch_us: u64,
     },
-    /// Along a polyline at a constant speed from `epoch` (missions, RTL).
+    /// Along a polyline from `epoch` (missions, RTL), as `profile` flies
+    /// it: from rest, at up to `speed`, corners rounded, to rest.
     Path {
         points: Vec<Vec2>,
-        /// Cumulative length at each point.
-        cum: Vec<f64>,
+        profile: Arc<PathProfile>,
         /// Mission item index of each point (for MISSION_ITEM_REACHED).
         items: Vec<u16>,
         speed: f64,
@@ -108,24 +109,21 @@ impl SlotMemo {
 }
 
 impl Target {
+    /// A path from `epoch_us` at cruise `speed` (m/s), asking at most
+    /// `motion.0` m/s^2 and passing within `motion.1` m of each corner
+    /// (see [`PathProfile`]).
     pub fn path(
         points: Vec<Vec2>,
         items: Vec<u16>,
         speed: f64,
+        motion: (f64, f64),
         epoch_us: u64,
         shape: Option<(Arc<Formation>, usize)>,
     ) -> Target {
-        let mut cum = Vec::with_capacity(points.len());
-        let mut s = 0.0;
-        for (k, p) in points.iter().enumerate() {
-            if k > 0 {
-                s += (p - points[k - 1]).norm();
-            }
-            cum.push(s);
-        }
+        let profile = Arc::new(PathProfile::new(&points, speed, motion.0, motion.1));
         Target::Path {
             points,
-            cum,
+            profile,
             items,
             speed,
             epoch_us,
@@ -158,29 +156,13 @@ impl Target {
                 origin + f.position(*slot, t)
             }
             Target::Path {
-                points,
-                cum,
-                speed,
+                profile,
                 epoch_us,
                 shape,
                 ..
             } => {
                 let t = t_us.saturating_sub(*epoch_us) as f64 * 1e-6;
-                let s = t * speed;
-                let k = cum.partition_point(|&c| c <= s);
-                let on_path = if k == 0 {
-                    points[0]
-                } else if k >= points.len() {
-                    points[points.len() - 1]
-                } else {
-                    let seg = cum[k] - cum[k - 1];
-                    let a = if seg > 0.0 {
-                        (s - cum[k - 1]) / seg
-                    } else {
-                        1.0
-                    };
-                    points[k - 1] * (1.0 - a) + points[k] * a
-                };
+                let on_path = profile.at(t);
                 match shape {
                     Some((f, slot)) => on_path + f.position(*slot, t) - f.centre(t),
                     None => on_path,
@@ -220,18 +202,26 @@ impl Target {
     pub(super) fn progress(&self, t_us: u64) -> Option<(usize, bool)> {
         match self {
             Target::Path {
-                cum,
-                speed,
-                epoch_us,
-                ..
+                profile, epoch_us, ..
             } => {
-                let s = t_us.saturating_sub(*epoch_us) as f64 * 1e-6 * speed;
+                let t = t_us.saturating_sub(*epoch_us) as f64 * 1e-6;
+                let cum = profile.item_s();
+                // The end exactly when the slot is at rest there.
+                if t >= profile.duration() {
+                    return Some((cum.len().saturating_sub(1), true));
+                }
+                let s = profile.s_at(t);
                 let k = cum.partition_point(|&c| c <= s);
-                Some((k.saturating_sub(1), k >= cum.len()))
+                Some((k.saturating_sub(1), false))
             }
             _ => None,
         }
     }
+}
+
+/// The path motion a parameter table asks for: (MPC_ACC_HOR, NAV_ACC_RAD).
+pub fn path_motion(params: &Params) -> (f64, f64) {
+    (params.value(P::MPC_ACC_HOR), params.value(P::NAV_ACC_RAD))
 }
 
 /// A stored mission as the path a slot follows.
