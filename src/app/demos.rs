@@ -7,6 +7,12 @@
 //! Ross, Gordon and Bagnell, AISTATS 2011). Only the expert's part is kept,
 //! so the demonstrations stay an expert's, but they now start where the
 //! learner goes wrong, which the expert's own episodes seldom visit.
+//! With `Demo::rollin_rollout`, the expert of those rounds is the learner
+//! itself improved by rollouts of itself (`learn::rollout`): each round
+//! then teaches the network the choices its own rollouts make, one step of
+//! approximate policy iteration (Bertsekas and Tsitsiklis, Neuro-Dynamic
+//! Programming, 1996), where the beam's plans look further ahead than the
+//! learner's preview can see.
 
 use std::collections::VecDeque;
 
@@ -14,12 +20,14 @@ use rand::Rng;
 
 use crate::app::train::{n_step_return, TrainOptions};
 use crate::core::env::{PreparedFormation, SwarmEnv};
+use crate::core::formation::SlotTrack;
 use crate::core::policy::{Beam, BeamSearch, Policy, VehicleView};
 use crate::core::rng;
 use crate::core::sensors::{ObsSpec, Square};
 use crate::core::sim::Action;
 use crate::learn::dqn::{learning_reward, Demo, Dqn, QNet};
 use crate::learn::replay::Replay;
+use crate::learn::rollout::{Decision, Rollout, RolloutSwarm, TrackCourse};
 use crate::learn::AgentPolicy;
 
 /// Gathers the first demonstrations, hands them to the learner (in a
@@ -85,6 +93,11 @@ pub fn maybe_rollin(
     }
     tracing::info!(
         round,
+        expert = if d.rollin_rollout > 0 {
+            "rollout"
+        } else {
+            "beam"
+        },
         added = n,
         transitions = dqn.demonstrations(),
         "learner roll-in: demonstrations added"
@@ -235,7 +248,18 @@ fn demo_episode(
         None => Vec::new(),
     };
     let track = env.current().track.clone();
-    let mut experts: Vec<Beam> = (0..n).map(|_| Beam::new(search.clone())).collect();
+    let mut expert = match rollin {
+        Some(net) if d.rollin_rollout > 0 => Expert::Rollout(Box::new(RolloutSwarm::new(
+            vec![std::sync::Arc::new(net.clone())],
+            spec,
+            Rollout {
+                horizon: d.rollin_rollout,
+                candidates: 2,
+                within: 0.0,
+            },
+        ))),
+        _ => Expert::Beams((0..n).map(|_| Beam::new(search.clone())).collect()),
+    };
     let mut pending: Vec<VecDeque<(Vec<f32>, Action, f32)>> = vec![VecDeque::new(); n];
     let mut cur: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
     let shaping = o.preset.dqn.shaping;
@@ -243,21 +267,16 @@ fn demo_episode(
     while !env.done() {
         let k = env.step_index();
         env.distances(&mut d0);
-        let actions: Vec<Action> = (0..n)
-            .map(|i| {
-                if k < handover[i] {
-                    return learners[i].decide(env.observation(i));
-                }
-                experts[i].act(&VehicleView {
-                    state: &env.states()[i],
-                    slot: i,
-                    k,
-                    track: &track,
-                    obs: env.observation(i),
-                    params: &env.params,
-                })
-            })
-            .collect();
+        let mut actions = vec![Action::Idle; n];
+        for (i, a) in actions
+            .iter_mut()
+            .enumerate()
+            .filter(|(i, _)| k < handover[*i])
+        {
+            *a = learners[i].decide(env.observation(i));
+        }
+        let on: Vec<usize> = (0..n).filter(|&i| k >= handover[i]).collect();
+        expert.act(env, &track, &on, &mut actions);
         let rewards: Vec<f32> = env.step(&actions).0.iter().map(|r| *r as f32).collect();
         let next: Vec<(Vec<f32>, Square)> = (0..n).map(|i| canonical(env.observation(i))).collect();
         env.distances(&mut d1);
@@ -277,6 +296,61 @@ fn demo_episode(
         }
     }
     rows
+}
+
+/// Who flies on from the hand-over: a beam per vehicle, or the learner's
+/// own rollout agents.
+enum Expert {
+    Beams(Vec<Beam>),
+    Rollout(Box<RolloutSwarm>),
+}
+
+impl Expert {
+    /// The actions of the vehicles `on` (their slot is their index) into
+    /// `out`, the others' left as they are.
+    fn act(&mut self, env: &SwarmEnv, track: &SlotTrack, on: &[usize], out: &mut [Action]) {
+        let k = env.step_index();
+        let view = |i: usize| VehicleView {
+            state: &env.states()[i],
+            slot: i,
+            k,
+            track,
+            obs: env.observation(i),
+            params: &env.params,
+        };
+        match self {
+            Expert::Beams(beams) => {
+                for &i in on {
+                    out[i] = beams[i].act(&view(i));
+                }
+            }
+            Expert::Rollout(agents) => {
+                let courses: Vec<TrackCourse<'_>> = on
+                    .iter()
+                    .map(|&i| TrackCourse { track, slot: i, k })
+                    .collect();
+                let ds: Vec<Decision<'_>> = on
+                    .iter()
+                    .zip(&courses)
+                    .map(|(&i, c)| Decision {
+                        id: i,
+                        k,
+                        course_key: 0,
+                        state: &env.states()[i],
+                        obs: env.observation(i),
+                        course: c,
+                        params: &env.params,
+                        left: env.params.episode_steps.saturating_sub(k),
+                    })
+                    .collect();
+                let mut acts = vec![Action::Idle; on.len()];
+                agents.decide(&ds, &mut acts);
+                for (&i, a) in on.iter().zip(acts) {
+                    out[i] = a;
+                }
+            }
+        }
+    }
 }
 
 #[cfg(test)]

@@ -186,6 +186,12 @@ pub struct Demo {
     /// training episodes draw them).
     #[serde(default = "one")]
     pub infeasible_weight: f32,
+    /// Who flies on from the hand-over in roll-in rounds: 0, the beam; n,
+    /// the learner itself improved by rollouts of n steps (two candidate
+    /// first actions, see `learn::rollout`), one step of approximate policy
+    /// iteration per round.
+    #[serde(default)]
+    pub rollin_rollout: usize,
 }
 
 fn one() -> f32 {
@@ -703,6 +709,7 @@ mod tests {
             weight: 1.0,
             rollin_every: 0,
             rollin_episodes: 0,
+            rollin_rollout: 0,
             infeasible_weight: 1.0,
         });
         cfg.optim = plain_adam();

@@ -110,6 +110,7 @@ impl Preset {
             rollin_every: 150,
             rollin_episodes: 20,
             infeasible_weight: 1.0,
+            rollin_rollout: 0,
         });
         Preset {
             name: "tuned".into(),
@@ -208,6 +209,11 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
         demo.rollin_every == 0 || demo.rollin_episodes >= 1,
         "dqn.demo.rollin_episodes",
         "must be at least 1 when rollin_every is set",
+    );
+    bad(
+        demo.rollin_rollout == 0 || demo.rollin_every >= 1,
+        "dqn.demo.rollin_rollout",
+        "needs roll-in rounds (rollin_every at least 1)",
     );
     for (v, k) in [
         (demo.margin, "dqn.demo.margin"),

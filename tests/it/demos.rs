@@ -149,3 +149,49 @@ fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
         &["dqn.demo.rollin_episodes"],
     );
 }
+
+#[test]
+fn rollin_by_the_learners_own_rollouts_teaches_other_choices_and_stays_deterministic() {
+    let d = tempfile::tempdir().unwrap();
+    let beam = r#"{"episodes":2,"beam_width":4,"pretrain_updates":40,"fraction":0.25,"margin":0.8,"weight":1.0,"rollin_every":1,"rollin_episodes":2}"#;
+    let own = beam.replacen('}', r#","rollin_rollout":30}"#, 1);
+    let demo = with_demo(&own);
+    let preset = write(d.path(), "own.json", &demo);
+    let by_beam = write(d.path(), "beam.json", &with_demo(beam));
+    let go = |preset: &Path, name: &str, threads: &str| {
+        train(
+            preset,
+            &d.path().join(format!("{name}.safetensors")),
+            "3",
+            threads,
+        )
+    };
+    let (one, log) = go(&preset, "one", "1");
+    let (two, _) = go(&preset, "two", "2");
+    assert_eq!(one, two, "the same weights whatever the threads");
+    let rounds: Vec<&str> = log
+        .lines()
+        .filter(|l| l.contains("learner roll-in"))
+        .collect();
+    assert_eq!(rounds.len(), 2, "{log}");
+    assert!(
+        rounds
+            .iter()
+            .all(|l| l.contains("expert=\"rollout\"") || l.contains("expert=rollout")),
+        "{log}"
+    );
+    let (beamed, blog) = go(&by_beam, "beam", "1");
+    assert!(
+        blog.contains("expert=\"beam\"") || blog.contains("expert=beam"),
+        "{blog}"
+    );
+    assert_ne!(one, beamed, "the rollouts chose otherwise than the beam");
+    // Without roll-in rounds the setting would do nothing: refused.
+    refused(
+        d.path(),
+        &demo,
+        r#""rollin_every":1"#,
+        r#""rollin_every":0"#,
+        &["dqn.demo.rollin_rollout", "rollin_every"],
+    );
+}
