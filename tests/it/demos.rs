@@ -31,6 +31,16 @@ fn train(preset: &Path, out: &Path, episodes: &str, threads: &str) -> (Vec<u8>, 
     (b[8 + n..].to_vec(), log)
 }
 
+/// Three episodes with `preset` into `dir/name.safetensors` (see [`train`]).
+fn three_episodes(dir: &Path, preset: &Path, name: &str, threads: &str) -> (Vec<u8>, String) {
+    train(
+        preset,
+        &dir.join(format!("{name}.safetensors")),
+        "3",
+        threads,
+    )
+}
+
 /// A preset with `from` replaced by `to` is refused with exit 2, the
 /// message saying each of `says`.
 fn refused(dir: &Path, preset: &str, from: &str, to: &str, says: &[&str]) {
@@ -95,14 +105,8 @@ fn learner_rollin_rounds_add_demonstrations_and_stay_deterministic() {
         "plain.json",
         &demo.replacen(r#""rollin_every":1"#, r#""rollin_every":0"#, 1),
     );
-    let go = |preset: &Path, name: &str, threads: &str| {
-        train(
-            preset,
-            &d.path().join(format!("{name}.safetensors")),
-            "3",
-            threads,
-        )
-    };
+    let go =
+        |preset: &Path, name: &str, threads: &str| three_episodes(d.path(), preset, name, threads);
     let (one, log) = go(&preset, "one", "1");
     let (two, _) = go(&preset, "two", "2");
     assert_eq!(one, two, "the same weights whatever the threads");
@@ -158,14 +162,8 @@ fn rollin_by_the_learners_own_rollouts_teaches_other_choices_and_stays_determini
     let demo = with_demo(&own);
     let preset = write(d.path(), "own.json", &demo);
     let by_beam = write(d.path(), "beam.json", &with_demo(beam));
-    let go = |preset: &Path, name: &str, threads: &str| {
-        train(
-            preset,
-            &d.path().join(format!("{name}.safetensors")),
-            "3",
-            threads,
-        )
-    };
+    let go =
+        |preset: &Path, name: &str, threads: &str| three_episodes(d.path(), preset, name, threads);
     let (one, log) = go(&preset, "one", "1");
     let (two, _) = go(&preset, "two", "2");
     assert_eq!(one, two, "the same weights whatever the threads");
