@@ -64,3 +64,46 @@ def test_mavproxy_session(tmp_path):
     assert re.search(r"SYSID_THISMAV\s+3\s", out), out
     # The geofence sensor is healthy: MAVProxy reports no breach.
     assert "breach" not in out.lower()
+
+
+def test_mavproxy_guided_flies_to_a_location(tmp_path):
+    """`guided LAT LON ALT` in GUIDED, both ways MAVProxy sends it: as
+    DO_REPOSITION (its default) and, with guided_use_reposition off, as
+    ArduPilot's guided waypoint (a MISSION_ITEM_INT with current 2). The
+    vehicle flies to each and holds (read back from the run's .tlog)."""
+    from pymavlink import mavutil
+
+    port = free_udp_port()
+    tlog = tmp_path / "run.tlog"
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "1", "--speedup", "2", "--tlog", str(tlog),
+                             "--endpoint", f"udpout:127.0.0.1:{port}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    script = [
+        (6, "mode GUIDED"),
+        (1, "arm throttle"),
+        (2, "takeoff 10"),
+        (5, "guided 47.398000 8.545900 12"),
+        (12, "set guided_use_reposition 0"),
+        (1, "guided 47.397900 8.545594 8"),
+        (12, "exit"),
+    ]
+    try:
+        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
+    finally:
+        sitl.send_signal(2)
+        _, err = sitl.communicate(timeout=10)
+    print(out)
+    assert sitl.returncode == 0, err
+    assert "Got COMMAND_ACK: DO_REPOSITION: ACCEPTED" in out, out
+    assert "Got MISSION_ACK: TYPE_MISSION: ACCEPTED" in out, out
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    fixes = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        fixes.append((m.lat, m.lon, m.relative_alt))
+
+    def near(f, lat, lon, alt_mm):
+        # 1e-7 degree is about 1 cm north, 0.75 cm east here.
+        return abs(f[0] - lat) < 50 and abs(f[1] - lon) < 70 and abs(f[2] - alt_mm) < 300
+
+    assert any(near(f, 473980000, 85459000, 12000) for f in fixes), fixes[-1]
+    assert near(fixes[-1], 473979000, 85455940, 8000), fixes[-1]

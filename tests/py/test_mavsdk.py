@@ -1,6 +1,6 @@
 """MAVSDK 4.1.0 (the native binding) against `swarmgate sitl`: connect,
 telemetry position, a parameter, arm, take-off, mission_raw upload and
-download, in both autopilot flavours."""
+download, go to a location, in both autopilot flavours."""
 
 import signal
 import subprocess
@@ -61,6 +61,15 @@ def test_mavsdk_flies_one_vehicle(flavour):
         wait_for(telemetry.armed, 5, "armed")
         action.takeoff()
         wait_for(lambda: telemetry.position().relative_altitude_m > 4.5, 20, "altitude 5 m")
+        # Go to a point 33 m north at 8 m above home: MAVSDK switches to
+        # Hold (PX4) or GUIDED (ArduPilot), then sends DO_REPOSITION.
+        here = telemetry.position()
+        home_amsl = here.absolute_altitude_m - here.relative_altitude_m
+        action.goto_location(LAT + 3e-4, LON, home_amsl + 8.0, 0.0)
+        there = wait_for(lambda: (lambda p: p if abs(p.latitude_deg - (LAT + 3e-4)) < 1e-5
+                                  and abs(p.relative_altitude_m - 8.0) < 0.3 else None)(telemetry.position()),
+                         30, "the go-to location")
+        assert abs(there.longitude_deg - LON) < 1e-5
     finally:
         sitl.send_signal(signal.SIGINT)
         _, err = sitl.communicate(timeout=10)

@@ -20,8 +20,9 @@ pub(super) fn ack(from: Peer, cmd: MavCmd, result: MavResult) -> MavMessage {
 pub struct Command {
     pub command: MavCmd,
     pub p: [f32; 7],
-    /// COMMAND_INT carries lat/lon as integers.
-    pub int_xy: Option<(i32, i32)>,
+    /// COMMAND_INT carries its frame and lat/lon as integers (degrees
+    /// x 1e7); COMMAND_LONG neither.
+    pub int_xy: Option<(MavFrame, i32, i32)>,
 }
 
 /// COMMAND_ACK for a command id the dialect does not know, assembled as raw
@@ -138,6 +139,7 @@ impl Vehicle {
                 self.send(Some(from), m);
                 MAV_RESULT_ACCEPTED
             }
+            MAV_CMD_DO_REPOSITION => self.cmd_reposition(ctx, c),
             MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 let m = self.autopilot_version();
                 self.send(Some(from), m);

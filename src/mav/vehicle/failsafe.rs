@@ -45,23 +45,7 @@ impl Vehicle {
             self.fence_breach = None;
             return;
         }
-        // Centred on the vehicle's own home, as both autopilots centre it:
-        // in a swarm spawned along a row, the end vehicles start hundreds
-        // of metres from the swarm's origin.
-        let from_home = (self.state.pos - self.cfg.spawn).norm();
-        // An uploaded fence's zones: ArduPilot keeps the vehicle inside
-        // every inclusion zone, PX4 inside at least one.
-        let combine = match self.cfg.flavour {
-            Flavour::ArduPilot => crate::mav::fence::Combine::Intersection,
-            Flavour::Px4 => crate::mav::fence::Combine::Union,
-        };
-        let breach = if from_home > self.params.value(P::FENCE_RADIUS) {
-            Some("circle")
-        } else if self.alt > self.params.value(P::FENCE_ALT_MAX) {
-            Some("altitude")
-        } else {
-            self.uploaded_fence.breach(self.state.pos, combine)
-        };
+        let breach = self.fence_breach_at(self.state.pos, self.alt);
         match (breach, self.fence_breach) {
             (Some(b), None) => {
                 self.fence_breach = Some(b);
@@ -80,6 +64,27 @@ impl Vehicle {
                 self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Fence: back inside");
             }
             _ => {}
+        }
+    }
+
+    /// Which fence limit a point (local metres, height above home) is
+    /// beyond, if any. Centred on the vehicle's own home, as both
+    /// autopilots centre it: in a swarm spawned along a row, the end
+    /// vehicles start hundreds of metres from the swarm's origin.
+    pub(super) fn fence_breach_at(&self, pos: Vec2, alt: f64) -> Option<&'static str> {
+        let from_home = (pos - self.cfg.spawn).norm();
+        // An uploaded fence's zones: ArduPilot keeps the vehicle inside
+        // every inclusion zone, PX4 inside at least one.
+        let combine = match self.cfg.flavour {
+            Flavour::ArduPilot => crate::mav::fence::Combine::Intersection,
+            Flavour::Px4 => crate::mav::fence::Combine::Union,
+        };
+        if from_home > self.params.value(P::FENCE_RADIUS) {
+            Some("circle")
+        } else if alt > self.params.value(P::FENCE_ALT_MAX) {
+            Some("altitude")
+        } else {
+            self.uploaded_fence.breach(pos, combine)
         }
     }
 }

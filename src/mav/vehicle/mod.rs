@@ -17,6 +17,7 @@ mod failsafe;
 pub mod flavour;
 mod flight;
 pub mod geo;
+mod goto;
 mod modes;
 pub mod path;
 pub mod profile;
@@ -258,6 +259,9 @@ pub struct Vehicle {
     intended_mode: Mode,
     /// The (mode, intended mode) CURRENT_MODE last announced.
     announced_mode: Option<(Mode, Mode)>,
+    /// A PX4 reposition sent outside Hold without the mode-change flag:
+    /// flown the next time Hold is entered.
+    pending_goto: Option<goto::Goto>,
 }
 
 /// The files a vehicle serves over MAVLink FTP: ArduPilot's `@PARAM`
@@ -384,6 +388,7 @@ impl Vehicle {
             formation_problem: None,
             intended_mode: cfg.flavour.initial_mode(),
             announced_mode: None,
+            pending_goto: None,
             cfg,
         }
     }
@@ -566,6 +571,9 @@ impl Vehicle {
     /// Feeds one message addressed to this vehicle (or broadcast).
     pub fn handle_message(&mut self, ctx: &Ctx<'_>, from: Peer, msg: &MavMessage) {
         self.stats.messages_in += 1;
+        if self.guided_item(ctx, from, msg) {
+            return;
+        }
         if self.missions.handle(ctx.link_us, from, msg) {
             self.drain_missions(ctx);
             return;
@@ -592,7 +600,7 @@ impl Vehicle {
                     p: [
                         c.param1, c.param2, c.param3, c.param4, c.x as f32, c.y as f32, c.z,
                     ],
-                    int_xy: Some((c.x, c.y)),
+                    int_xy: Some((c.frame, c.x, c.y)),
                 };
                 self.handle_command(ctx, from, cmd);
             }

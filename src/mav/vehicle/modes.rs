@@ -102,6 +102,12 @@ impl Vehicle {
             );
         }
         self.mode = m;
+        // PX4's Hold flies a reposition it was given outside Hold.
+        if m == Mode::Loiter {
+            if let Some(g) = self.pending_goto.take() {
+                self.fly_to(ctx, g);
+            }
+        }
         MavResult::MAV_RESULT_ACCEPTED
     }
 

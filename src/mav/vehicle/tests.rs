@@ -680,3 +680,5 @@ fn a_stopped_setpoint_stream_brakes_to_a_stop_and_holds_there() {
         assert!(b.v.stats.setpoint_timeouts == 1, "{f}");
     }
 }
+
+mod goto;

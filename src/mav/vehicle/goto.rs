@@ -1,0 +1,240 @@
+//! Go to a location: MAV_CMD_DO_REPOSITION (MAVSDK's `goto_location`,
+//! QGroundControl's "Go to location") and ArduPilot's guided-mode
+//! waypoint (a MISSION_ITEM with current = 2, MAVProxy's `guided`; 3
+//! changes only the altitude). The slot flies from the vehicle's stopping
+//! point to the destination on the profile a mission leg flies (at rest
+//! at both ends, accelerating at MPC_ACC_HOR), then holds there.
+//!
+//! Where each autopilot goes to: PX4 in AUTO.LOITER (Hold), ArduPilot in
+//! GUIDED. The result codes follow PX4's Commander.cpp and navigator and
+//! ArduPilot's GCS_MAVLink_Copter.cpp (`handle_command_int_do_reposition`,
+//! `handle_guided_request`).
+
+use super::*;
+
+/// MAV_DO_REPOSITION_FLAGS_CHANGE_MODE: switch to the go-to mode first.
+const CHANGE_MODE: u32 = 1;
+
+/// Where a go-to flies: horizontal destination (None keeps the present
+/// one), height above home (None keeps the present one), speed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Goto {
+    pub dest: Option<Vec2>,
+    pub alt: Option<f64>,
+    pub speed: Option<f64>,
+}
+
+impl Vehicle {
+    /// The mode a go-to is flown in.
+    fn goto_mode(&self) -> Mode {
+        match self.cfg.flavour {
+            Flavour::Px4 => Mode::Loiter,
+            Flavour::ArduPilot => Mode::Guided,
+        }
+    }
+
+    /// MAV_CMD_DO_REPOSITION from COMMAND_INT (frame and lat/lon x 1e7) or
+    /// COMMAND_LONG (lat/lon degrees in param5/6, altitude AMSL).
+    pub(super) fn cmd_reposition(&mut self, ctx: &Ctx<'_>, c: Command) -> MavResult {
+        use MavResult::*;
+        let px4 = self.cfg.flavour == Flavour::Px4;
+        let p = c.p;
+        let flags = if p[1].is_finite() && p[1] >= 0.0 {
+            p[1] as u32
+        } else {
+            0
+        };
+        // PX4 rejects flags it does not know; ArduPilot reads only bit 0.
+        if px4 && flags & !CHANGE_MODE != 0 {
+            return MAV_RESULT_TEMPORARILY_REJECTED;
+        }
+        let Some(goto) = self.reposition_target(&c) else {
+            return MAV_RESULT_DENIED;
+        };
+        let change_mode = flags & CHANGE_MODE != 0;
+        let in_mode = self.mode == self.goto_mode();
+        if !in_mode && !change_mode && !px4 {
+            return MAV_RESULT_DENIED;
+        }
+        if !(self.armed && self.in_air()) {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                "Reposition: take off first",
+            );
+            return if px4 {
+                MAV_RESULT_TEMPORARILY_REJECTED
+            } else {
+                MAV_RESULT_FAILED
+            };
+        }
+        let (dest, alt) = self.goto_point(goto);
+        if let Some(b) = self.destination_fenced(dest, alt) {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("Reposition is outside geofence ({b})"),
+            );
+            // ArduPilot refuses the destination (and keeps its mode); PX4's
+            // commander has already switched to Hold and acknowledges.
+            if !px4 {
+                return MAV_RESULT_FAILED;
+            }
+            if change_mode && !in_mode && self.set_mode(ctx, Mode::Loiter) != MAV_RESULT_ACCEPTED {
+                return MAV_RESULT_TEMPORARILY_REJECTED;
+            }
+            return MAV_RESULT_ACCEPTED;
+        }
+        if !in_mode && !change_mode {
+            // PX4 keeps it for the next time Hold is entered.
+            self.pending_goto = Some(goto);
+            return MAV_RESULT_ACCEPTED;
+        }
+        if !in_mode {
+            self.intended_mode = self.goto_mode();
+            if self.set_mode(ctx, self.goto_mode()) != MAV_RESULT_ACCEPTED {
+                return if px4 {
+                    MAV_RESULT_TEMPORARILY_REJECTED
+                } else {
+                    MAV_RESULT_FAILED
+                };
+            }
+        }
+        self.fly_to(ctx, goto);
+        MAV_RESULT_ACCEPTED
+    }
+
+    /// The destination a DO_REPOSITION names, None when it cannot be read
+    /// (a frame that is not global, coordinates off the globe).
+    fn reposition_target(&self, c: &Command) -> Option<Goto> {
+        use MavFrame::*;
+        let p = c.p;
+        let (frame, lat, lon) = match c.int_xy {
+            // INT32_MAX in x and y: keep the horizontal position.
+            Some((f, x, y)) if x == i32::MAX && y == i32::MAX => (f, f64::NAN, f64::NAN),
+            Some((f, x, y)) => (f, x as f64 * 1e-7, y as f64 * 1e-7),
+            None => (MAV_FRAME_GLOBAL, p[4] as f64, p[5] as f64),
+        };
+        let home_alt = match frame {
+            MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_INT => self.cfg.home[2],
+            MAV_FRAME_GLOBAL_RELATIVE_ALT | MAV_FRAME_GLOBAL_RELATIVE_ALT_INT => 0.0,
+            _ => return None,
+        };
+        let dest = if lat.is_finite() && lon.is_finite() {
+            if !((-90.0..=90.0).contains(&lat) && (-180.0..=180.0).contains(&lon)) {
+                return None;
+            }
+            Some(self.geo.to_local(lat, lon))
+        } else {
+            None
+        };
+        let alt = p[6].is_finite().then(|| (p[6] as f64 - home_alt).max(0.0));
+        // PX4 flies param1 as the ground speed (-1: the default); ArduPilot
+        // ignores it and flies WPNAV_SPEED.
+        let speed = (self.cfg.flavour == Flavour::Px4 && p[0].is_finite() && p[0] > 0.0)
+            .then(|| (p[0] as f64).min(20.0));
+        Some(Goto { dest, alt, speed })
+    }
+
+    /// The fence limit a destination is beyond, while the fence is on.
+    fn destination_fenced(&self, dest: Vec2, alt: f64) -> Option<&'static str> {
+        (self.params.value(P::FENCE_ENABLE) >= 1.0)
+            .then(|| self.fence_breach_at(dest, alt))
+            .flatten()
+    }
+
+    /// The horizontal point and height a go-to ends at.
+    fn goto_point(&self, g: Goto) -> (Vec2, f64) {
+        let dest = g.dest.unwrap_or_else(|| match &self.target {
+            // A height change alone keeps the present destination.
+            Target::Path { points, .. } => points.last().copied().unwrap_or(self.state.pos),
+            Target::Hold(p) => *p,
+            _ => self.state.pos,
+        });
+        (dest, g.alt.unwrap_or(self.alt_target))
+    }
+
+    /// Flies to a go-to's destination from where the vehicle would stop,
+    /// as both autopilots start a new destination from their stopping
+    /// point rather than turning on the spot.
+    pub(super) fn fly_to(&mut self, ctx: &Ctx<'_>, g: Goto) {
+        let (dest, alt) = self.goto_point(g);
+        let a = self.path_motion().0.max(0.1);
+        let v = self.state.vel;
+        let stop = self.state.pos + v * (v.norm() / (2.0 * a));
+        let speed = g.speed.unwrap_or_else(|| self.speed());
+        self.braking = false;
+        self.target = Target::path(
+            vec![stop, dest],
+            vec![],
+            speed,
+            self.path_motion(),
+            ctx.sim_us,
+            None,
+        );
+        self.reached_next = 0;
+        self.alt_target = alt;
+    }
+
+    /// A mission item with `current` 2 (guided waypoint) or 3 (altitude
+    /// change), which ArduPilot takes outside the mission protocol and
+    /// answers with one MISSION_ACK. False when it is not one (PX4 has no
+    /// such item: it goes to the mission protocol).
+    pub(super) fn guided_item(&mut self, ctx: &Ctx<'_>, from: Peer, msg: &MavMessage) -> bool {
+        let it = match msg {
+            MavMessage::MISSION_ITEM_INT(m) => m.clone(),
+            MavMessage::MISSION_ITEM(m) => mission::from_legacy(m),
+            _ => return false,
+        };
+        let guided = matches!(it.current, 2 | 3)
+            && it.mission_type == MavMissionType::MAV_MISSION_TYPE_MISSION
+            && self.cfg.flavour == Flavour::ArduPilot;
+        if !guided {
+            return false;
+        }
+        let result = self.run_guided_item(ctx, &it);
+        self.send(
+            Some(from),
+            MavMessage::MISSION_ACK(MISSION_ACK_DATA {
+                target_system: from.sysid,
+                target_component: from.compid,
+                mavtype: result,
+                mission_type: MavMissionType::MAV_MISSION_TYPE_MISSION,
+                opaque_id: 0,
+            }),
+        );
+        true
+    }
+
+    fn run_guided_item(&mut self, ctx: &Ctx<'_>, it: &MISSION_ITEM_INT_DATA) -> MavMissionResult {
+        use MavMissionResult::*;
+        if let Err(e) = mission::validate(it) {
+            return e;
+        }
+        let alt = self.item_alt(it).max(0.0);
+        if it.current == 3 {
+            self.alt_target = alt;
+            return MAV_MISSION_ACCEPTED;
+        }
+        // Only in GUIDED, and only in the air (ArduCopter's guided
+        // request fails otherwise).
+        if self.mode != Mode::Guided || !(self.armed && self.in_air()) {
+            return MAV_MISSION_ERROR;
+        }
+        let dest = self.item_local(it);
+        if let Some(b) = self.destination_fenced(dest, alt) {
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_CRITICAL,
+                &format!("Guided destination is outside geofence ({b})"),
+            );
+            return MAV_MISSION_ERROR;
+        }
+        self.fly_to(
+            ctx,
+            Goto {
+                dest: Some(dest),
+                alt: Some(alt),
+                speed: None,
+            },
+        );
+        MAV_MISSION_ACCEPTED
+    }
+}
