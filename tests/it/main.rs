@@ -17,6 +17,7 @@ mod props;
 mod results;
 mod rollout;
 mod scripts;
+mod setpoints;
 mod swarm;
 mod swarm_flight;
 mod tidy;

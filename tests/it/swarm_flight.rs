@@ -64,13 +64,12 @@ fn px4_offboard_needs_a_setpoint_stream_and_fails_safe_when_it_stops() {
         "vel {}",
         v.state.vel
     );
-    // A position setpoint (not acceleration-only) is ignored and counted.
-    g.send(accel_setpoint(
-        1,
-        -2.0,
-        0.0,
-        PositionTargetTypemask::empty(),
-    ));
+    // A setpoint in a frame the autopilots do not take is ignored and counted.
+    let mut bad = accel_setpoint(1, -2.0, 0.0, accel_only());
+    if let MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) = &mut bad {
+        m.coordinate_frame = MavFrame::MAV_FRAME_GLOBAL;
+    }
+    g.send(bad);
     assert_eq!(g.swarm.vehicles[0].stats.setpoints_refused, 1);
     // The stream stops: after COM_OF_LOSS_T (1 s) the vehicle leaves
     // OFFBOARD for AUTO.LOITER and stops.

@@ -75,3 +75,52 @@ def test_mavsdk_flies_one_vehicle(flavour):
         _, err = sitl.communicate(timeout=10)
         mav.destroy()
     assert sitl.returncode == 0, err
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_mavsdk_offboard_flies_velocity_then_position_setpoints(flavour):
+    """MAVSDK's offboard plugin as its examples use it: a setpoint first,
+    start (OFFBOARD on PX4, GUIDED on ArduPilot), a velocity, then a
+    position in the local NED frame, then stop."""
+    from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
+
+    port = free_udp_port()
+    mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
+    assert mav.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "1", "--flavour", flavour, "--speedup", "2",
+                             "--endpoint", f"udpout:127.0.0.1:{port}"],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        wait_for(lambda: mav.system_count() >= 1, 10, "a system")
+        system = mav.get_systems()[0]
+        wait_for(system.is_connected, 5, "connection")
+        telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
+        wait_for(lambda: abs(telemetry.position().latitude_deg - LAT) < 1e-3, 10, "a position")
+        if flavour == "ardupilot":
+            action.set_takeoff_altitude(5.0)
+        else:
+            Param(system).set_param_float("MIS_TAKEOFF_ALT", 5.0)
+        action.arm()
+        wait_for(telemetry.armed, 5, "armed")
+        action.takeoff()
+        wait_for(lambda: telemetry.position().relative_altitude_m > 4.8, 20, "altitude 5 m")
+        start = telemetry.position_velocity_ned().position
+        offboard.set_velocity_ned(VelocityNedYaw(0.0, 0.0, 0.0, 0.0))
+        offboard.start()
+        offboard.set_velocity_ned(VelocityNedYaw(2.0, -1.0, 0.0, 0.0))
+        wait_for(lambda: (lambda v: abs(v.north_m_s - 2.0) < 0.05 and abs(v.east_m_s + 1.0) < 0.05)(
+            telemetry.velocity_ned()), 20, "2 m/s north, 1 m/s west")
+        goal = (start.north_m + 10.0, start.east_m + 15.0, -8.0)
+        offboard.set_position_ned(PositionNedYaw(*goal, 0.0))
+
+        def there():
+            p = telemetry.position_velocity_ned()
+            return (abs(p.position.north_m - goal[0]) < 0.1 and abs(p.position.east_m - goal[1]) < 0.1
+                    and abs(p.position.down_m - goal[2]) < 0.2 and abs(p.velocity.north_m_s) < 0.05)
+        wait_for(there, 40, f"the position setpoint {goal}")
+        offboard.stop()
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        _, err = sitl.communicate(timeout=10)
+        mav.destroy()
+    assert sitl.returncode == 0, err

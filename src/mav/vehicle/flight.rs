@@ -1,6 +1,6 @@
 //! Flight: the per-step physics and guidance of one vehicle (climb, descent,
-//! the horizontal target and its controller), and external acceleration
-//! setpoints with their freshness rules.
+//! the horizontal target and its controller, mission progress, braking to a
+//! hold).
 
 use super::*;
 
@@ -132,89 +132,6 @@ impl Vehicle {
             self.armed = false;
             self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Landed, disarmed");
         }
-    }
-
-    /// Seconds without a setpoint before the failsafe (PX4 COM_OF_LOSS_T,
-    /// ArduPilot GUID_TIMEOUT).
-    pub(super) fn setpoint_timeout_us(&self) -> Micros {
-        let s = match self.cfg.flavour {
-            Flavour::Px4 => self.params.value(P::COM_OF_LOSS_T),
-            Flavour::ArduPilot => self.params.value(P::GUID_TIMEOUT),
-        };
-        (s.max(0.05) * 1e6) as Micros
-    }
-
-    pub(super) fn setpoint_fresh(&self, sim_us: u64) -> bool {
-        self.setpoint
-            .is_some_and(|s| sim_us.saturating_sub(s.at_us) <= self.setpoint_timeout_us())
-    }
-
-    /// The mode in which setpoints are flown.
-    pub(super) fn setpoint_mode(&self) -> bool {
-        match self.cfg.flavour {
-            Flavour::Px4 => self.mode == Mode::Offboard,
-            Flavour::ArduPilot => self.mode == Mode::Guided,
-        }
-    }
-
-    /// The external acceleration to fly this step, if a fresh setpoint is
-    /// in force. A stream that stopped trips the failsafe once: PX4 falls
-    /// back to AUTO.LOITER, ArduPilot holds position in GUIDED.
-    pub fn external_setpoint(&mut self, ctx: &Ctx<'_>) -> Option<Vec2> {
-        if !(self.setpoint_mode() && self.agent_active()) {
-            return None;
-        }
-        let sp = self.setpoint?;
-        if self.setpoint_fresh(ctx.sim_us) {
-            self.braking = false;
-            return Some(sp.accel);
-        }
-        self.setpoint = None;
-        self.stats.setpoint_timeouts += 1;
-        self.statustext(
-            MavSeverity::MAV_SEVERITY_WARNING,
-            "Setpoint timeout: holding position",
-        );
-        match self.cfg.flavour {
-            Flavour::Px4 => {
-                self.set_mode(ctx, Mode::Loiter);
-            }
-            Flavour::ArduPilot => self.brake_and_hold(),
-        }
-        None
-    }
-
-    pub(super) fn on_setpoint(&mut self, ctx: &Ctx<'_>, m: &SET_POSITION_TARGET_LOCAL_NED_DATA) {
-        use PositionTargetTypemask as T;
-        // Acceleration only: position and velocity ignored, x/y acceleration used.
-        let ignore = T::POSITION_TARGET_TYPEMASK_X_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Y_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_Z_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VX_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VY_IGNORE
-            | T::POSITION_TARGET_TYPEMASK_VZ_IGNORE;
-        let used = T::POSITION_TARGET_TYPEMASK_AX_IGNORE | T::POSITION_TARGET_TYPEMASK_AY_IGNORE;
-        let accel_only = m.type_mask.contains(ignore) && !m.type_mask.intersects(used);
-        let frame_ok = m.coordinate_frame == MavFrame::MAV_FRAME_LOCAL_NED;
-        let finite = m.afx.is_finite() && m.afy.is_finite();
-        // ArduPilot takes setpoints only in GUIDED; PX4 takes them in any
-        // mode (the stream must run before OFFBOARD is entered).
-        let mode_ok = self.cfg.flavour == Flavour::Px4 || self.mode == Mode::Guided;
-        if !(accel_only && frame_ok && finite && mode_ok) {
-            self.stats.setpoints_refused += 1;
-            return;
-        }
-        self.stats.setpoints += 1;
-        if let Some(&(_, sent)) = self.lpn_sent.iter().rev().find(|e| e.0 == m.time_boot_ms) {
-            if self.setpoint_latency_us.len() < 100_000 {
-                self.setpoint_latency_us
-                    .push(ctx.link_us.saturating_sub(sent).min(u32::MAX as u64) as u32);
-            }
-        }
-        self.setpoint = Some(Setpoint {
-            accel: Vec2::new(m.afx as f64, m.afy as f64),
-            at_us: ctx.sim_us,
-        });
     }
 
     pub(super) fn hold_here(&self) -> Target {

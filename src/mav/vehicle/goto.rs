@@ -162,6 +162,8 @@ impl Vehicle {
         let stop = self.state.pos + v * (v.norm() / (2.0 * a));
         let speed = g.speed.unwrap_or_else(|| self.speed());
         self.braking = false;
+        // A go-to replaces the setpoint in force.
+        self.setpoint = None;
         self.target = Target::path(
             vec![stop, dest],
             vec![],

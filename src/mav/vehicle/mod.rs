@@ -21,6 +21,7 @@ mod goto;
 mod modes;
 pub mod path;
 pub mod profile;
+mod setpoint;
 mod telemetry;
 #[cfg(test)]
 mod tests;
@@ -43,6 +44,7 @@ pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
 pub use path::{group_key, path_motion, plan_path, PathPlan, SlotMemo, Target};
+pub use setpoint::{Setpoint, SetpointKind};
 
 /// A waypoint is reached when the vehicle is this close to its slot after
 /// the slot passed the waypoint, m.
@@ -109,15 +111,6 @@ pub fn accel_only_typemask() -> PositionTargetTypemask {
         | T::POSITION_TARGET_TYPEMASK_AZ_IGNORE
         | T::POSITION_TARGET_TYPEMASK_YAW_IGNORE
         | T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE
-}
-
-/// An external acceleration setpoint (SET_POSITION_TARGET_LOCAL_NED).
-#[derive(Debug, Clone, Copy)]
-pub struct Setpoint {
-    pub accel: Vec2,
-    /// Simulation time it arrived: the failsafe runs on the vehicle's own
-    /// clock, as an autopilot's does, so it means the same at any speed-up.
-    pub at_us: u64,
 }
 
 /// Inputs shared by every vehicle at one instant.
@@ -604,7 +597,8 @@ impl Vehicle {
                 };
                 self.handle_command(ctx, from, cmd);
             }
-            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint(ctx, m),
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint_local(ctx, m),
+            MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => self.on_setpoint_global(ctx, m),
             // TIMESYNC as PX4 and ArduPilot answer it: our clock (simulation
             // time, ns) in tc1, the request's ts1 echoed.
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => self.send(

@@ -10,6 +10,10 @@ impl Vehicle {
         let r = self.enter_mode(ctx, m);
         if r != MavResult::MAV_RESULT_ACCEPTED {
             self.braking = was_braking;
+        } else if m != Mode::Offboard {
+            // A mode change ends the setpoint in force (ArduPilot's GUIDED
+            // starts from a hold); OFFBOARD needs the stream that led in.
+            self.setpoint = None;
         }
         r
     }

@@ -642,7 +642,7 @@ fn a_stopped_setpoint_stream_brakes_to_a_stop_and_holds_there() {
         for k in 0..400 {
             let c = ctx(&b.lib, &b.running, b.sim_us, b.gcs_hb);
             if k < 20 {
-                b.v.on_setpoint(&c, &sp);
+                b.v.on_setpoint_local(&c, &sp);
             }
             if k == 1 && flavour == Flavour::Px4 {
                 assert_eq!(
