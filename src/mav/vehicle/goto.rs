@@ -143,13 +143,23 @@ impl Vehicle {
 
     /// The horizontal point and height a go-to ends at.
     fn goto_point(&self, g: Goto) -> (Vec2, f64) {
-        let dest = g.dest.unwrap_or_else(|| match &self.target {
+        let dest = g.dest.unwrap_or_else(|| match (&self.target, g.alt) {
+            // Neither position nor height: PX4's pause, a stop where the
+            // vehicle can.
+            (_, None) => self.stopping_point(),
             // A height change alone keeps the present destination.
-            Target::Path { points, .. } => points.last().copied().unwrap_or(self.state.pos),
-            Target::Hold(p) => *p,
+            (Target::Path { points, .. }, _) => points.last().copied().unwrap_or(self.state.pos),
+            (Target::Hold(p), _) => *p,
             _ => self.state.pos,
         });
         (dest, g.alt.unwrap_or(self.alt_target))
+    }
+
+    /// Where the vehicle would stop braking at MPC_ACC_HOR.
+    fn stopping_point(&self) -> Vec2 {
+        let a = self.path_motion().0.max(0.1);
+        let v = self.state.vel;
+        self.state.pos + v * (v.norm() / (2.0 * a))
     }
 
     /// Flies to a go-to's destination from where the vehicle would stop,
@@ -157,9 +167,7 @@ impl Vehicle {
     /// point rather than turning on the spot.
     pub(super) fn fly_to(&mut self, ctx: &Ctx<'_>, g: Goto) {
         let (dest, alt) = self.goto_point(g);
-        let a = self.path_motion().0.max(0.1);
-        let v = self.state.vel;
-        let stop = self.state.pos + v * (v.norm() / (2.0 * a));
+        let stop = self.stopping_point();
         let speed = g.speed.unwrap_or_else(|| self.speed());
         self.braking = false;
         // A go-to replaces the setpoint in force.

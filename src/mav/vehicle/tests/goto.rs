@@ -128,6 +128,28 @@ fn a_reposition_given_in_flight_starts_from_the_stopping_point() {
     assert!(b.v.target.at(b.sim_us).y > here.y + 1.0);
     b.track(60.0);
     assert!(b.v.state.pos.norm() < 0.2, "{}", b.v.state.pos);
+    // All NaN (QGroundControl's pause on PX4): stop where it can.
+    let r = b.reposition(
+        MavFrame::MAV_FRAME_GLOBAL_INT,
+        latlon(&b, 0.0, 60.0),
+        510.0,
+        1.0,
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    b.track(20.0);
+    let (pos, vel) = (b.v.state.pos, b.v.state.vel);
+    assert!(vel.y > 2.0);
+    let keep = (i32::MAX, i32::MAX);
+    let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, keep, f32::NAN, 1.0);
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    b.track(30.0);
+    let stop = pos.y + vel.y * vel.y / (2.0 * b.v.params.value(P::MPC_ACC_HOR));
+    assert!(b.v.state.vel.norm() < 0.05);
+    assert!(
+        (b.v.state.pos.y - stop).abs() < 0.5,
+        "stopped at {} not {stop}",
+        b.v.state.pos.y
+    );
 }
 
 #[test]
