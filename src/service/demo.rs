@@ -7,7 +7,7 @@ use ::mavlink::dialects::common::{MavCmd, MavResult};
 
 use crate::mav::params::P;
 use crate::mav::swarm::Swarm;
-use crate::mav::vehicle::{Command, Mode};
+use crate::mav::vehicle::{Command, Flavour, Mode};
 
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Stage {
@@ -62,7 +62,14 @@ impl DemoPilot {
                             [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
                         ),
                     );
-                    let alt = swarm.vehicles[i].params.value(P::MIS_TAKEOFF_ALT) as f32;
+                    // ArduPilot reads param7 as the height above home;
+                    // PX4 reads it as AMSL, and NaN as MIS_TAKEOFF_ALT.
+                    let alt = match swarm.vehicles[i].cfg.flavour {
+                        Flavour::ArduPilot => {
+                            swarm.vehicles[i].params.value(P::MIS_TAKEOFF_ALT) as f32
+                        }
+                        Flavour::Px4 => f32::NAN,
+                    };
                     let t = swarm.local_command(
                         link_us,
                         i,

@@ -214,14 +214,29 @@ impl Vehicle {
             );
             return refuse(Refusal::NotNow);
         }
-        // ArduPilot takes the altitude from param7; PX4 (and MAVSDK
-        // with NaN params) from MIS_TAKEOFF_ALT.
-        let alt = if p[6].is_finite() && p[6] > 0.0 {
-            p[6] as f64
-        } else if p[6].is_nan() || self.cfg.flavour == Flavour::Px4 {
-            self.takeoff_alt()
-        } else {
-            return refuse(Refusal::BadParam);
+        let alt = match self.cfg.flavour {
+            // ArduPilot: param7 is the height above home.
+            Flavour::ArduPilot if p[6].is_finite() && p[6] > 0.0 => p[6] as f64,
+            Flavour::ArduPilot if p[6].is_nan() => self.takeoff_alt(),
+            Flavour::ArduPilot => return refuse(Refusal::BadParam),
+            // PX4: param7 is AMSL (what QGroundControl sends: its height
+            // plus the vehicle's AMSL altitude), raised to MIS_TAKEOFF_ALT
+            // above home as PX4's Takeoff does; NaN (MAVSDK) is that minimum.
+            Flavour::Px4 => {
+                let min = self.takeoff_alt();
+                if p[6].is_finite() {
+                    let rel = p[6] as f64 - self.cfg.home[2];
+                    if rel < min - 0.1 {
+                        self.statustext(
+                            MavSeverity::MAV_SEVERITY_CRITICAL,
+                            &format!("Using minimum takeoff altitude: {min:.2} m"),
+                        );
+                    }
+                    rel.max(min)
+                } else {
+                    min
+                }
+            }
         };
         if alt > 1000.0 {
             return refuse(Refusal::BadParam);

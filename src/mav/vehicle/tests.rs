@@ -101,7 +101,12 @@ impl Bench {
     fn airborne(&mut self, alt: f32) {
         assert_eq!(self.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
         assert_eq!(arm(self), MavResult::MAV_RESULT_ACCEPTED);
-        let r = self.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., alt]);
+        // ArduPilot's param7 is above home, PX4's AMSL.
+        let p7 = match self.v.cfg.flavour {
+            Flavour::ArduPilot => alt,
+            Flavour::Px4 => alt + self.v.cfg.home[2] as f32,
+        };
+        let r = self.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., p7]);
         assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
         self.fly(20.0, Vec2::zeros());
         assert!((self.v.alt - alt as f64).abs() < 0.1, "alt {}", self.v.alt);
@@ -142,9 +147,32 @@ fn takeoff_results_follow_the_flavour() {
     assert_eq!(b.v.mode, Mode::Takeoff);
     b.fly(10.0, Vec2::zeros());
     assert!((b.v.alt - 5.0).abs() < 0.1, "{}", b.v.alt);
-    // Out of range.
+    // Out of range (AMSL; home is at 500 m).
     let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 5000.]);
     assert_eq!(r, MAV_RESULT_DENIED);
+    // PX4's param7 is AMSL, as QGroundControl sends it: 512 m is 12 m up.
+    let mut b = Bench::new(Flavour::Px4);
+    assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
+    let r = b.cmd(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [-1., 0., 0., f32::NAN, f32::NAN, f32::NAN, 512.],
+    );
+    assert_eq!(r, MAV_RESULT_ACCEPTED);
+    b.fly(20.0, Vec2::zeros());
+    assert!((b.v.alt - 12.0).abs() < 0.1, "{}", b.v.alt);
+    // Below home plus MIS_TAKEOFF_ALT (a height sent as if relative):
+    // raised to the minimum, and said so.
+    let mut b = Bench::new(Flavour::Px4);
+    assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
+    b.texts();
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
+    assert_eq!(r, MAV_RESULT_ACCEPTED);
+    assert!(b
+        .texts()
+        .iter()
+        .any(|t| t.contains("Using minimum takeoff altitude: 5.00 m")));
+    b.fly(10.0, Vec2::zeros());
+    assert!((b.v.alt - 5.0).abs() < 0.1, "{}", b.v.alt);
 }
 
 #[test]
@@ -452,7 +480,8 @@ fn fence_breach_picks_fence_action_and_reports_return() {
     b.v.params.set_internal(P::FENCE_ACTION, 2.0);
     assert_eq!(b.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
     assert_eq!(arm(&mut b), MavResult::MAV_RESULT_ACCEPTED);
-    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 30.]);
+    // PX4's take-off altitude is AMSL: home is at 500 m.
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 530.]);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     // 2.5 m/s up: past the 20 m ceiling after 8 s, on the step it happens.
     let mut t_breach = None;
