@@ -22,11 +22,12 @@ fn each_refusal_carries_the_code_its_autopilot_sends() {
     // on the ground with no mission
     let cases: [(&str, MavCmd, [f32; 7], MavResult, MavResult); 10] = [
         (
+            // PX4 only selects AUTO.TAKEOFF; it climbs once armed.
             "take-off disarmed",
             MAV_CMD_NAV_TAKEOFF,
             takeoff,
             MAV_RESULT_FAILED,
-            MAV_RESULT_TEMPORARILY_REJECTED,
+            MAV_RESULT_ACCEPTED,
         ),
         (
             "arm param1 2",

@@ -197,6 +197,19 @@ impl Vehicle {
         self.armed = true;
         self.target = self.hold_here();
         self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Armed");
+        // Armed in PX4's AUTO.TAKEOFF on the ground: the take-off starts,
+        // to the NAV_TAKEOFF's altitude or MIS_TAKEOFF_ALT.
+        if self.mode == Mode::Takeoff && !self.in_air() {
+            let alt = self
+                .pending_takeoff
+                .take()
+                .unwrap_or_else(|| self.takeoff_alt());
+            self.alt_target = alt;
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Takeoff to {alt:.1} m"),
+            );
+        }
     }
 
     /// Climbs to param7 (ArduPilot: GUIDED only) or to MIS_TAKEOFF_ALT.
@@ -204,7 +217,10 @@ impl Vehicle {
         use MavResult::*;
         let flavour = self.cfg.flavour;
         let refuse = move |why| flavour.refusal(MavCmd::MAV_CMD_NAV_TAKEOFF, why);
-        if !self.armed {
+        // PX4's NAV_TAKEOFF only selects AUTO.TAKEOFF: a disarmed vehicle
+        // climbs once it is armed (QGroundControl sends the take-off
+        // first and arms on its acceptance).
+        if !self.armed && self.cfg.flavour == Flavour::ArduPilot {
             return refuse(Refusal::NotNow);
         }
         if self.cfg.flavour == Flavour::ArduPilot && self.mode != Mode::Guided {
@@ -241,12 +257,20 @@ impl Vehicle {
         if alt > 1000.0 {
             return refuse(Refusal::BadParam);
         }
-        self.alt_target = alt;
-        self.target = self.hold_here();
         if self.cfg.flavour == Flavour::Px4 {
             self.mode = Mode::Takeoff;
             self.intended_mode = Mode::Takeoff;
         }
+        if !self.armed {
+            self.pending_takeoff = Some(alt);
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_INFO,
+                &format!("Takeoff to {alt:.1} m once armed"),
+            );
+            return MAV_RESULT_ACCEPTED;
+        }
+        self.alt_target = alt;
+        self.target = self.hold_here();
         self.statustext(
             MavSeverity::MAV_SEVERITY_INFO,
             &format!("Takeoff to {alt:.1} m"),

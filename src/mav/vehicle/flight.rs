@@ -124,7 +124,7 @@ impl Vehicle {
             }
         }
         // PX4 leaves AUTO.TAKEOFF for AUTO.LOITER at the take-off altitude.
-        if self.mode == Mode::Takeoff && self.alt >= self.alt_target - 0.3 {
+        if self.mode == Mode::Takeoff && self.in_air() && self.alt >= self.alt_target - 0.3 {
             self.set_mode(ctx, Mode::Loiter);
         }
         // Touchdown in LAND disarms, as both autopilots do.

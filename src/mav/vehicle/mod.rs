@@ -255,6 +255,9 @@ pub struct Vehicle {
     /// A PX4 reposition sent outside Hold without the mode-change flag:
     /// flown the next time Hold is entered.
     pending_goto: Option<goto::Goto>,
+    /// A PX4 NAV_TAKEOFF received disarmed: the height to climb to once
+    /// armed in AUTO.TAKEOFF.
+    pending_takeoff: Option<f64>,
 }
 
 /// The files a vehicle serves over MAVLink FTP: ArduPilot's `@PARAM`
@@ -382,6 +385,7 @@ impl Vehicle {
             intended_mode: cfg.flavour.initial_mode(),
             announced_mode: None,
             pending_goto: None,
+            pending_takeoff: None,
             cfg,
         }
     }

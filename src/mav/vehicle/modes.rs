@@ -10,10 +10,16 @@ impl Vehicle {
         let r = self.enter_mode(ctx, m);
         if r != MavResult::MAV_RESULT_ACCEPTED {
             self.braking = was_braking;
-        } else if m != Mode::Offboard {
-            // A mode change ends the setpoint in force (ArduPilot's GUIDED
-            // starts from a hold); OFFBOARD needs the stream that led in.
-            self.setpoint = None;
+        } else {
+            if m != Mode::Offboard {
+                // A mode change ends the setpoint in force (ArduPilot's
+                // GUIDED starts from a hold); OFFBOARD needs the stream
+                // that led in.
+                self.setpoint = None;
+            }
+            if m != Mode::Takeoff {
+                self.pending_takeoff = None;
+            }
         }
         r
     }
@@ -95,8 +101,15 @@ impl Vehicle {
                 }
                 self.brake_and_hold();
             }
-            Mode::Guided | Mode::Loiter | Mode::Stabilize | Mode::Takeoff => {
+            Mode::Guided | Mode::Loiter | Mode::Stabilize => {
                 self.brake_and_hold();
+            }
+            Mode::Takeoff => {
+                self.brake_and_hold();
+                // PX4 selected into AUTO.TAKEOFF armed on the ground climbs.
+                if self.armed && !self.in_air() {
+                    self.alt_target = self.takeoff_alt();
+                }
             }
         }
         if self.mode != m {

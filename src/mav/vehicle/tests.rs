@@ -124,15 +124,24 @@ fn arm(b: &mut Bench) -> MavResult {
 #[test]
 fn takeoff_results_follow_the_flavour() {
     use MavResult::*;
-    // Disarmed: refused on both, each with its autopilot's code.
-    for (f, want) in [
-        (Flavour::ArduPilot, MAV_RESULT_FAILED),
-        (Flavour::Px4, MAV_RESULT_TEMPORARILY_REJECTED),
-    ] {
-        let mut b = Bench::new(f);
-        let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
-        assert_eq!(r, want, "{f:?}");
-    }
+    // Disarmed: ArduPilot refuses; PX4 selects AUTO.TAKEOFF and climbs
+    // once armed (QGroundControl's order: take-off, then arm).
+    let mut b = Bench::new(Flavour::ArduPilot);
+    let r = b.cmd(MavCmd::MAV_CMD_NAV_TAKEOFF, [0., 0., 0., 0., 0., 0., 10.]);
+    assert_eq!(r, MAV_RESULT_FAILED);
+    let mut b = Bench::new(Flavour::Px4);
+    let r = b.cmd(
+        MavCmd::MAV_CMD_NAV_TAKEOFF,
+        [-1., 0., 0., f32::NAN, f32::NAN, f32::NAN, 508.],
+    );
+    assert_eq!(r, MAV_RESULT_ACCEPTED);
+    assert_eq!(b.v.mode, Mode::Takeoff);
+    b.fly(5.0, Vec2::zeros());
+    assert_eq!(b.v.alt, 0.0, "climbed disarmed");
+    assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
+    b.fly(10.0, Vec2::zeros());
+    assert!((b.v.alt - 8.0).abs() < 0.1, "{}", b.v.alt);
+    assert_eq!(b.v.mode, Mode::Loiter, "AUTO.TAKEOFF ends in Hold");
     // ArduPilot takes off in GUIDED only.
     let mut b = Bench::new(Flavour::ArduPilot);
     assert_eq!(arm(&mut b), MAV_RESULT_ACCEPTED);
