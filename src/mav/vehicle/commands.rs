@@ -101,6 +101,9 @@ impl Vehicle {
                 if let Target::Path { .. } = self.target {
                     if self.mode == Mode::Auto {
                         self.start_mission(ctx, self.missions.current);
+                    } else {
+                        // A go-to under way goes on at the new speed.
+                        self.regoto(ctx);
                     }
                 }
                 MAV_RESULT_ACCEPTED

@@ -184,6 +184,27 @@ impl Vehicle {
         self.alt_target = alt;
     }
 
+    /// Flies the go-to under way again from the stopping point (at the
+    /// speed now in force), if one is.
+    pub(super) fn regoto(&mut self, ctx: &Ctx<'_>) {
+        let goto_path =
+            matches!(&self.target, Target::Path { items, shape: None, .. } if items.is_empty());
+        if self.mode != self.goto_mode() || !goto_path {
+            return;
+        }
+        if let Target::Path { points, .. } = &self.target {
+            let dest = points.last().copied();
+            self.fly_to(
+                ctx,
+                Goto {
+                    dest,
+                    alt: Some(self.alt_target),
+                    speed: None,
+                },
+            );
+        }
+    }
+
     /// A mission item with `current` 2 (guided waypoint) or 3 (altitude
     /// change), which ArduPilot takes outside the mission protocol and
     /// answers with one MISSION_ACK. False when it is not one (PX4 has no

@@ -153,6 +153,39 @@ fn a_reposition_given_in_flight_starts_from_the_stopping_point() {
 }
 
 #[test]
+fn a_speed_change_applies_to_the_goto_under_way() {
+    let mut b = Bench::new(Flavour::ArduPilot);
+    b.airborne(10.0);
+    let r = b.reposition(
+        MavFrame::MAV_FRAME_GLOBAL_INT,
+        latlon(&b, 100.0, 0.0),
+        510.0,
+        1.0,
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    b.track(15.0);
+    let cruise = b.v.params.value(P::MPC_XY_CRUISE);
+    assert!(
+        (b.v.state.vel.x - cruise).abs() < 0.05,
+        "cruising at {}",
+        b.v.state.vel.x
+    );
+    let r = b.cmd(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1., 1.5, -1., 0., 0., 0., 0.],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    b.track(15.0);
+    assert!(
+        (b.v.state.vel.x - 1.5).abs() < 0.05,
+        "now at {}",
+        b.v.state.vel.x
+    );
+    b.track(120.0);
+    assert!((b.v.state.pos - Vec2::new(100.0, 0.0)).norm() < 0.2);
+}
+
+#[test]
 fn a_reposition_that_cannot_be_flown_is_refused_with_each_autopilots_code() {
     use MavResult::*;
     for f in [Flavour::Px4, Flavour::ArduPilot] {
