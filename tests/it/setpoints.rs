@@ -52,24 +52,10 @@ fn airborne(flavour: &str) -> Gcs {
     let mut g = Gcs::new(2, flavour);
     if flavour == "px4" {
         g.px4_takeoff(1);
+        g.fly(80);
     } else {
-        g.ok(
-            1,
-            MavCmd::MAV_CMD_DO_SET_MODE,
-            [1.0, 4.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        );
-        g.ok(
-            1,
-            MavCmd::MAV_CMD_COMPONENT_ARM_DISARM,
-            [1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-        );
-        g.ok(
-            1,
-            MavCmd::MAV_CMD_NAV_TAKEOFF,
-            [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0],
-        );
+        g.launch();
     }
-    g.fly(80);
     let v = &g.swarm.vehicles[0];
     assert!(
         v.alt > 9.5 && v.state.vel.norm() < 0.05,

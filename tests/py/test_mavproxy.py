@@ -16,11 +16,24 @@ WPL = """QGC WPL 110
 """
 
 
-def test_mavproxy_session(tmp_path):
+def session_with_sitl(tmp_path, args, script):
+    """`swarmgate sitl ARGS` sending to MAVProxy, which types `script`;
+    returns what MAVProxy printed once the SITL has stopped cleanly."""
     port = free_udp_port()
-    (tmp_path / "m.wpl").write_text(WPL)
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "3", "--endpoint", f"udpout:127.0.0.1:{port}"],
+    sitl = subprocess.Popen([BIN, "sitl", *args, "--endpoint", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
+    finally:
+        sitl.send_signal(2)
+        _, err = sitl.communicate(timeout=10)
+    print(out)
+    assert sitl.returncode == 0, err
+    return out
+
+
+def test_mavproxy_session(tmp_path):
+    (tmp_path / "m.wpl").write_text(WPL)
     script = [
         (8, "param show SYSID_THISMAV"),
         (1, "param set MPC_XY_CRUISE 4.5"),
@@ -39,13 +52,7 @@ def test_mavproxy_session(tmp_path):
         (3, "param show SYSID_THISMAV"),
         (2, "exit"),
     ]
-    try:
-        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
-    finally:
-        sitl.send_signal(2)
-        _, err = sitl.communicate(timeout=10)
-    print(out)
-    assert sitl.returncode == 0, err
+    out = session_with_sitl(tmp_path, ["--vehicles", "3"], script)
     # Parameters came by MAVLink FTP (@PARAM/param.pck), for vehicle 1 and
     # again for vehicles 2 and 3 after `vehicle N`: every vehicle's.
     got = re.findall(r"Received (\d+) parameters \(ftp\)", out)
@@ -73,11 +80,7 @@ def test_mavproxy_guided_flies_to_a_location(tmp_path):
     vehicle flies to each and holds (read back from the run's .tlog)."""
     from pymavlink import mavutil
 
-    port = free_udp_port()
     tlog = tmp_path / "run.tlog"
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "1", "--speedup", "2", "--tlog", str(tlog),
-                             "--endpoint", f"udpout:127.0.0.1:{port}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     script = [
         (6, "mode GUIDED"),
         (1, "arm throttle"),
@@ -87,13 +90,7 @@ def test_mavproxy_guided_flies_to_a_location(tmp_path):
         (1, "guided 47.397900 8.545594 8"),
         (12, "exit"),
     ]
-    try:
-        out = mavproxy_session(f"udpin:127.0.0.1:{port}", script, tmp_path)
-    finally:
-        sitl.send_signal(2)
-        _, err = sitl.communicate(timeout=10)
-    print(out)
-    assert sitl.returncode == 0, err
+    out = session_with_sitl(tmp_path, ["--vehicles", "1", "--speedup", "2", "--tlog", str(tlog)], script)
     assert "Got COMMAND_ACK: DO_REPOSITION: ACCEPTED" in out, out
     assert "Got MISSION_ACK: TYPE_MISSION: ACCEPTED" in out, out
     log = mavutil.mavlink_connection(str(tlog), dialect="common")

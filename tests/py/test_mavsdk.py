@@ -2,6 +2,7 @@
 telemetry position, a parameter, arm, take-off, mission_raw upload and
 download, go to a location, in both autopilot flavours."""
 
+import contextlib
 import signal
 import subprocess
 import time
@@ -28,18 +29,31 @@ def wait_for(pred, timeout, what):
     raise AssertionError(f"timed out waiting for {what}")
 
 
-@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
-def test_mavsdk_flies_one_vehicle(flavour):
+@contextlib.contextmanager
+def mavsdk_and_sitl(vehicles, flavour, sysid):
+    """A MAVSDK ground station and `swarmgate sitl --speedup 2` sending to
+    it; yields system `sysid` once connected; the SITL must stop cleanly."""
     port = free_udp_port()
     mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
     assert mav.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "2", "--flavour", flavour, "--speedup", "2",
+    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", str(vehicles), "--flavour", flavour, "--speedup", "2",
                              "--endpoint", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
-        wait_for(lambda: mav.system_count() >= 2, 10, "two systems")
-        system = [s for s in mav.get_systems() if s.get_system_id() == 2][0]
+        wait_for(lambda: mav.system_count() >= vehicles, 10, f"{vehicles} systems")
+        system = [s for s in mav.get_systems() if s.get_system_id() == sysid][0]
         wait_for(system.is_connected, 5, "connection")
+        yield system
+    finally:
+        sitl.send_signal(signal.SIGINT)
+        _, err = sitl.communicate(timeout=10)
+        mav.destroy()
+    assert sitl.returncode == 0, err
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_mavsdk_flies_one_vehicle(flavour):
+    with mavsdk_and_sitl(2, flavour, 2) as system:
         telemetry, action, param, mission = Telemetry(system), Action(system), Param(system), MissionRaw(system)
         pos = wait_for(lambda: (lambda p: p if abs(p.latitude_deg - LAT) < 1e-3 else None)(telemetry.position()),
                        10, "a position")
@@ -70,11 +84,6 @@ def test_mavsdk_flies_one_vehicle(flavour):
                                   and abs(p.relative_altitude_m - 8.0) < 0.3 else None)(telemetry.position()),
                          30, "the go-to location")
         assert abs(there.longitude_deg - LON) < 1e-5
-    finally:
-        sitl.send_signal(signal.SIGINT)
-        _, err = sitl.communicate(timeout=10)
-        mav.destroy()
-    assert sitl.returncode == 0, err
 
 
 @pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
@@ -84,16 +93,7 @@ def test_mavsdk_offboard_flies_velocity_then_position_setpoints(flavour):
     position in the local NED frame, then stop."""
     from mavsdk.plugins.offboard import Offboard, PositionNedYaw, VelocityNedYaw
 
-    port = free_udp_port()
-    mav = Mavsdk(Configuration.create_with_component_type(ComponentType.GROUND_STATION))
-    assert mav.add_any_connection(f"udpin://127.0.0.1:{port}") == ConnectionResult.SUCCESS
-    sitl = subprocess.Popen([BIN, "sitl", "--vehicles", "1", "--flavour", flavour, "--speedup", "2",
-                             "--endpoint", f"udpout:127.0.0.1:{port}"],
-                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
-    try:
-        wait_for(lambda: mav.system_count() >= 1, 10, "a system")
-        system = mav.get_systems()[0]
-        wait_for(system.is_connected, 5, "connection")
+    with mavsdk_and_sitl(1, flavour, 1) as system:
         telemetry, action, offboard = Telemetry(system), Action(system), Offboard(system)
         wait_for(lambda: abs(telemetry.position().latitude_deg - LAT) < 1e-3, 10, "a position")
         if flavour == "ardupilot":
@@ -119,8 +119,3 @@ def test_mavsdk_offboard_flies_velocity_then_position_setpoints(flavour):
                     and abs(p.position.down_m - goal[2]) < 0.2 and abs(p.velocity.north_m_s) < 0.05)
         wait_for(there, 40, f"the position setpoint {goal}")
         offboard.stop()
-    finally:
-        sitl.send_signal(signal.SIGINT)
-        _, err = sitl.communicate(timeout=10)
-        mav.destroy()
-    assert sitl.returncode == 0, err

@@ -23,6 +23,13 @@ impl Bench {
         )
     }
 
+    /// DO_REPOSITION with the mode-change flag to a point `n` m north and
+    /// `e` m east of home, `amsl` m above sea level.
+    fn goto(&mut self, n: f64, e: f64, amsl: f32) -> MavResult {
+        let xy = latlon(self, n, e);
+        self.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, amsl, 1.0)
+    }
+
     /// Flies `secs` with a PD controller on the slot (what any tracking
     /// agent does); returns the largest slot acceleration seen, m/s².
     fn track(&mut self, secs: f64) -> f64 {
@@ -107,34 +114,19 @@ fn a_reposition_is_flown_in_each_autopilots_goto_mode_within_the_acceleration_li
 fn a_reposition_given_in_flight_starts_from_the_stopping_point() {
     let mut b = Bench::new(Flavour::ArduPilot);
     b.airborne(10.0);
-    let r = b.reposition(
-        MavFrame::MAV_FRAME_GLOBAL_INT,
-        latlon(&b, 0.0, 60.0),
-        510.0,
-        1.0,
-    );
+    let r = b.goto(0.0, 60.0, 510.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     b.track(20.0);
     assert!(b.v.state.vel.y > 2.0, "cruising east: {}", b.v.state.vel);
     // Turned back mid-leg: the new path begins ahead, where it can stop.
     let here = b.v.state.pos;
-    let r = b.reposition(
-        MavFrame::MAV_FRAME_GLOBAL_INT,
-        latlon(&b, 0.0, 0.0),
-        510.0,
-        1.0,
-    );
+    let r = b.goto(0.0, 0.0, 510.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     assert!(b.v.target.at(b.sim_us).y > here.y + 1.0);
     b.track(60.0);
     assert!(b.v.state.pos.norm() < 0.2, "{}", b.v.state.pos);
     // All NaN (QGroundControl's pause on PX4): stop where it can.
-    let r = b.reposition(
-        MavFrame::MAV_FRAME_GLOBAL_INT,
-        latlon(&b, 0.0, 60.0),
-        510.0,
-        1.0,
-    );
+    let r = b.goto(0.0, 60.0, 510.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     b.track(20.0);
     let (pos, vel) = (b.v.state.pos, b.v.state.vel);
@@ -156,12 +148,7 @@ fn a_reposition_given_in_flight_starts_from_the_stopping_point() {
 fn a_speed_change_applies_to_the_goto_under_way() {
     let mut b = Bench::new(Flavour::ArduPilot);
     b.airborne(10.0);
-    let r = b.reposition(
-        MavFrame::MAV_FRAME_GLOBAL_INT,
-        latlon(&b, 100.0, 0.0),
-        510.0,
-        1.0,
-    );
+    let r = b.goto(100.0, 0.0, 510.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     b.track(15.0);
     let cruise = b.v.params.value(P::MPC_XY_CRUISE);
