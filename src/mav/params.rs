@@ -62,6 +62,8 @@ param_ids!(
     WPNAV_SPEED_UP,
     WPNAV_SPEED_DN,
     RTL_ALT,
+    RTL_RETURN_ALT,
+    MPC_XY_VEL_MAX,
     COM_OF_LOSS_T,
     GUID_TIMEOUT,
     COM_RC_IN_MODE,
@@ -156,7 +158,9 @@ pub fn defaults(sysid: u8, seat: &Seat, takeoff_alt: f64, speed: f64) -> Vec<Par
         p(P::MIS_TAKEOFF_ALT, f, takeoff_alt, 0.5, 100.0, "take-off altitude when the command gives none, m (PX4 name; kept equal to PILOT_TKOFF_ALT/100)"),
         p(P::WPNAV_SPEED_UP, f, 250.0, 10.0, 1000.0, "climb rate, cm/s"),
         p(P::WPNAV_SPEED_DN, f, 150.0, 10.0, 500.0, "descent rate, cm/s"),
-        p(P::RTL_ALT, f, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current)"),
+        p(P::RTL_ALT, i32t, 1500.0, 0.0, 30000.0, "return altitude, cm (0 = current; ArduPilot name, an integer as there)"),
+        p(P::RTL_RETURN_ALT, f, 15.0, 0.0, 300.0, "return altitude, m (PX4 name, what MAVSDK's set_return_to_launch_altitude writes; kept equal to RTL_ALT/100)"),
+        p(P::MPC_XY_VEL_MAX, f, 12.0, 0.5, 20.0, "most any mission, go-to or position setpoint flies horizontally, m/s (PX4 name, what MAVSDK's set_maximum_speed writes); caps MPC_XY_CRUISE and DO_CHANGE_SPEED"),
         p(P::COM_OF_LOSS_T, f, 1.0, 0.1, 60.0, "PX4 flavour: seconds without an offboard setpoint before the failsafe (AUTO.LOITER)"),
         p(P::GUID_TIMEOUT, f, 3.0, 0.1, 60.0, "ArduPilot flavour: seconds without a GUIDED setpoint before the vehicle holds position"),
         p(P::COM_RC_IN_MODE, i32t, 4.0, 0.0, 4.0, "RC input mode (PX4 name; 4 = no RC, as MAVSDK expects of a SITL)"),
@@ -260,6 +264,8 @@ impl Params {
             "NAV_ACC_RAD" => self.set_internal(P::WPNAV_RADIUS, v * 100.0),
             "PILOT_TKOFF_ALT" => self.set_internal(P::MIS_TAKEOFF_ALT, v / 100.0),
             "MIS_TAKEOFF_ALT" => self.set_internal(P::PILOT_TKOFF_ALT, v * 100.0),
+            "RTL_ALT" => self.set_internal(P::RTL_RETURN_ALT, v / 100.0),
+            "RTL_RETURN_ALT" => self.set_internal(P::RTL_ALT, (v * 100.0).round()),
             _ => {}
         }
         Ok(i)
@@ -455,6 +461,11 @@ mod tests {
             Ok(p.index_of("MPC_XY_CRUISE").unwrap())
         );
         assert_eq!(p.value(P::WPNAV_SPEED), 650.0);
+        // MAVSDK writes PX4's return altitude in m; ArduPilot's is in cm.
+        p.set("RTL_RETURN_ALT", 25.0).unwrap();
+        assert_eq!(p.value(P::RTL_ALT), 2500.0);
+        p.set("RTL_ALT", 1200.0).unwrap();
+        assert_eq!(p.value(P::RTL_RETURN_ALT), 12.0);
         assert_eq!(p.set("NO_SUCH", 1.0), Err((None, SetError::Unknown)));
         let i = p.index_of("FORM_ORIG_N").unwrap();
         assert_eq!(

@@ -60,6 +60,9 @@ def test_mavsdk_flies_one_vehicle(flavour):
         assert abs(pos.longitude_deg - LON) < 1e-3
         param.set_param_float("MPC_XY_CRUISE", 6.0)
         assert param.get_param_float("MPC_XY_CRUISE") == pytest.approx(6.0)
+        # The Action plugin's return altitude (PX4's RTL_RETURN_ALT).
+        action.set_return_to_launch_altitude(20.0)
+        assert action.get_return_to_launch_altitude() == pytest.approx(20.0)
         items = [MissionItem(seq=i, frame=6, command=16, current=int(i == 0), autocontinue=1, param2=2.0,
                              x=int((LAT + i * 1e-4) * 1e7), y=int(LON * 1e7), z=10.0, mission_type=0)
                  for i in range(3)]

@@ -510,9 +510,12 @@ impl Vehicle {
         path_motion(&self.params)
     }
 
+    /// The horizontal speed missions, go-tos and position setpoints fly:
+    /// DO_CHANGE_SPEED's, else the cruise speed, never above MPC_XY_VEL_MAX.
     pub fn speed(&self) -> f64 {
         self.speed_override
             .unwrap_or_else(|| self.params.value(P::MPC_XY_CRUISE))
+            .min(self.params.value(P::MPC_XY_VEL_MAX))
     }
 
     // ---------------------------------------------------------------- time

@@ -255,6 +255,7 @@ impl Vehicle {
         // seconds, then every slot sets off at the same instant.
         let wait_us = (self.params.value(P::FORM_ASSEMBLE).max(0.0) * 1e6) as u64;
         let motion = self.path_motion();
+        let speed = speed.min(self.params.value(P::MPC_XY_VEL_MAX));
         self.target = Target::path(points, items, speed, motion, ctx.sim_us + wait_us, shape);
         self.set_mission_current(current);
         true

@@ -170,6 +170,20 @@ fn a_speed_change_applies_to_the_goto_under_way() {
     );
     b.track(120.0);
     assert!((b.v.state.pos - Vec2::new(100.0, 0.0)).norm() < 0.2);
+    // MPC_XY_VEL_MAX (MAVSDK's set_maximum_speed) caps any speed asked.
+    b.v.params.set("MPC_XY_VEL_MAX", 2.0).unwrap();
+    let r = b.cmd(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1., 8., -1., 0., 0., 0., 0.],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(b.goto(0.0, 0.0, 510.0), MavResult::MAV_RESULT_ACCEPTED);
+    b.track(30.0);
+    assert!(
+        (b.v.state.vel.x + 2.0).abs() < 0.05,
+        "capped at {}",
+        b.v.state.vel.x
+    );
 }
 
 #[test]
