@@ -122,3 +122,38 @@ def test_mavsdk_offboard_flies_velocity_then_position_setpoints(flavour):
                     and abs(p.position.down_m - goal[2]) < 0.2 and abs(p.velocity.north_m_s) < 0.05)
         wait_for(there, 40, f"the position setpoint {goal}")
         offboard.stop()
+
+
+@pytest.mark.parametrize("flavour", ["px4", "ardupilot"])
+def test_mavsdk_mission_plugin_uploads_starts_and_finishes_a_mission(flavour):
+    """MAVSDK's Mission plugin (not mission_raw): a three-waypoint plan with
+    a speed, uploaded, started after take-off, flown to the end."""
+    from mavsdk.plugins.mission import Mission, MissionItem, MissionPlan
+
+    nan = float("nan")
+
+    def item(lat, lon):
+        return MissionItem(latitude_deg=lat, longitude_deg=lon, relative_altitude_m=10.0, speed_m_s=4.0,
+                           is_fly_through=True, gimbal_pitch_deg=nan, gimbal_yaw_deg=nan,
+                           camera_action=MissionItem.CameraAction.NONE, loiter_time_s=nan,
+                           camera_photo_interval_s=nan, acceptance_radius_m=nan, yaw_deg=nan,
+                           camera_photo_distance_m=nan, vehicle_action=MissionItem.VehicleAction.NONE)
+
+    with mavsdk_and_sitl(1, flavour, 1) as system:
+        mission, action, telemetry = Mission(system), Action(system), Telemetry(system)
+        wait_for(lambda: abs(telemetry.position().latitude_deg - LAT) < 1e-3, 10, "a position")
+        last = (LAT, LON + 3e-4)
+        mission.upload_mission(MissionPlan([item(LAT + 2e-4, LON), item(LAT + 2e-4, LON + 3e-4), item(*last)]))
+        if flavour == "ardupilot":
+            action.set_takeoff_altitude(10.0)
+        else:
+            Param(system).set_param_float("MIS_TAKEOFF_ALT", 10.0)
+        action.arm()
+        action.takeoff()
+        wait_for(lambda: telemetry.position().relative_altitude_m > 9.5, 30, "altitude 10 m")
+        mission.start_mission()
+        wait_for(mission.is_mission_finished, 90, "the mission's end")
+        end = telemetry.position()
+        # Within the 2 m a waypoint counts as reached at (1e-5 degree is
+        # about 1.1 m north, 0.75 m east here).
+        assert abs(end.latitude_deg - last[0]) < 2e-5 and abs(end.longitude_deg - last[1]) < 3e-5, end
