@@ -63,20 +63,63 @@ impl Optimizer {
                 let c1 = 1.0 - beta1.powi(t);
                 let c2 = 1.0 - beta2.powi(t);
                 let step = self.lr * c2.sqrt() / c1;
-                for (((p, g), m), v) in params
-                    .iter_mut()
-                    .zip(grad)
-                    .zip(&mut self.m)
-                    .zip(&mut self.v)
-                {
-                    *m = beta1 * *m + (1.0 - beta1) * g;
-                    *v = beta2 * *v + (1.0 - beta2) * g * g;
-                    *p -= step * *m / (v.sqrt() + eps);
-                }
+                let k = AdamStep {
+                    beta1,
+                    beta2,
+                    eps,
+                    step,
+                };
+                adam(params, grad, &mut self.m, &mut self.v, k);
                 self.lr = (self.lr * lr_decay).max(lr_min);
             }
         }
     }
+}
+
+/// One Adam update's constants.
+#[derive(Clone, Copy)]
+struct AdamStep {
+    beta1: f32,
+    beta2: f32,
+    eps: f32,
+    step: f32,
+}
+
+#[inline(always)]
+fn adam_body(params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) {
+    for (((p, g), m), v) in params.iter_mut().zip(grad).zip(m).zip(v) {
+        *m = k.beta1 * *m + (1.0 - k.beta1) * g;
+        *v = k.beta2 * *v + (1.0 - k.beta2) * g * g;
+        *p -= k.step * *m / (v.sqrt() + k.eps);
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2,fma")]
+unsafe fn adam_avx512(params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) {
+    adam_body(params, grad, m, v, k)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2,fma")]
+unsafe fn adam_avx2(params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) {
+    adam_body(params, grad, m, v, k)
+}
+
+/// The element-wise Adam update, compiled for the widest vector unit the
+/// CPU has, as [`rmsprop`] is. Rust never fuses a multiply and an add, so
+/// every variant computes the same bits.
+fn adam(params: &mut [f32], grad: &[f32], m: &mut [f32], v: &mut [f32], k: AdamStep) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: each variant runs only where the CPU reports its features.
+        match super::kernels::isa() {
+            "avx512f" => return unsafe { adam_avx512(params, grad, m, v, k) },
+            "avx2+fma" => return unsafe { adam_avx2(params, grad, m, v, k) },
+            _ => {}
+        }
+    }
+    adam_body(params, grad, m, v, k)
 }
 
 #[inline(always)]
@@ -199,5 +242,39 @@ mod tests {
             o.step(&mut p, &g);
         }
         assert!((p[0] - 1.0).abs() < 1e-2, "{p:?}");
+    }
+    #[test]
+    fn adam_vector_variants_give_the_scalar_bits() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand::rngs::StdRng::seed_from_u64(7);
+        // An odd length exercises the vector loops' tails; tiny values the
+        // subnormal range.
+        let n = 1001;
+        let mut draw = |scale: f32| -> Vec<f32> {
+            (0..n)
+                .map(|i| match i % 7 {
+                    0 => 0.0,
+                    1 => 1e-39 * rng.random_range(-1.0f32..1.0),
+                    _ => scale * rng.random_range(-1.0f32..1.0),
+                })
+                .collect()
+        };
+        let (p0, g, m0) = (draw(1.0), draw(10.0), draw(0.1));
+        let v0: Vec<f32> = draw(0.01).iter().map(|x| x.abs()).collect();
+        let k = AdamStep {
+            beta1: 0.9,
+            beta2: 0.999,
+            eps: 1e-8,
+            step: 1e-3 * 0.001f32.sqrt() / 0.1,
+        };
+        let (mut p1, mut m1, mut v1) = (p0.clone(), m0.clone(), v0.clone());
+        adam_body(&mut p1, &g, &mut m1, &mut v1, k);
+        let (mut p2, mut m2, mut v2) = (p0.clone(), m0.clone(), v0.clone());
+        adam(&mut p2, &g, &mut m2, &mut v2, k);
+        let bits = |x: &[f32]| x.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&p1), bits(&p2), "{}", super::super::kernels::isa());
+        assert_eq!(bits(&m1), bits(&m2));
+        assert_eq!(bits(&v1), bits(&v2));
+        assert_ne!(bits(&p1), bits(&p0), "the update moved nothing");
     }
 }

@@ -140,6 +140,7 @@ pub fn plan_episode(
     let mut layers: Vec<Vec<(u32, Action)>> = Vec::with_capacity(n);
     let mut cand: Vec<Node> = Vec::with_capacity(5 * width);
     let mut seen: FxHashMap<(i64, i64, i64, i64), usize> = FxHashMap::default();
+    let mut bounds = Bounds::default();
     let (mp, mv) = (MERGE_POS, params.a_max * params.dt);
     let key = |st: &VehicleState| {
         (
@@ -188,10 +189,7 @@ pub fn plan_episode(
             }
         }
         let ahead = LOOKAHEAD.min(params.episode_steps - k);
-        for c in cand.iter_mut() {
-            let b = bound(&c.st, track, slot, k, ahead, params);
-            c.score = (c.ret.0 + b.0, c.ret.1 + b.1);
-        }
+        bounds.score(&mut cand, track, slot, k, ahead, params);
         keep_best(&mut cand, width);
         layers.push(cand.iter().map(|c| (c.parent, c.action)).collect());
         std::mem::swap(&mut beam, &mut cand);
@@ -270,6 +268,7 @@ fn keep_best(cand: &mut Vec<Node>, width: usize) {
 /// Optimistic (clipped, raw) reward over steps k+1 ..= k+m, sampled every
 /// [`LOOKAHEAD_STRIDE`] steps: any acceleration within a_max moves the
 /// vehicle at most a_max tau^2 / 2 from where it would coast.
+#[cfg(test)]
 fn bound(
     s: &VehicleState,
     track: &SlotTrack,
@@ -293,6 +292,156 @@ fn bound(
         j = (j + LOOKAHEAD_STRIDE).min(m);
     }
     (ub, raw)
+}
+
+/// [`bound`] for many states at once: the states' columns side by side, so
+/// that the square roots, the larger share of the search's time, run as
+/// vector instructions. Each state's sum is taken in [`bound`]'s order with
+/// the same operations (Rust never fuses a multiply and an add), so the
+/// scores are [`bound`]'s to the bit on every instruction set.
+#[derive(Default)]
+struct Bounds {
+    cols: [Vec<f64>; 6],
+    samples: Vec<Sample>,
+}
+
+/// One sampled step of the lookahead: its time ahead, the slot there, the
+/// reach of any acceleration by then, and how many steps it stands for.
+#[derive(Clone, Copy)]
+struct Sample {
+    tau: f64,
+    tx: f64,
+    ty: f64,
+    reach: f64,
+    w: f64,
+}
+
+/// States per block: six columns of this many fit in the first-level cache.
+const BLOCK: usize = 256;
+
+impl Bounds {
+    /// Each candidate's score: its return plus its optimistic bound.
+    fn score(
+        &mut self,
+        cand: &mut [Node],
+        track: &SlotTrack,
+        slot: usize,
+        k: usize,
+        m: usize,
+        p: &SimParams,
+    ) {
+        let half_a = 0.5 * p.a_max;
+        self.samples.clear();
+        let (mut prev, mut j) = (0, LOOKAHEAD_STRIDE.min(m));
+        while j > prev {
+            let tau = j as f64 * p.dt;
+            let at = track.pos(slot, k + j);
+            self.samples.push(Sample {
+                tau,
+                tx: at.x,
+                ty: at.y,
+                reach: half_a * tau * tau,
+                w: (j - prev) as f64,
+            });
+            prev = j;
+            j = (j + LOOKAHEAD_STRIDE).min(m);
+        }
+        for block in cand.chunks_mut(BLOCK) {
+            let n = block.len();
+            for (c, col) in self.cols.iter_mut().enumerate() {
+                col.clear();
+                col.extend(block.iter().map(|b| match c {
+                    0 => b.st.pos.x,
+                    1 => b.st.pos.y,
+                    2 => b.st.vel.x,
+                    3 => b.st.vel.y,
+                    _ => 0.0,
+                }));
+            }
+            let [px, py, vx, vy, ub, raw] = &mut self.cols;
+            bound_columns(px, py, vx, vy, &mut ub[..n], &mut raw[..n], &self.samples);
+            for (i, c) in block.iter_mut().enumerate() {
+                c.score = (c.ret.0 + ub[i], c.ret.1 + raw[i]);
+            }
+        }
+    }
+}
+
+#[inline(always)]
+fn bound_body(
+    px: &[f64],
+    py: &[f64],
+    vx: &[f64],
+    vy: &[f64],
+    ub: &mut [f64],
+    raw: &mut [f64],
+    samples: &[Sample],
+) {
+    let n = ub.len().min(raw.len());
+    let (px, py, vx, vy) = (&px[..n], &py[..n], &vx[..n], &vy[..n]);
+    for s in samples {
+        for i in 0..n {
+            let ex = px[i] + vx[i] * s.tau - s.tx;
+            let ey = py[i] + vy[i] * s.tau - s.ty;
+            let d = ((ex * ex + ey * ey).sqrt() - s.reach).max(0.0);
+            ub[i] += s.w * sim::reward_from_distance(d);
+            raw[i] -= s.w * d;
+        }
+    }
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f,avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn bound_avx512(
+    px: &[f64],
+    py: &[f64],
+    vx: &[f64],
+    vy: &[f64],
+    ub: &mut [f64],
+    raw: &mut [f64],
+    samples: &[Sample],
+) {
+    bound_body(px, py, vx, vy, ub, raw, samples)
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn bound_avx2(
+    px: &[f64],
+    py: &[f64],
+    vx: &[f64],
+    vy: &[f64],
+    ub: &mut [f64],
+    raw: &mut [f64],
+    samples: &[Sample],
+) {
+    bound_body(px, py, vx, vy, ub, raw, samples)
+}
+
+/// Every state's (clipped, raw) bound into `ub` and `raw`, which start at
+/// zero, compiled for the widest vector unit the CPU has.
+fn bound_columns(
+    px: &[f64],
+    py: &[f64],
+    vx: &[f64],
+    vy: &[f64],
+    ub: &mut [f64],
+    raw: &mut [f64],
+    samples: &[Sample],
+) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        // SAFETY: each variant runs only where the CPU reports its features.
+        if std::is_x86_feature_detected!("avx512f") {
+            return unsafe { bound_avx512(px, py, vx, vy, ub, raw, samples) };
+        }
+        if std::is_x86_feature_detected!("avx2") {
+            return unsafe { bound_avx2(px, py, vx, vy, ub, raw, samples) };
+        }
+    }
+    bound_body(px, py, vx, vy, ub, raw, samples)
 }
 
 /// The beam oracle as a policy: plans the rest of the episode the first
@@ -370,6 +519,60 @@ mod tests {
             r += sim::reward(st.pos, tr.pos(0, j + 1));
         }
         r
+    }
+
+    #[test]
+    fn batched_bounds_are_the_scalar_bound_to_the_bit() {
+        let (tr, p) = track("12 * cos(0.7 * t) + 0.3 * t", "8 * sin(1.1 * t)");
+        let mut rng = crate::core::rng::stream(5, "beam-bounds", 0);
+        use rand::Rng;
+        let mut odd = [f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -0.0].into_iter();
+        // More states than one block, and not a multiple of the vector width.
+        let mut cand: Vec<Node> = (0..2 * BLOCK + 37)
+            .map(|i| {
+                let mut x = [0.0; 4];
+                for v in &mut x {
+                    *v = rng.random_range(-30.0..30.0);
+                }
+                if i % 97 == 0 {
+                    x[i % 4] = odd.next().unwrap_or(0.0);
+                }
+                Node {
+                    st: VehicleState {
+                        pos: Vec2::new(x[0], x[1]),
+                        vel: Vec2::new(x[2] / 6.0, x[3] / 6.0),
+                    },
+                    ret: (
+                        rng.random_range(-100.0..100.0),
+                        -rng.random_range(0.0..500.0),
+                    ),
+                    parent: 0,
+                    action: Action::Idle,
+                    anchor: 0,
+                    score: (0.0, 0.0),
+                }
+            })
+            .collect();
+        let mut bounds = Bounds::default();
+        for (k, m) in [
+            (0, LOOKAHEAD),
+            (57, LOOKAHEAD),
+            (p.episode_steps - 7, 7),
+            (10, 1),
+            (10, 0),
+        ] {
+            bounds.score(&mut cand, &tr, 0, k, m, &p);
+            for c in &cand {
+                let b = bound(&c.st, &tr, 0, k, m, &p);
+                let want = (c.ret.0 + b.0, c.ret.1 + b.1);
+                assert_eq!(
+                    (c.score.0.to_bits(), c.score.1.to_bits()),
+                    (want.0.to_bits(), want.1.to_bits()),
+                    "k {k} m {m} state {:?}",
+                    c.st
+                );
+            }
+        }
     }
 
     #[test]
