@@ -268,6 +268,40 @@ fn fail_if_any(rule: &str, problems: Vec<String>) {
     );
 }
 
+/// The files whose `unsafe` code ARCHITECTURE.md accounts for.
+const UNSAFE_FILES: [&str; 3] = [
+    "src/learn/kernels.rs",
+    "src/learn/optim.rs",
+    "src/core/policy/columns.rs",
+];
+
+#[test]
+fn tidy_unsafe_code_stays_in_its_three_files() {
+    let srcs = sources(&["src", "python/src"]);
+    fail_if_any(
+        "`unsafe` only in the vector-unit files",
+        unsafe_problems(&srcs),
+    );
+    for f in UNSAFE_FILES {
+        assert!(
+            srcs.iter()
+                .any(|s| s.rel == f && s.lexed.code.contains("unsafe")),
+            "{f} no longer has unsafe code: take it off UNSAFE_FILES and ARCHITECTURE.md"
+        );
+    }
+}
+
+fn unsafe_problems(sources: &[Source]) -> Vec<String> {
+    sources
+        .iter()
+        .filter(|s| !UNSAFE_FILES.contains(&s.rel.as_str()))
+        .filter_map(|s| {
+            let at = s.lexed.code.find("unsafe")?;
+            Some(format!("{}:{}: `unsafe`", s.rel, line_of(&s.text, at)))
+        })
+        .collect()
+}
+
 #[test]
 fn tidy_lower_layers_do_no_io_and_read_no_clock() {
     fail_if_any(
@@ -642,6 +676,8 @@ fn k() { crate::app::cli::run(); }
             "{want} not caught: {io:?}"
         );
     }
+    let risky = fake("src/mav/u.rs", "// unsafe\nfn f() { unsafe { g() } }\n");
+    assert_eq!(unsafe_problems(&[risky]), vec!["src/mav/u.rs:2: `unsafe`"]);
     let layers = layer_problems(&bad);
     assert_eq!(layers.len(), 2, "{layers:?}");
     assert!(layers[0].contains("layer `learn` uses `crate::service`"));

@@ -29,6 +29,7 @@
 
 use rustc_hash::FxHashMap;
 
+use super::columns::{self, Sample, States};
 use super::oracle::classical_rollout;
 use super::{ClassicalGains, Oracle, OracleSetting, Policy, VehicleView};
 use crate::core::formation::SlotTrack;
@@ -140,29 +141,25 @@ pub fn plan_episode(
     let mut layers: Vec<Vec<(u32, Action)>> = Vec::with_capacity(n);
     let mut cand: Vec<Node> = Vec::with_capacity(5 * width);
     let mut seen: FxHashMap<(i64, i64, i64, i64), usize> = FxHashMap::default();
-    let mut bounds = Bounds::default();
-    let (mp, mv) = (MERGE_POS, params.a_max * params.dt);
-    let key = |st: &VehicleState| {
-        (
-            round(st.pos.x / mp),
-            round(st.pos.y / mp),
-            round(st.vel.x / mv),
-            round(st.vel.y / mv),
-        )
-    };
+    let mut work = Work::default();
+    let acc = Action::ALL.map(|a| a.acceleration(params.a_max));
+    let cell = (MERGE_POS, params.a_max * params.dt);
     for j in 0..n {
         let k = k0 + j + 1;
         let target = track.pos(slot, k);
         cand.clear();
         seen.clear();
+        work.from.clear();
+        for node in &beam {
+            work.from.push(&node.st, node.ret);
+        }
+        columns::expand(&work.from, &acc, params.dt, target, cell, &mut work.to);
         for (i, node) in beam.iter().enumerate() {
-            for a in Action::ALL {
-                let mut st = node.st;
-                sim::step(&mut st, a, params);
-                let d = (st.pos - target).norm();
+            for (a, to) in Action::ALL.into_iter().zip(&work.to) {
+                let st = to.state(i);
                 let c = Node {
                     st,
-                    ret: (node.ret.0 + sim::reward_from_distance(d), node.ret.1 - d),
+                    ret: to.ret(i),
                     parent: i as u32,
                     action: a,
                     anchor: (0..anchors.len())
@@ -174,7 +171,7 @@ pub fn plan_episode(
                     cand.push(c);
                     continue;
                 }
-                match seen.entry(key(&st)) {
+                match seen.entry(to.key(i)) {
                     std::collections::hash_map::Entry::Occupied(e) => {
                         let old = &mut cand[*e.get()];
                         if old.anchor == 0 && better(c.ret, old.ret) {
@@ -189,7 +186,7 @@ pub fn plan_episode(
             }
         }
         let ahead = LOOKAHEAD.min(params.episode_steps - k);
-        bounds.score(&mut cand, track, slot, k, ahead, params);
+        work.score(&mut cand, track, slot, k, ahead, params);
         keep_best(&mut cand, width);
         layers.push(cand.iter().map(|c| (c.parent, c.action)).collect());
         std::mem::swap(&mut beam, &mut cand);
@@ -218,22 +215,6 @@ pub fn plan_episode(
         return (plan, ret);
     }
     (plan, best)
-}
-
-/// `x.round() as i64` (half away from zero, saturating), without the libm
-/// call that `round` is on baseline x86-64, where it took 7.5% of the
-/// search's time. Below 2^52 in magnitude `x - trunc(x)` is exact, so the result is
-/// the same for every x; above, x is already an integer.
-fn round(x: f64) -> i64 {
-    let i = x as i64;
-    let f = x - i as f64;
-    if f >= 0.5 {
-        i.saturating_add(1)
-    } else if f <= -0.5 {
-        i.saturating_sub(1)
-    } else {
-        i
-    }
 }
 
 /// Cuts `cand` to the `width` best by score, anchors always kept.
@@ -294,33 +275,20 @@ fn bound(
     (ub, raw)
 }
 
-/// [`bound`] for many states at once: the states' columns side by side, so
-/// that the square roots, the larger share of the search's time, run as
-/// vector instructions. Each state's sum is taken in [`bound`]'s order with
-/// the same operations (Rust never fuses a multiply and an add), so the
-/// scores are [`bound`]'s to the bit on every instruction set.
+/// The search's columns, kept between steps so that no step allocates.
 #[derive(Default)]
-struct Bounds {
-    cols: [Vec<f64>; 6],
+struct Work {
+    from: States,
+    to: [States; 5],
+    cand: States,
     samples: Vec<Sample>,
+    ub: Vec<f64>,
+    raw: Vec<f64>,
 }
 
-/// One sampled step of the lookahead: its time ahead, the slot there, the
-/// reach of any acceleration by then, and how many steps it stands for.
-#[derive(Clone, Copy)]
-struct Sample {
-    tau: f64,
-    tx: f64,
-    ty: f64,
-    reach: f64,
-    w: f64,
-}
-
-/// States per block: six columns of this many fit in the first-level cache.
-const BLOCK: usize = 256;
-
-impl Bounds {
-    /// Each candidate's score: its return plus its optimistic bound.
+impl Work {
+    /// Each candidate's score: its return plus [`bound`] over the next `m`
+    /// steps after `k`.
     fn score(
         &mut self,
         cand: &mut [Node],
@@ -346,102 +314,15 @@ impl Bounds {
             prev = j;
             j = (j + LOOKAHEAD_STRIDE).min(m);
         }
-        for block in cand.chunks_mut(BLOCK) {
-            let n = block.len();
-            for (c, col) in self.cols.iter_mut().enumerate() {
-                col.clear();
-                col.extend(block.iter().map(|b| match c {
-                    0 => b.st.pos.x,
-                    1 => b.st.pos.y,
-                    2 => b.st.vel.x,
-                    3 => b.st.vel.y,
-                    _ => 0.0,
-                }));
-            }
-            let [px, py, vx, vy, ub, raw] = &mut self.cols;
-            bound_columns(px, py, vx, vy, &mut ub[..n], &mut raw[..n], &self.samples);
-            for (i, c) in block.iter_mut().enumerate() {
-                c.score = (c.ret.0 + ub[i], c.ret.1 + raw[i]);
-            }
+        self.cand.clear();
+        for c in cand.iter() {
+            self.cand.push(&c.st, c.ret);
+        }
+        columns::bounds(&self.cand, &self.samples, &mut self.ub, &mut self.raw);
+        for ((c, ub), raw) in cand.iter_mut().zip(&self.ub).zip(&self.raw) {
+            c.score = (c.ret.0 + ub, c.ret.1 + raw);
         }
     }
-}
-
-#[inline(always)]
-fn bound_body(
-    px: &[f64],
-    py: &[f64],
-    vx: &[f64],
-    vy: &[f64],
-    ub: &mut [f64],
-    raw: &mut [f64],
-    samples: &[Sample],
-) {
-    let n = ub.len().min(raw.len());
-    let (px, py, vx, vy) = (&px[..n], &py[..n], &vx[..n], &vy[..n]);
-    for s in samples {
-        for i in 0..n {
-            let ex = px[i] + vx[i] * s.tau - s.tx;
-            let ey = py[i] + vy[i] * s.tau - s.ty;
-            let d = ((ex * ex + ey * ey).sqrt() - s.reach).max(0.0);
-            ub[i] += s.w * sim::reward_from_distance(d);
-            raw[i] -= s.w * d;
-        }
-    }
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx512f,avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn bound_avx512(
-    px: &[f64],
-    py: &[f64],
-    vx: &[f64],
-    vy: &[f64],
-    ub: &mut [f64],
-    raw: &mut [f64],
-    samples: &[Sample],
-) {
-    bound_body(px, py, vx, vy, ub, raw, samples)
-}
-
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-#[allow(clippy::too_many_arguments)]
-unsafe fn bound_avx2(
-    px: &[f64],
-    py: &[f64],
-    vx: &[f64],
-    vy: &[f64],
-    ub: &mut [f64],
-    raw: &mut [f64],
-    samples: &[Sample],
-) {
-    bound_body(px, py, vx, vy, ub, raw, samples)
-}
-
-/// Every state's (clipped, raw) bound into `ub` and `raw`, which start at
-/// zero, compiled for the widest vector unit the CPU has.
-fn bound_columns(
-    px: &[f64],
-    py: &[f64],
-    vx: &[f64],
-    vy: &[f64],
-    ub: &mut [f64],
-    raw: &mut [f64],
-    samples: &[Sample],
-) {
-    #[cfg(target_arch = "x86_64")]
-    {
-        // SAFETY: each variant runs only where the CPU reports its features.
-        if std::is_x86_feature_detected!("avx512f") {
-            return unsafe { bound_avx512(px, py, vx, vy, ub, raw, samples) };
-        }
-        if std::is_x86_feature_detected!("avx2") {
-            return unsafe { bound_avx2(px, py, vx, vy, ub, raw, samples) };
-        }
-    }
-    bound_body(px, py, vx, vy, ub, raw, samples)
 }
 
 /// The beam oracle as a policy: plans the rest of the episode the first
@@ -528,7 +409,7 @@ mod tests {
         use rand::Rng;
         let mut odd = [f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -0.0].into_iter();
         // More states than one block, and not a multiple of the vector width.
-        let mut cand: Vec<Node> = (0..2 * BLOCK + 37)
+        let mut cand: Vec<Node> = (0..2 * 256 + 37)
             .map(|i| {
                 let mut x = [0.0; 4];
                 for v in &mut x {
@@ -553,7 +434,7 @@ mod tests {
                 }
             })
             .collect();
-        let mut bounds = Bounds::default();
+        let mut work = Work::default();
         for (k, m) in [
             (0, LOOKAHEAD),
             (57, LOOKAHEAD),
@@ -561,7 +442,7 @@ mod tests {
             (10, 1),
             (10, 0),
         ] {
-            bounds.score(&mut cand, &tr, 0, k, m, &p);
+            work.score(&mut cand, &tr, 0, k, m, &p);
             for c in &cand {
                 let b = bound(&c.st, &tr, 0, k, m, &p);
                 let want = (c.ret.0 + b.0, c.ret.1 + b.1);
@@ -570,6 +451,51 @@ mod tests {
                     (want.0.to_bits(), want.1.to_bits()),
                     "k {k} m {m} state {:?}",
                     c.st
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn column_steps_are_the_scalar_step_to_the_bit() {
+        let p = SimParams::default();
+        let mut rng = crate::core::rng::stream(5, "beam-expand", 0);
+        use rand::Rng;
+        let mut from = States::default();
+        let mut want = Vec::new();
+        let odd = [f64::NAN, f64::INFINITY, -f64::INFINITY, 1e300, -0.0];
+        for i in 0..301 {
+            let mut x = [0.0; 6];
+            for v in &mut x {
+                *v = rng.random_range(-40.0..40.0);
+            }
+            if i % 61 == 0 {
+                x[i % 6] = odd[(i / 61) % odd.len()];
+            }
+            let st = VehicleState {
+                pos: Vec2::new(x[0], x[1]),
+                vel: Vec2::new(x[2] / 8.0, x[3] / 8.0),
+            };
+            from.push(&st, (x[4], x[5] * 10.0));
+            want.push((st, (x[4], x[5] * 10.0)));
+        }
+        let target = Vec2::new(3.25, -17.5);
+        let acc = Action::ALL.map(|a| a.acceleration(p.a_max));
+        let mut to: [States; 5] = Default::default();
+        columns::expand(&from, &acc, p.dt, target, (1.0, 0.04), &mut to);
+        let bits = |s: &VehicleState, r: (f64, f64)| {
+            [s.pos.x, s.pos.y, s.vel.x, s.vel.y, r.0, r.1].map(f64::to_bits)
+        };
+        for (a, out) in Action::ALL.into_iter().zip(&to) {
+            for (i, (s0, r)) in want.iter().enumerate() {
+                let mut st = *s0;
+                sim::step(&mut st, a, &p);
+                let d = (st.pos - target).norm();
+                let r = (r.0 + sim::reward_from_distance(d), r.1 - d);
+                assert_eq!(
+                    bits(&out.state(i), out.ret(i)),
+                    bits(&st, r),
+                    "{a:?} {s0:?}"
                 );
             }
         }
@@ -596,10 +522,10 @@ mod tests {
             f64::NAN,
         ];
         for x in edges {
-            assert_eq!(round(x), x.round() as i64, "{x}");
+            assert_eq!(columns::round(x), x.round() as i64, "{x}");
         }
         proptest::proptest!(|(x in -1e6f64..1e6)| {
-            proptest::prop_assert_eq!(round(x), x.round() as i64);
+            proptest::prop_assert_eq!(columns::round(x), x.round() as i64);
         });
     }
 

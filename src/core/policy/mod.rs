@@ -9,6 +9,7 @@
 
 pub mod beam;
 pub mod classical;
+mod columns;
 pub mod oracle;
 pub mod polish;
 pub mod random;

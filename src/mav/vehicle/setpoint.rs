@@ -169,14 +169,8 @@ impl Vehicle {
     ) {
         use MavFrame::*;
         let [p, z, v, vz, acc] = used(m.type_mask);
-        // The vehicle has no attitude of its own: its yaw is its course
-        // (north at rest), as ATTITUDE reports it.
-        let vel = self.state.vel;
-        let yaw = if vel.norm() > 0.2 {
-            vel.y.atan2(vel.x)
-        } else {
-            0.0
-        };
+        // Body axes turn with the yaw ATTITUDE reports: north at rest.
+        let yaw = self.course().unwrap_or(0.0);
         let (c, s) = (yaw.cos(), yaw.sin());
         let body =
             |x: f32, y: f32| Vec2::new(c * x as f64 - s * y as f64, s * x as f64 + c * y as f64);

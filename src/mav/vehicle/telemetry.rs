@@ -20,7 +20,7 @@ impl Vehicle {
                 time_boot_ms: ms,
             }),
             30 => {
-                let yaw = if v.norm() > 0.2 { v.y.atan2(v.x) } else { 0.0 };
+                let yaw = self.course().unwrap_or(0.0);
                 MavMessage::ATTITUDE(ATTITUDE_DATA {
                     time_boot_ms: ms,
                     roll: (self.accel.y / 9.81).atan() as f32,
@@ -39,11 +39,9 @@ impl Vehicle {
                 vz: -self.climb as f32,
             }),
             33 => {
-                let hdg = if v.norm() > 0.2 {
-                    ((v.y.atan2(v.x).to_degrees() + 360.0) % 360.0 * 100.0) as u16
-                } else {
-                    u16::MAX
-                };
+                let hdg = self.course().map_or(u16::MAX, |c| {
+                    ((c.to_degrees() + 360.0) % 360.0 * 100.0) as u16
+                });
                 MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: ms,
                     lat: (lat * 1e7).round() as i32,
@@ -131,6 +129,15 @@ impl Vehicle {
             },
             mavlink_version: 3,
         })
+    }
+
+    /// The vehicle has no attitude of its own: its yaw is its course, in
+    /// radians east of north, while it moves faster than 0.2 m/s (below
+    /// that the course is noise), and none at rest, where ATTITUDE reports
+    /// north and GLOBAL_POSITION_INT an unknown heading.
+    pub(super) fn course(&self) -> Option<f64> {
+        let v = self.state.vel;
+        (v.norm() > 0.2).then(|| v.y.atan2(v.x))
     }
 
     pub(super) fn sys_status(&self) -> MavMessage {
