@@ -259,3 +259,78 @@ pub(super) fn round(x: f64) -> i64 {
     i.saturating_add((f >= 0.5) as i64)
         .saturating_sub((f <= -0.5) as i64)
 }
+
+/// Distance from (qx, qy) to the diamond {|x| + |y| <= r} (r > 0), as
+/// `oracle::distance_to_diamond` computes it, without its branches: which
+/// side of the diamond a slot lies on changes along a lookahead, and the
+/// branch predictor missed those changes.
+#[inline(always)]
+fn diamond(qx: f64, qy: f64, r: f64) -> f64 {
+    let (x, y) = (qx.abs(), qy.abs());
+    let (side_x, side_y) = (x - y >= r, y - x >= r);
+    let a = if side_x { x - r } else { x };
+    let b = if side_y { y - r } else { y };
+    let corner = (a * a + b * b).sqrt();
+    let edge = (x + y - r) * std::f64::consts::FRAC_1_SQRT_2;
+    let d = if side_x || side_y { corner } else { edge };
+    if x + y <= r {
+        0.0
+    } else {
+        d
+    }
+}
+
+/// For steps j0, j0 + 1, ... ahead of `s` (one per slot position in `tx`,
+/// `ty`): the distance from the slot to the diamond of everything any
+/// action sequence can reach from the coasting point, its radius
+/// a_max tau^2 / 2 plus `slack`.
+#[allow(clippy::too_many_arguments)]
+pub(super) fn diamond_distances(
+    s: &VehicleState,
+    j0: usize,
+    dt: f64,
+    half_a: f64,
+    slack: f64,
+    tx: &[f64],
+    ty: &[f64],
+    d: &mut [f64],
+) {
+    diamond_wide(s, j0, dt, half_a, slack, tx, ty, d)
+}
+
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn diamond_body(
+    s: &VehicleState,
+    j0: usize,
+    dt: f64,
+    half_a: f64,
+    slack: f64,
+    tx: &[f64],
+    ty: &[f64],
+    d: &mut [f64],
+) {
+    let n = d.len().min(tx.len()).min(ty.len());
+    let (tx, ty, d) = (&tx[..n], &ty[..n], &mut d[..n]);
+    let (px, py, vx, vy) = (s.pos.x, s.pos.y, s.vel.x, s.vel.y);
+    for i in 0..n {
+        let tau = (j0 + i) as f64 * dt;
+        let (cx, cy) = (px + vx * tau, py + vy * tau);
+        let r = half_a * tau * tau + slack;
+        d[i] = diamond(tx[i] - cx, ty[i] - cy, r);
+    }
+}
+
+widest! {
+    /// [`diamond_distances`].
+    fn diamond_wide = diamond_body(
+        s: &VehicleState,
+        j0: usize,
+        dt: f64,
+        half_a: f64,
+        slack: f64,
+        tx: &[f64],
+        ty: &[f64],
+        d: &mut [f64],
+    )
+}

@@ -32,9 +32,12 @@
 
 use serde::Serialize;
 
+use super::columns;
 use super::{Classical, ClassicalGains, Policy, VehicleView};
 use crate::core::formation::SlotTrack;
-use crate::core::sim::{self, Action, SimParams, Vec2, VehicleState};
+use crate::core::sim::{self, Action, SimParams, VehicleState};
+#[cfg(test)]
+use crate::core::sim::Vec2;
 
 /// One point of the oracle's grid.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -309,6 +312,7 @@ const BOUND_SLACK: f64 = 1e-9;
 /// (their convex hull) scaled by a_max, so it holds every displacement from
 /// the coasting point that any action sequence can make: a bound up to
 /// 1/sqrt(2) tighter than the disc of radius r along the diagonals.
+#[cfg(test)]
 fn distance_to_diamond(q: Vec2, r: f64) -> f64 {
     let (x, y) = (q.x.abs(), q.y.abs());
     if x + y <= r {
@@ -343,6 +347,43 @@ impl Search<'_> {
     /// Upper bounds on the (clipped, raw) reward still obtainable over
     /// steps k+1 ..= k+m.
     fn bound(&self, s: &VehicleState, k: usize, m: usize) -> (f64, f64) {
+        // The distances are computed a chunk at a time as vector
+        // instructions, then summed in step order, so the sums are the
+        // scalar loop's ([`Search::bound_scalar`]) to the bit.
+        const CHUNK: usize = 64;
+        let (dt, half_a) = (self.params.dt, 0.5 * self.params.a_max);
+        let (mut tx, mut ty, mut d) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
+        let (mut ub, mut raw) = (0.0, 0.0);
+        let mut j = 1;
+        while j <= m {
+            let n = (m + 1 - j).min(CHUNK);
+            for i in 0..n {
+                let t = self.track.pos(self.slot, k + j + i);
+                (tx[i], ty[i]) = (t.x, t.y);
+            }
+            columns::diamond_distances(
+                s,
+                j,
+                dt,
+                half_a,
+                BOUND_SLACK,
+                &tx[..n],
+                &ty[..n],
+                &mut d[..n],
+            );
+            for &d in &d[..n] {
+                ub += sim::reward_from_distance(d);
+                raw -= d;
+            }
+            j += n;
+        }
+        (ub, raw)
+    }
+
+    /// [`Search::bound`] one step at a time: the reference it is tested
+    /// against.
+    #[cfg(test)]
+    fn bound_scalar(&self, s: &VehicleState, k: usize, m: usize) -> (f64, f64) {
         let dt = self.params.dt;
         let half_a = 0.5 * self.params.a_max;
         let (mut ub, mut raw) = (0.0, 0.0);
@@ -607,6 +648,51 @@ mod tests {
             sim::step(&mut s, a, &p);
         }
         assert!((s.pos - Vec2::new(5.0, -3.0)).norm() < 0.3, "{:?}", s.pos);
+    }
+
+    #[test]
+    fn the_vector_bound_is_the_scalar_bound_to_the_bit() {
+        use rand::Rng;
+        let (tr, p) = smooth_track();
+        let search = Search {
+            track: &tr,
+            slot: 0,
+            params: &p,
+            holds: &[1, 2, 4],
+            k_end: p.episode_steps,
+            best: (f64::NEG_INFINITY, f64::NEG_INFINITY),
+            best_first: Action::Idle,
+            path: Vec::new(),
+            best_plan: Vec::new(),
+        };
+        let mut rng = crate::core::rng::stream(9, "oracle-bound", 0);
+        let odd = [f64::NAN, f64::INFINITY, 1e300, -0.0, 0.0];
+        for i in 0..400 {
+            let mut x = [0.0; 4];
+            for v in &mut x {
+                *v = rng.random_range(-20.0..20.0);
+            }
+            // Near the slot (inside the diamond), on its corners and edges,
+            // far off, and the odd values.
+            let scale = [0.01, 0.3, 1.0, 10.0][i % 4];
+            let mut st = VehicleState {
+                pos: tr.pos(0, 40) + Vec2::new(x[0], x[1]) * scale,
+                vel: Vec2::new(x[2], x[3]) / 5.0,
+            };
+            if i % 53 == 0 {
+                st.vel.x = odd[(i / 53) % odd.len()];
+            }
+            let k = rng.random_range(0..p.episode_steps);
+            // Chunks of 64 and their tails; beyond the track's end too.
+            for m in [1, 7, 63, 64, 65, 130, 250] {
+                let (a, b) = (search.bound(&st, k, m), search.bound_scalar(&st, k, m));
+                assert_eq!(
+                    (a.0.to_bits(), a.1.to_bits()),
+                    (b.0.to_bits(), b.1.to_bits()),
+                    "{st:?} k {k} m {m}"
+                );
+            }
+        }
     }
 
     #[test]
