@@ -280,39 +280,25 @@ fn diamond(qx: f64, qy: f64, r: f64) -> f64 {
     }
 }
 
-/// For steps j0, j0 + 1, ... ahead of `s` (one per slot position in `tx`,
-/// `ty`): the distance from the slot to the diamond of everything any
-/// action sequence can reach from the coasting point, its radius
-/// a_max tau^2 / 2 plus `slack`.
-#[allow(clippy::too_many_arguments)]
-pub(super) fn diamond_distances(
-    s: &VehicleState,
-    j0: usize,
-    dt: f64,
-    half_a: f64,
-    slack: f64,
-    tx: &[f64],
-    ty: &[f64],
-    d: &mut [f64],
-) {
-    diamond_wide(s, j0, dt, half_a, slack, tx, ty, d)
+/// What the diamond bound needs of one search state: the state, the first
+/// step ahead, the step length, half of a_max, the slack added to the
+/// radius, and the slot's positions from that step on.
+pub(super) struct Coasting<'a> {
+    pub s: &'a VehicleState,
+    pub j0: usize,
+    pub dt: f64,
+    pub half_a: f64,
+    pub slack: f64,
+    pub tx: &'a [f64],
+    pub ty: &'a [f64],
 }
 
 #[inline(always)]
-#[allow(clippy::too_many_arguments)]
-fn diamond_body(
-    s: &VehicleState,
-    j0: usize,
-    dt: f64,
-    half_a: f64,
-    slack: f64,
-    tx: &[f64],
-    ty: &[f64],
-    d: &mut [f64],
-) {
-    let n = d.len().min(tx.len()).min(ty.len());
-    let (tx, ty, d) = (&tx[..n], &ty[..n], &mut d[..n]);
-    let (px, py, vx, vy) = (s.pos.x, s.pos.y, s.vel.x, s.vel.y);
+fn diamond_body(c: &Coasting<'_>, d: &mut [f64]) {
+    let n = d.len().min(c.tx.len()).min(c.ty.len());
+    let (tx, ty, d) = (&c.tx[..n], &c.ty[..n], &mut d[..n]);
+    let (px, py, vx, vy) = (c.s.pos.x, c.s.pos.y, c.s.vel.x, c.s.vel.y);
+    let (j0, dt, half_a, slack) = (c.j0, c.dt, c.half_a, c.slack);
     for i in 0..n {
         let tau = (j0 + i) as f64 * dt;
         let (cx, cy) = (px + vx * tau, py + vy * tau);
@@ -322,15 +308,9 @@ fn diamond_body(
 }
 
 widest! {
-    /// [`diamond_distances`].
-    fn diamond_wide = diamond_body(
-        s: &VehicleState,
-        j0: usize,
-        dt: f64,
-        half_a: f64,
-        slack: f64,
-        tx: &[f64],
-        ty: &[f64],
-        d: &mut [f64],
-    )
+    /// For steps j0, j0 + 1, ... ahead of `c.s` (one per slot position in
+    /// `c.tx`, `c.ty`): the distance from the slot to the diamond of everything any
+    /// action sequence can reach from the coasting point, its radius
+    /// a_max tau^2 / 2 plus `slack`.
+    fn diamond_distances = diamond_body(c: &Coasting<'_>, d: &mut [f64])
 }

@@ -35,9 +35,9 @@ use serde::Serialize;
 use super::columns;
 use super::{Classical, ClassicalGains, Policy, VehicleView};
 use crate::core::formation::SlotTrack;
-use crate::core::sim::{self, Action, SimParams, VehicleState};
 #[cfg(test)]
 use crate::core::sim::Vec2;
+use crate::core::sim::{self, Action, SimParams, VehicleState};
 
 /// One point of the oracle's grid.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize)]
@@ -361,16 +361,16 @@ impl Search<'_> {
                 let t = self.track.pos(self.slot, k + j + i);
                 (tx[i], ty[i]) = (t.x, t.y);
             }
-            columns::diamond_distances(
+            let c = columns::Coasting {
                 s,
-                j,
+                j0: j,
                 dt,
                 half_a,
-                BOUND_SLACK,
-                &tx[..n],
-                &ty[..n],
-                &mut d[..n],
-            );
+                slack: BOUND_SLACK,
+                tx: &tx[..n],
+                ty: &ty[..n],
+            };
+            columns::diamond_distances(&c, &mut d[..n]);
             for &d in &d[..n] {
                 ub += sim::reward_from_distance(d);
                 raw -= d;
