@@ -13,7 +13,8 @@
 # positions bit for bit, every setting, the planner's revision and the
 # episode seed; a changed formation or setting misses and is computed), so
 # a run pays for the policies only. ORACLE_CACHE=DIR names another cache
-# (an empty one recomputes the oracle: about 20 minutes more on 2 cores).
+# (an empty one recomputes the oracle: the whole run then took 582 s
+# instead of 198 s on an idle 2-core AMD EPYC).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
