@@ -287,7 +287,7 @@ struct Work {
 }
 
 impl Work {
-    /// Each candidate's score: its return plus [`bound`] over the next `m`
+    /// Each candidate's score: its return plus the optimistic bound over the next `m`
     /// steps after `k`.
     fn score(
         &mut self,

@@ -9,7 +9,7 @@
 //! optimistic bound) in the same order. Rust never fuses a multiply and an
 //! add and never re-associates, and IEEE square roots are exact, so the
 //! results are the scalar code's to the bit on every instruction set
-//! (tested in `beam`).
+//! (tested in `beam` and `oracle`).
 
 use crate::core::sim::{self, Vec2, VehicleState};
 
@@ -249,8 +249,8 @@ widest! {
 /// `x.round() as i64` (half away from zero, saturating), without the libm
 /// call that `round` is on baseline x86-64, where it took 7.5% of the
 /// search's time. Below 2^52 in magnitude `x - trunc(x)` is exact, so the result is
-/// the same for every x; above, x is already an integer.
-/// Without branches: which way a state's coordinate rounds is a coin toss
+/// the same for every x; above, x is already an integer. Without
+/// branches: which way a state's coordinate rounds is a coin toss
 /// to the branch predictor, and its misses were a quarter of the search.
 #[inline(always)]
 pub(super) fn round(x: f64) -> i64 {

@@ -349,7 +349,7 @@ impl Search<'_> {
     fn bound(&self, s: &VehicleState, k: usize, m: usize) -> (f64, f64) {
         // The distances are computed a chunk at a time as vector
         // instructions, then summed in step order, so the sums are the
-        // scalar loop's ([`Search::bound_scalar`]) to the bit.
+        // scalar loop's (`Search::bound_scalar`, in the tests) to the bit.
         const CHUNK: usize = 64;
         let (dt, half_a) = (self.params.dt, 0.5 * self.params.a_max);
         let (mut tx, mut ty, mut d) = ([0.0; CHUNK], [0.0; CHUNK], [0.0; CHUNK]);
