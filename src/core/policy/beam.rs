@@ -248,7 +248,8 @@ fn keep_best(cand: &mut Vec<Node>, width: usize) {
 
 /// Optimistic (clipped, raw) reward over steps k+1 ..= k+m, sampled every
 /// [`LOOKAHEAD_STRIDE`] steps: any acceleration within a_max moves the
-/// vehicle at most a_max tau^2 / 2 from where it would coast.
+/// vehicle at most a_max tau^2 / 2 from where it would coast. One state at
+/// a time: the reference `Work::score` is tested against.
 #[cfg(test)]
 fn bound(
     s: &VehicleState,
