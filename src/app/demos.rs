@@ -217,7 +217,7 @@ fn demo_episode(
         width: d.beam_width,
         gains: o.config.classical,
         receding: None,
-        polish: 0,
+        polish: d.polish,
     };
     let canonical = |obs: &[f32]| {
         let mut v = obs.to_vec();

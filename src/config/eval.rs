@@ -90,8 +90,7 @@ pub const DEFAULT_BEAM: usize = 2048;
 pub const DEFAULT_BEAM_ANCHOR: [usize; 0] = [];
 /// The shipped reach of the local search on the beam's plan.
 pub const DEFAULT_POLISH: usize = 0;
-/// The longest reach accepted (a whole default episode).
-pub const MAX_POLISH: usize = 400;
+pub use crate::core::policy::polish::MAX_REACH as MAX_POLISH;
 
 impl OracleConfig {
     pub fn settings(&self) -> Vec<OracleSetting> {

@@ -192,6 +192,10 @@ pub struct Demo {
     /// iteration per round.
     #[serde(default)]
     pub rollin_rollout: usize,
+    /// The reach of the local search that polishes each demonstrator plan
+    /// ([`crate::core::policy::polish`]); 0, the beam's plans as found.
+    #[serde(default)]
+    pub polish: usize,
 }
 
 fn one() -> f32 {
@@ -711,6 +715,7 @@ mod tests {
             rollin_episodes: 0,
             rollin_rollout: 0,
             infeasible_weight: 1.0,
+            polish: 0,
         });
         cfg.optim = plain_adam();
         let mut dqn = Dqn::new(cfg, 2, 5);

@@ -111,6 +111,7 @@ impl Preset {
             rollin_episodes: 20,
             infeasible_weight: 1.0,
             rollin_rollout: 0,
+            polish: 0,
         });
         Preset {
             name: "tuned".into(),
@@ -221,6 +222,11 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
     ] {
         bad(v.is_finite() && v >= 0.0, k, "must be a number >= 0");
     }
+    bad(
+        demo.polish <= crate::core::policy::polish::MAX_REACH,
+        "dqn.demo.polish",
+        "must be 0 to 400 steps",
+    );
     bad(
         demo.infeasible_weight.is_finite() && demo.infeasible_weight > 0.0,
         "dqn.demo.infeasible_weight",
@@ -480,6 +486,27 @@ mod tests {
             assert_eq!(x.line, json_line_of(&text, &x.key));
             assert!(x.line > 0, "{x}");
         }
+    }
+
+    #[test]
+    fn a_demonstrator_polish_past_an_episode_is_refused_at_its_key() {
+        let mut p = Preset::tuned();
+        if let Some(d) = p.dqn.demo.as_mut() {
+            d.polish = 401;
+        }
+        let text = json(&p);
+        let e = Preset::from_json_str("p.json", &text).unwrap_err();
+        assert!(e.0.len() == 1 && e.0[0].key == "dqn.demo.polish", "{e}");
+        assert_eq!(e.0[0].line, json_line_of(&text, "dqn.demo.polish"));
+        // A preset written before the key existed reads as unpolished.
+        let mut v = serde_json::to_value(Preset::tuned()).unwrap();
+        let demo = v["dqn"]["demo"].as_object_mut().unwrap();
+        assert!(demo.remove("polish").is_some());
+        let old = serde_json::to_string_pretty(&v).unwrap();
+        assert_eq!(
+            Preset::from_json_str("p.json", &old).unwrap(),
+            Preset::tuned()
+        );
     }
 
     #[test]

@@ -62,6 +62,9 @@ fn fly(
     (pos, ret)
 }
 
+/// The longest reach a configuration may ask for (a whole default episode).
+pub const MAX_REACH: usize = 400;
+
 /// Improves `plan` (flown from `s` at step `k0`) in place by single and
 /// paired action changes, a pair's second change at most `reach` steps
 /// after its first; returns the plan's clipped return, never below the
