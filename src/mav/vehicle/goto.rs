@@ -184,25 +184,41 @@ impl Vehicle {
         self.alt_target = alt;
     }
 
-    /// Flies the go-to under way again from the stopping point (at the
-    /// speed now in force), if one is.
+    /// Flies the go-to under way on at the speed now in force, if one is:
+    /// the slot goes on from where it is at the speed it has and changes
+    /// speed at MPC_ACC_HOR, as the autopilots blend a speed change,
+    /// rather than easing off to a stop first.
     pub(super) fn regoto(&mut self, ctx: &Ctx<'_>) {
-        let goto_path =
-            matches!(&self.target, Target::Path { items, shape: None, .. } if items.is_empty());
-        if self.mode != self.goto_mode() || !goto_path {
+        if self.mode != self.goto_mode() {
             return;
         }
-        if let Target::Path { points, .. } = &self.target {
-            let dest = points.last().copied();
-            self.fly_to(
-                ctx,
-                Goto {
-                    dest,
-                    alt: Some(self.alt_target),
-                    speed: None,
-                },
-            );
+        let Target::Path {
+            points,
+            profile,
+            items,
+            shape: None,
+            epoch_us,
+            ..
+        } = &self.target
+        else {
+            return;
+        };
+        let Some(&dest) = points.last() else {
+            return;
+        };
+        if !items.is_empty() {
+            return;
         }
+        let t = ctx.sim_us.saturating_sub(*epoch_us) as f64 * 1e-6;
+        let (here, v0) = (profile.at(t), profile.speed_at(t));
+        self.target = Target::path_moving(
+            vec![here, dest],
+            v0,
+            self.speed(),
+            self.path_motion(),
+            ctx.sim_us,
+        );
+        self.reached_next = 0;
     }
 
     /// A mission item with `current` 2 (guided waypoint) or 3 (altitude

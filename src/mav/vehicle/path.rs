@@ -131,6 +131,26 @@ impl Target {
         }
     }
 
+    /// A go-to's straight path entered at speed `v0` along it (see
+    /// [`PathProfile::moving`]), from `epoch_us`.
+    pub fn path_moving(
+        points: Vec<Vec2>,
+        v0: f64,
+        speed: f64,
+        motion: (f64, f64),
+        epoch_us: u64,
+    ) -> Target {
+        let profile = Arc::new(PathProfile::moving(&points, v0, speed, motion.0, motion.1));
+        Target::Path {
+            points,
+            profile,
+            items: vec![],
+            speed,
+            epoch_us,
+            shape: None,
+        }
+    }
+
     /// The same target on a clock `d_us` ahead (the gateway moves a
     /// target from the vehicle's boot clock to Unix time).
     pub fn shift(&mut self, d_us: i64) {

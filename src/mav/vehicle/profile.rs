@@ -76,6 +76,15 @@ impl PathProfile {
     /// `accel` (m/s^2) the most the slot asks for and corners within
     /// `tolerance` (m) of their waypoint.
     pub fn new(points: &[Vec2], speed: f64, accel: f64, tolerance: f64) -> PathProfile {
+        PathProfile::moving(points, 0.0, speed, accel, tolerance)
+    }
+
+    /// The same profile entered at speed `v0` (m/s) along the first leg
+    /// rather than from rest: a speed change in flight goes on from the
+    /// slot's present motion, as the autopilots blend it. The slot slows
+    /// to the cruise speed at the limit when it is faster; when the path is
+    /// too short to stop from `v0` at the limit, it starts slower.
+    pub fn moving(points: &[Vec2], v0: f64, speed: f64, accel: f64, tolerance: f64) -> PathProfile {
         let v = if speed.is_finite() {
             speed.max(1e-3)
         } else {
@@ -102,7 +111,11 @@ impl PathProfile {
             of_input.push(pts.len() - 1);
         }
         let mut pieces = Vec::new();
-        let mut nodes = vec![Node { cap: 0.0, arc: 0.0 }];
+        let entry = if v0.is_finite() { v0.max(0.0) } else { 0.0 };
+        let mut nodes = vec![Node {
+            cap: entry,
+            arc: 0.0,
+        }];
         let mut lines = Vec::new();
         let mut point_s = vec![0.0; pts.len()];
         let mut s = 0.0;
@@ -209,6 +222,17 @@ impl PathProfile {
         (p.s0 + p.v0 * tau + 0.5 * p.acc * tau * tau).clamp(0.0, self.length)
     }
 
+    /// Speed along the path `t` seconds after the start, m/s.
+    pub fn speed_at(&self, t: f64) -> f64 {
+        if t.is_nan() || t < 0.0 || t >= self.duration {
+            return 0.0;
+        }
+        let k = self.phases.partition_point(|p| p.t0 <= t).saturating_sub(1);
+        self.phases.get(k).map_or(0.0, |p| {
+            (p.v0 + p.acc * (t - p.t0).clamp(0.0, p.dur)).max(0.0)
+        })
+    }
+
     /// The point at arc length `s`.
     pub fn pos_at_s(&self, s: f64) -> Vec2 {
         let k = self.pieces.partition_point(|p| p.s0 <= s).saturating_sub(1);
@@ -278,7 +302,15 @@ fn motion(nodes: &[Node], lines: &[f64], v: f64, a: f64) -> Vec<Phase> {
         *s += len;
     };
     for (i, &len) in lines.iter().enumerate() {
-        let (va, vb) = (w[i], w[i + 1]);
+        let (mut va, vb) = (w[i], w[i + 1]);
+        // Only an entry faster than the cruise speed: slow to it first.
+        let mut len = len;
+        if va > v {
+            let slow = ((va * va - v * v) / (2.0 * a)).clamp(0.0, len);
+            push(va, -a, (va - v) / a, slow, &mut t, &mut s);
+            len -= slow;
+            va = v;
+        }
         let peak = v
             .min(((2.0 * a * len + va * va + vb * vb) / 2.0).sqrt())
             .max(va.max(vb));
@@ -399,6 +431,36 @@ mod tests {
         // up to 3 m/s (3 s), 1 m at it, 4.5 m down (3 s).
         let leg = 2.0 * 3.0 / 1.0 + (10.0 - 9.0) / 3.0;
         assert!((p.duration() - 2.0 * leg).abs() < 1e-9, "{}", p.duration());
+    }
+
+    #[test]
+    fn a_profile_entered_moving_goes_on_at_that_speed_and_ends_at_rest() {
+        let pts = [v(0.0, 0.0), v(100.0, 0.0)];
+        for (v0, cruise) in [(5.0, 2.0), (1.0, 4.0), (3.0, 3.0)] {
+            let p = PathProfile::moving(&pts, v0, cruise, 1.0, 2.0);
+            assert!((p.speed_at(0.0) - v0).abs() < 1e-9, "enters at {v0}");
+            let dt = 0.01;
+            let mut last = p.speed_at(0.0);
+            for k in 1..(p.duration() / dt) as usize {
+                let sp = p.speed_at(k as f64 * dt);
+                assert!((sp - last).abs() <= 1.0 * dt + 1e-9, "a jump at {k}");
+                last = sp;
+            }
+            assert!((p.speed_at(p.duration() / 2.0) - cruise).abs() < 1e-9);
+            assert!((p.at(p.duration()) - pts[1]).norm() < 1e-9);
+            assert_eq!(p.speed_at(p.duration()), 0.0);
+        }
+        // Too short to stop from 10 m/s at 1 m/s^2: it starts as fast as
+        // still stops at the end.
+        let p = PathProfile::moving(&[v(0.0, 0.0), v(8.0, 0.0)], 10.0, 12.0, 1.0, 0.0);
+        assert!((p.speed_at(0.0) - 4.0).abs() < 1e-9, "{}", p.speed_at(0.0));
+        assert!((p.at(p.duration()) - v(8.0, 0.0)).norm() < 1e-9);
+        // The rest profile is the moving one entered at 0.
+        let sq = [v(0.0, 0.0), v(30.0, 0.0), v(30.0, 30.0)];
+        assert_eq!(
+            PathProfile::new(&sq, 3.0, 1.0, 2.0),
+            PathProfile::moving(&sq, 0.0, 3.0, 1.0, 2.0)
+        );
     }
 
     #[test]

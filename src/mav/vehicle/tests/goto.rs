@@ -47,6 +47,11 @@ impl Bench {
         worst
     }
 
+    /// The slot's speed over the next millisecond, m/s.
+    fn slot_speed(&self) -> f64 {
+        (self.v.target.at(self.sim_us + 1000) - self.v.target.at(self.sim_us)).norm() / 1e-3
+    }
+
     /// MISSION_ACK results sent since the last call.
     fn mission_acks(&mut self) -> Vec<MavMissionResult> {
         let mut out = vec![];
@@ -148,7 +153,7 @@ fn a_reposition_given_in_flight_starts_from_the_stopping_point() {
 fn a_speed_change_applies_to_the_goto_under_way() {
     let mut b = Bench::new(Flavour::ArduPilot);
     b.airborne(10.0);
-    let r = b.goto(100.0, 0.0, 510.0);
+    let r = b.goto(200.0, 0.0, 510.0);
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     b.track(15.0);
     let cruise = b.v.params.value(P::MPC_XY_CRUISE);
@@ -162,14 +167,41 @@ fn a_speed_change_applies_to_the_goto_under_way() {
         [1., 1.5, -1., 0., 0., 0., 0.],
     );
     assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
-    b.track(15.0);
+    // The change is blended: the slot slows from the cruise speed to the
+    // new one at MPC_ACC_HOR, never easing off to a stop in between.
+    let acc = b.v.params.value(P::MPC_ACC_HOR);
+    let (mut slowest, mut worst) = (f64::INFINITY, 0.0f64);
+    for _ in 0..150 {
+        worst = worst.max(b.track(0.1));
+        slowest = slowest.min(b.slot_speed());
+    }
+    assert!(slowest > 1.5 - 1e-6, "the slot dropped to {slowest} m/s");
+    assert!(worst <= acc + 1e-6, "the slot asked {worst} m/s^2");
     assert!(
         (b.v.state.vel.x - 1.5).abs() < 0.05,
         "now at {}",
         b.v.state.vel.x
     );
+    // And back up, from 1.5 m/s to 3 without slowing first.
+    let r = b.cmd(
+        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+        [1., 3., -1., 0., 0., 0., 0.],
+    );
+    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    let mut slowest = f64::INFINITY;
+    for _ in 0..100 {
+        worst = worst.max(b.track(0.1));
+        slowest = slowest.min(b.slot_speed());
+    }
+    assert!(slowest > 1.5 - 1e-6, "the slot dropped to {slowest} m/s");
+    assert!(worst <= acc + 1e-6, "the slot asked {worst} m/s^2");
+    assert!(
+        (b.v.state.vel.x - 3.0).abs() < 0.05,
+        "now at {}",
+        b.v.state.vel.x
+    );
     b.track(120.0);
-    assert!((b.v.state.pos - Vec2::new(100.0, 0.0)).norm() < 0.2);
+    assert!((b.v.state.pos - Vec2::new(200.0, 0.0)).norm() < 0.2);
     // MPC_XY_VEL_MAX (MAVSDK's set_maximum_speed) caps any speed asked.
     b.v.params.set("MPC_XY_VEL_MAX", 2.0).unwrap();
     let r = b.cmd(
