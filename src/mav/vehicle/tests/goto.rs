@@ -162,44 +162,29 @@ fn a_speed_change_applies_to_the_goto_under_way() {
         "cruising at {}",
         b.v.state.vel.x
     );
-    let r = b.cmd(
-        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
-        [1., 1.5, -1., 0., 0., 0., 0.],
-    );
-    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
     // The change is blended: the slot slows from the cruise speed to the
-    // new one at MPC_ACC_HOR, never easing off to a stop in between.
-    let acc = b.v.params.value(P::MPC_ACC_HOR);
-    let (mut slowest, mut worst) = (f64::INFINITY, 0.0f64);
-    for _ in 0..150 {
-        worst = worst.max(b.track(0.1));
-        slowest = slowest.min(b.slot_speed());
+    // new one at MPC_ACC_HOR, never easing off to a stop in between, and
+    // speeds up again from 1.5 m/s to 3 without slowing first.
+    for (speed, secs) in [(1.5f32, 15.0), (3.0, 10.0)] {
+        let r = b.cmd(
+            MavCmd::MAV_CMD_DO_CHANGE_SPEED,
+            [1., speed, -1., 0., 0., 0., 0.],
+        );
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        let acc = b.v.params.value(P::MPC_ACC_HOR);
+        let (mut slowest, mut worst) = (f64::INFINITY, 0.0f64);
+        for _ in 0..(secs * 10.0) as usize {
+            worst = worst.max(b.track(0.1));
+            slowest = slowest.min(b.slot_speed());
+        }
+        assert!(slowest > 1.5 - 1e-6, "the slot dropped to {slowest} m/s");
+        assert!(worst <= acc + 1e-6, "the slot asked {worst} m/s^2");
+        assert!(
+            (b.v.state.vel.x - f64::from(speed)).abs() < 0.05,
+            "now at {}",
+            b.v.state.vel.x
+        );
     }
-    assert!(slowest > 1.5 - 1e-6, "the slot dropped to {slowest} m/s");
-    assert!(worst <= acc + 1e-6, "the slot asked {worst} m/s^2");
-    assert!(
-        (b.v.state.vel.x - 1.5).abs() < 0.05,
-        "now at {}",
-        b.v.state.vel.x
-    );
-    // And back up, from 1.5 m/s to 3 without slowing first.
-    let r = b.cmd(
-        MavCmd::MAV_CMD_DO_CHANGE_SPEED,
-        [1., 3., -1., 0., 0., 0., 0.],
-    );
-    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
-    let mut slowest = f64::INFINITY;
-    for _ in 0..100 {
-        worst = worst.max(b.track(0.1));
-        slowest = slowest.min(b.slot_speed());
-    }
-    assert!(slowest > 1.5 - 1e-6, "the slot dropped to {slowest} m/s");
-    assert!(worst <= acc + 1e-6, "the slot asked {worst} m/s^2");
-    assert!(
-        (b.v.state.vel.x - 3.0).abs() < 0.05,
-        "now at {}",
-        b.v.state.vel.x
-    );
     b.track(120.0);
     assert!((b.v.state.pos - Vec2::new(200.0, 0.0)).norm() < 0.2);
     // MPC_XY_VEL_MAX (MAVSDK's set_maximum_speed) caps any speed asked.
