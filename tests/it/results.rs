@@ -20,7 +20,7 @@ fn each_refusal_carries_the_code_its_autopilot_sends() {
     let takeoff = [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 10.0];
     // (what, command, params, ArduPilot, PX4), all on a disarmed vehicle
     // on the ground with no mission
-    let cases: [(&str, MavCmd, [f32; 7], MavResult, MavResult); 10] = [
+    let cases: [(&str, MavCmd, [f32; 7], MavResult, MavResult); 11] = [
         (
             // PX4 only selects AUTO.TAKEOFF; it climbs once armed.
             "take-off disarmed",
@@ -91,6 +91,14 @@ fn each_refusal_carries_the_code_its_autopilot_sends() {
             at(9999.0, 0.0),
             MAV_RESULT_FAILED,
             MAV_RESULT_ACCEPTED,
+        ),
+        (
+            // ArduCopter does not know it; PX4 refuses it as a reposition.
+            "change altitude on the ground",
+            MAV_CMD_DO_CHANGE_ALTITUDE,
+            at(520.0, 0.0),
+            MAV_RESULT_UNSUPPORTED,
+            MAV_RESULT_TEMPORARILY_REJECTED,
         ),
     ];
     for (flavour, pick) in [("ardupilot", 0), ("px4", 1)] {

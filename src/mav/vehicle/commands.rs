@@ -143,6 +143,7 @@ impl Vehicle {
                 MAV_RESULT_ACCEPTED
             }
             MAV_CMD_DO_REPOSITION => self.cmd_reposition(ctx, c),
+            MAV_CMD_DO_CHANGE_ALTITUDE => self.cmd_change_altitude(ctx, c),
             MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 let m = self.autopilot_version();
                 self.send(Some(from), m);

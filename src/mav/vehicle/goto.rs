@@ -1,7 +1,8 @@
 //! Go to a location: MAV_CMD_DO_REPOSITION (MAVSDK's `goto_location`,
 //! QGroundControl's "Go to location") and ArduPilot's guided-mode
 //! waypoint (a MISSION_ITEM with current = 2, MAVProxy's `guided`; 3
-//! changes only the altitude). The slot flies from the vehicle's stopping
+//! changes only the altitude), and PX4's MAV_CMD_DO_CHANGE_ALTITUDE, a
+//! reposition to the stopping point at a new height. The slot flies from the vehicle's stopping
 //! point to the destination on the profile a mission leg flies (at rest
 //! at both ends, accelerating at MPC_ACC_HOR), then holds there.
 //!
@@ -100,6 +101,28 @@ impl Vehicle {
         }
         self.fly_to(ctx, goto);
         MAV_RESULT_ACCEPTED
+    }
+
+    /// MAV_CMD_DO_CHANGE_ALTITUDE (param1 the altitude AMSL; PX4's
+    /// navigator does not read the frame in param2): PX4's commander
+    /// switches to Hold whatever the flags, and its navigator holds where a
+    /// multicopter can stop, at the new height, so it is a reposition to
+    /// the stopping point with the mode-change flag and answers as one.
+    /// ArduCopter does not know the command (ArduPlane does).
+    pub(super) fn cmd_change_altitude(&mut self, ctx: &Ctx<'_>, c: Command) -> MavResult {
+        if self.cfg.flavour != Flavour::Px4 {
+            return MavResult::MAV_RESULT_UNSUPPORTED;
+        }
+        let (lat, lon) = self.geo.to_global(self.stopping_point());
+        let e7 = |deg: f64| (deg * 1e7).round() as i32;
+        self.cmd_reposition(
+            ctx,
+            Command {
+                command: MavCmd::MAV_CMD_DO_REPOSITION,
+                p: [-1.0, CHANGE_MODE as f32, 0.0, f32::NAN, 0.0, 0.0, c.p[0]],
+                int_xy: Some((MavFrame::MAV_FRAME_GLOBAL_INT, e7(lat), e7(lon))),
+            },
+        )
     }
 
     /// The destination a DO_REPOSITION names, None when it cannot be read

@@ -314,3 +314,42 @@ fn ardupilot_flies_a_guided_waypoint_only_in_guided() {
     b.airborne(10.0);
     assert!(!b.guided_item(2, 30.0, -10.0, 15.0));
 }
+
+#[test]
+fn px4_changes_altitude_where_it_can_stop_and_ardupilot_does_not_know_the_command() {
+    for f in [Flavour::Px4, Flavour::ArduPilot] {
+        let mut b = Bench::new(f);
+        let amsl = b.v.cfg.home[2] as f32;
+        let change = [amsl + 20.0, 0., 0., 0., 0., 0., 0.];
+        if f == Flavour::Px4 {
+            // On the ground it is refused as a reposition is.
+            let r = b.cmd(MavCmd::MAV_CMD_DO_CHANGE_ALTITUDE, change);
+            assert_eq!(r, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+        }
+        b.airborne(10.0);
+        assert_eq!(
+            b.goto(100.0, 0.0, amsl + 10.0),
+            MavResult::MAV_RESULT_ACCEPTED
+        );
+        b.track(10.0);
+        let r = b.cmd(MavCmd::MAV_CMD_DO_CHANGE_ALTITUDE, change);
+        if f == Flavour::ArduPilot {
+            assert_eq!(r, MavResult::MAV_RESULT_UNSUPPORTED);
+            b.track(120.0);
+            assert!((b.v.state.pos - Vec2::new(100.0, 0.0)).norm() < 0.2);
+            assert!((b.v.alt - 10.0).abs() < 0.1, "alt {}", b.v.alt);
+            continue;
+        }
+        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+        assert_eq!(b.v.mode, Mode::Loiter);
+        let v = b.v.state.vel;
+        let stop = b.v.state.pos + v * (v.norm() / (2.0 * b.v.params.value(P::MPC_ACC_HOR)));
+        b.track(60.0);
+        assert!(
+            (b.v.state.pos - stop).norm() < 0.5,
+            "held at {:?}, not {stop:?}",
+            b.v.state.pos
+        );
+        assert!((b.v.alt - 20.0).abs() < 0.1, "alt {}", b.v.alt);
+    }
+}
