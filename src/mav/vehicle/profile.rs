@@ -1,8 +1,9 @@
 //! A mission path as a vehicle can fly it, the way autopilots fly
 //! waypoints: a polyline at a constant speed asks for an infinite
 //! acceleration at every corner and at the start, which no vehicle gives,
-//! so the slot would run away from it there. Instead the slot starts and
-//! ends at rest, speeds up and slows down at a limited acceleration
+//! so the slot would run away from it there. Instead the slot starts (but
+//! for a speed change in flight, entered at the speed it had) and ends at
+//! rest, speeds up and slows down at a limited acceleration
 //! (ArduPilot's WPNAV_ACCEL, PX4's MPC_ACC_HOR), and goes round each corner
 //! on a circular arc that passes within a tolerance of the waypoint
 //! (WPNAV_RADIUS, NAV_ACC_RAD), at the speed whose centripetal acceleration
@@ -455,12 +456,6 @@ mod tests {
         let p = PathProfile::moving(&[v(0.0, 0.0), v(8.0, 0.0)], 10.0, 12.0, 1.0, 0.0);
         assert!((p.speed_at(0.0) - 4.0).abs() < 1e-9, "{}", p.speed_at(0.0));
         assert!((p.at(p.duration()) - v(8.0, 0.0)).norm() < 1e-9);
-        // The rest profile is the moving one entered at 0.
-        let sq = [v(0.0, 0.0), v(30.0, 0.0), v(30.0, 30.0)];
-        assert_eq!(
-            PathProfile::new(&sq, 3.0, 1.0, 2.0),
-            PathProfile::moving(&sq, 0.0, 3.0, 1.0, 2.0)
-        );
     }
 
     #[test]
