@@ -222,10 +222,11 @@ fn demo_problems(demo: Demo, head: Head) -> Vec<(String, String)> {
     ] {
         bad(v.is_finite() && v >= 0.0, k, "must be a number >= 0");
     }
+    let most = crate::core::policy::polish::MAX_REACH;
     bad(
-        demo.polish <= crate::core::policy::polish::MAX_REACH,
+        demo.polish <= most,
         "dqn.demo.polish",
-        "must be 0 to 400 steps",
+        &format!("must be 0 to {most} steps"),
     );
     bad(
         demo.infeasible_weight.is_finite() && demo.infeasible_weight > 0.0,

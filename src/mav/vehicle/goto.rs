@@ -2,9 +2,10 @@
 //! QGroundControl's "Go to location") and ArduPilot's guided-mode
 //! waypoint (a MISSION_ITEM with current = 2, MAVProxy's `guided`; 3
 //! changes only the altitude), and PX4's MAV_CMD_DO_CHANGE_ALTITUDE, a
-//! reposition to the stopping point at a new height. The slot flies from the vehicle's stopping
-//! point to the destination on the profile a mission leg flies (at rest
-//! at both ends, accelerating at MPC_ACC_HOR), then holds there.
+//! reposition to the stopping point at a new height. The slot flies from
+//! the vehicle's stopping point to the destination on the profile a
+//! mission leg flies (at rest at both ends, accelerating at MPC_ACC_HOR),
+//! then holds there; a speed change under way is blended in.
 //!
 //! Where each autopilot goes to: PX4 in AUTO.LOITER (Hold), ArduPilot in
 //! GUIDED. The result codes follow PX4's Commander.cpp and navigator and
