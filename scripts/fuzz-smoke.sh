@@ -13,6 +13,9 @@ command -v cargo-fuzz >/dev/null || cargo install cargo-fuzz --locked --quiet
 # assertions stay on, and the build is a third of an ASan one.
 export RUSTC_BOOTSTRAP=1
 cargo fuzz build -s none
+# `fuzz-smoke.sh build` only builds (CI builds at low priority beside the
+# tests, then runs the targets after them).
+[ "${1:-}" = build ] && exit 0
 work=$(mktemp -d)
 trap 'rm -rf "$work"' EXIT
 for t in $(cargo fuzz list); do

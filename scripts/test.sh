@@ -24,5 +24,7 @@ py=$(cat "$venv_out")
 # plain install builds the release profile).
 MATURIN_PEP517_ARGS="--profile dev" "$py" -m pip install --quiet --disable-pip-version-check --no-deps --force-reinstall ./python
 # The real-client layer: pymavlink, MAVProxy and MAVSDK against the binary
-# cargo test just built.
-SWARMGATE_BIN="$PWD/target/debug/swarmgate" "$py" -m pytest -q tests/py
+# cargo test just built. Three at a time: the tests mostly wait on flights
+# in real time (one at a time they leave four fifths of a core idle), each
+# on its own free ports.
+SWARMGATE_BIN="$PWD/target/debug/swarmgate" "$py" -m pytest -q -n 3 --dist worksteal tests/py
