@@ -93,12 +93,13 @@ fn each_refusal_carries_the_code_its_autopilot_sends() {
             MAV_RESULT_ACCEPTED,
         ),
         (
-            // ArduCopter does not know it; PX4 refuses it as a reposition.
-            "change altitude on the ground",
-            MAV_CMD_DO_CHANGE_ALTITUDE,
-            at(520.0, 0.0),
+            // PX4's commander answers by the flags alone; ArduPilot reads
+            // bit 0 and refuses on the ground.
+            "reposition with a flag other than change-mode",
+            MAV_CMD_DO_REPOSITION,
+            [-1.0, 3.0, 0.0, f32::NAN, 47.0, 8.0, 520.0],
+            MAV_RESULT_FAILED,
             MAV_RESULT_UNSUPPORTED,
-            MAV_RESULT_TEMPORARILY_REJECTED,
         ),
     ];
     for (flavour, pick) in [("ardupilot", 0), ("px4", 1)] {

@@ -39,23 +39,22 @@ impl Vehicle {
     /// COMMAND_LONG (lat/lon degrees in param5/6, altitude AMSL).
     pub(super) fn cmd_reposition(&mut self, ctx: &Ctx<'_>, c: Command) -> MavResult {
         use MavResult::*;
-        let px4 = self.cfg.flavour == Flavour::Px4;
         let p = c.p;
         let flags = if p[1].is_finite() && p[1] >= 0.0 {
             p[1] as u32
         } else {
             0
         };
-        // PX4 rejects flags it does not know; ArduPilot reads only bit 0.
-        if px4 && flags & !CHANGE_MODE != 0 {
-            return MAV_RESULT_TEMPORARILY_REJECTED;
-        }
         let Some(goto) = self.reposition_target(&c) else {
             return MAV_RESULT_DENIED;
         };
+        if self.cfg.flavour == Flavour::Px4 {
+            return self.px4_reposition(ctx, goto, flags);
+        }
+        // ArduPilot reads only bit 0.
         let change_mode = flags & CHANGE_MODE != 0;
-        let in_mode = self.mode == self.goto_mode();
-        if !in_mode && !change_mode && !px4 {
+        let in_mode = self.mode == Mode::Guided;
+        if !in_mode && !change_mode {
             return MAV_RESULT_DENIED;
         }
         if !(self.armed && self.in_air()) {
@@ -63,11 +62,7 @@ impl Vehicle {
                 MavSeverity::MAV_SEVERITY_WARNING,
                 "Reposition: take off first",
             );
-            return if px4 {
-                MAV_RESULT_TEMPORARILY_REJECTED
-            } else {
-                MAV_RESULT_FAILED
-            };
+            return MAV_RESULT_FAILED;
         }
         let (dest, alt) = self.goto_point(goto);
         if let Some(b) = self.destination_fenced(dest, alt) {
@@ -75,40 +70,73 @@ impl Vehicle {
                 MavSeverity::MAV_SEVERITY_CRITICAL,
                 &format!("Reposition is outside geofence ({b})"),
             );
-            // ArduPilot refuses the destination (and keeps its mode); PX4's
-            // commander has already switched to Hold and acknowledges.
-            if !px4 {
-                return MAV_RESULT_FAILED;
-            }
-            if change_mode && !in_mode && self.set_mode(ctx, Mode::Loiter) != MAV_RESULT_ACCEPTED {
-                return MAV_RESULT_TEMPORARILY_REJECTED;
-            }
-            return MAV_RESULT_ACCEPTED;
-        }
-        if !in_mode && !change_mode {
-            // PX4 keeps it for the next time Hold is entered.
-            self.pending_goto = Some(goto);
-            return MAV_RESULT_ACCEPTED;
+            // ArduPilot refuses the destination and keeps its mode.
+            return MAV_RESULT_FAILED;
         }
         if !in_mode {
-            self.intended_mode = self.goto_mode();
-            if self.set_mode(ctx, self.goto_mode()) != MAV_RESULT_ACCEPTED {
-                return if px4 {
-                    MAV_RESULT_TEMPORARILY_REJECTED
-                } else {
-                    MAV_RESULT_FAILED
-                };
+            self.intended_mode = Mode::Guided;
+            if self.set_mode(ctx, Mode::Guided) != MAV_RESULT_ACCEPTED {
+                return MAV_RESULT_FAILED;
             }
         }
         self.fly_to(ctx, goto);
         MAV_RESULT_ACCEPTED
     }
 
+    /// PX4 splits a reposition in two. Its commander answers by the flags
+    /// alone: exactly the change-mode flag switches to Hold (ACCEPTED, and
+    /// a mode change is always allowed while disarmed; TEMPORARILY_REJECTED
+    /// when Hold cannot be entered), anything else is UNSUPPORTED and
+    /// changes no mode. Its navigator takes the position whatever the
+    /// flags, but only armed (here: in the air) and inside the fence: it
+    /// flies it at once in Hold and keeps it for the next Hold otherwise.
+    fn px4_reposition(&mut self, ctx: &Ctx<'_>, goto: Goto, flags: u32) -> MavResult {
+        use MavResult::*;
+        let take = self.armed && self.in_air() && {
+            let (dest, alt) = self.goto_point(goto);
+            match self.destination_fenced(dest, alt) {
+                Some(b) => {
+                    self.statustext(
+                        MavSeverity::MAV_SEVERITY_CRITICAL,
+                        &format!("Reposition is outside geofence ({b})"),
+                    );
+                    false
+                }
+                None => true,
+            }
+        };
+        if take {
+            // The new position replaces any kept one, also the one Hold
+            // would fly on entry below.
+            self.pending_goto = None;
+        }
+        let ack = if flags != CHANGE_MODE {
+            MAV_RESULT_UNSUPPORTED
+        } else if self.mode == Mode::Loiter {
+            MAV_RESULT_ACCEPTED
+        } else {
+            self.intended_mode = Mode::Loiter;
+            match self.set_mode(ctx, Mode::Loiter) {
+                MAV_RESULT_ACCEPTED => MAV_RESULT_ACCEPTED,
+                _ => MAV_RESULT_TEMPORARILY_REJECTED,
+            }
+        };
+        if take {
+            if self.mode == Mode::Loiter {
+                self.fly_to(ctx, goto);
+            } else {
+                self.pending_goto = Some(goto);
+            }
+        }
+        ack
+    }
+
     /// MAV_CMD_DO_CHANGE_ALTITUDE (param1 the altitude AMSL; PX4's
     /// navigator does not read the frame in param2): PX4's commander
     /// switches to Hold whatever the flags, and its navigator holds where a
     /// multicopter can stop, at the new height, so it is a reposition to
-    /// the stopping point with the mode-change flag and answers as one.
+    /// the stopping point with the mode-change flag and answers as one
+    /// (on the ground: Hold, and nothing to fly).
     /// ArduCopter does not know the command (ArduPlane does).
     pub(super) fn cmd_change_altitude(&mut self, ctx: &Ctx<'_>, c: Command) -> MavResult {
         if self.cfg.flavour != Flavour::Px4 {

@@ -102,10 +102,16 @@ fn a_reposition_is_flown_in_each_autopilots_goto_mode_within_the_acceleration_li
         assert!(b.v.state.vel.norm() < 0.05, "{f:?}: still moving");
         let limit = b.v.params.value(P::MPC_ACC_HOR);
         assert!(worst <= limit * 1.05, "{f:?}: slot accel {worst} > {limit}");
-        // A relative-altitude frame, and NaN lat/lon: only the height moves.
+        // A relative-altitude frame, and NaN lat/lon: only the height
+        // moves. Without the mode flag PX4's commander answers
+        // UNSUPPORTED, and its navigator flies it in Hold all the same.
         let keep = (i32::MAX, i32::MAX);
         let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_RELATIVE_ALT_INT, keep, 20.0, 0.0);
-        assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED, "{f:?}");
+        let want = match f {
+            Flavour::Px4 => MavResult::MAV_RESULT_UNSUPPORTED,
+            Flavour::ArduPilot => MavResult::MAV_RESULT_ACCEPTED,
+        };
+        assert_eq!(r, want, "{f:?}");
         b.track(20.0);
         assert!(
             (b.v.state.pos - Vec2::new(40.0, 30.0)).norm() < 0.2,
@@ -210,9 +216,11 @@ fn a_reposition_that_cannot_be_flown_is_refused_with_each_autopilots_code() {
         let px4 = f == Flavour::Px4;
         let mut b = Bench::new(f);
         let xy = latlon(&b, 10.0, 0.0);
-        // On the ground.
+        // On the ground: ArduPilot refuses; PX4's commander switches to
+        // Hold (always allowed disarmed) and its navigator, not armed,
+        // drops the position.
         let want = if px4 {
-            MAV_RESULT_TEMPORARILY_REJECTED
+            MAV_RESULT_ACCEPTED
         } else {
             MAV_RESULT_FAILED
         };
@@ -220,18 +228,21 @@ fn a_reposition_that_cannot_be_flown_is_refused_with_each_autopilots_code() {
             b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, 510.0, 1.0),
             want
         );
+        if px4 {
+            assert_eq!(b.v.mode, Mode::Loiter);
+            // A flag PX4 does not know: UNSUPPORTED, and nothing kept.
+            let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, 510.0, 3.0);
+            assert_eq!(r, MAV_RESULT_UNSUPPORTED);
+            assert!(b.v.pending_goto.is_none());
+        }
         b.airborne(10.0);
         let before = b.v.target.at(b.sim_us);
+        assert!(before.norm() < 0.2, "{f:?}: the ground's reposition flown");
         // A frame that is not global, and a latitude off the globe.
         let r = b.reposition(MavFrame::MAV_FRAME_LOCAL_NED, xy, 510.0, 1.0);
         assert_eq!(r, MAV_RESULT_DENIED, "{f:?}");
         let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, (950_000_000, 0), 510.0, 1.0);
         assert_eq!(r, MAV_RESULT_DENIED, "{f:?}");
-        if px4 {
-            // A flag PX4 does not know.
-            let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, 510.0, 3.0);
-            assert_eq!(r, MAV_RESULT_TEMPORARILY_REJECTED);
-        }
         assert_eq!(b.v.target.at(b.sim_us), before, "{f:?}: target moved");
         // Outside the fence: ArduPilot refuses, PX4 holds and says so.
         b.v.params.set_internal(P::FENCE_ENABLE, 1.0);
@@ -271,20 +282,28 @@ fn a_reposition_that_cannot_be_flown_is_refused_with_each_autopilots_code() {
 }
 
 #[test]
-fn px4_keeps_a_reposition_sent_outside_hold_for_the_next_hold() {
+fn px4_answers_a_reposition_without_the_mode_flag_unsupported_and_its_navigator_takes_it() {
+    use MavResult::*;
     let mut b = Bench::new(Flavour::Px4);
     b.airborne(10.0);
     // Position mode (the take-off ends in Hold).
-    assert_eq!(b.mode(Mode::Guided), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(b.mode(Mode::Guided), MAV_RESULT_ACCEPTED);
     let xy = latlon(&b, -20.0, 10.0);
     let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, 510.0, 0.0);
-    assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(r, MAV_RESULT_UNSUPPORTED);
     assert_eq!(b.v.mode, Mode::Guided);
     b.track(10.0);
     assert!(b.v.state.pos.norm() < 0.2, "flew before Hold");
-    assert_eq!(b.mode(Mode::Loiter), MavResult::MAV_RESULT_ACCEPTED);
+    assert_eq!(b.mode(Mode::Loiter), MAV_RESULT_ACCEPTED);
     b.track(40.0);
     assert!((b.v.state.pos - Vec2::new(-20.0, 10.0)).norm() < 0.2);
+    // In Hold a flag PX4 does not know is UNSUPPORTED too, and flown.
+    let xy = latlon(&b, 0.0, 0.0);
+    let r = b.reposition(MavFrame::MAV_FRAME_GLOBAL_INT, xy, 510.0, 3.0);
+    assert_eq!(r, MAV_RESULT_UNSUPPORTED);
+    b.track(40.0);
+    assert!(b.v.state.pos.norm() < 0.2, "at {:?}", b.v.state.pos);
+    assert_eq!(b.v.mode, Mode::Loiter);
 }
 
 #[test]
@@ -322,9 +341,11 @@ fn px4_changes_altitude_where_it_can_stop_and_ardupilot_does_not_know_the_comman
         let amsl = b.v.cfg.home[2] as f32;
         let change = [amsl + 20.0, 0., 0., 0., 0., 0., 0.];
         if f == Flavour::Px4 {
-            // On the ground it is refused as a reposition is.
+            // On the ground: Hold, as for a reposition, and nothing flown.
             let r = b.cmd(MavCmd::MAV_CMD_DO_CHANGE_ALTITUDE, change);
-            assert_eq!(r, MavResult::MAV_RESULT_TEMPORARILY_REJECTED);
+            assert_eq!(r, MavResult::MAV_RESULT_ACCEPTED);
+            assert_eq!(b.v.mode, Mode::Loiter);
+            assert!(b.v.pending_goto.is_none());
         }
         b.airborne(10.0);
         assert_eq!(
