@@ -163,6 +163,8 @@ pub fn default_rates() -> BTreeMap<String, f64> {
         ("HEARTBEAT", 1.0),
         ("SYS_STATUS", 1.0),
         ("SYSTEM_TIME", 0.0),
+        ("GPS_RAW_INT", 1.0),
+        ("VFR_HUD", 1.0),
         ("ATTITUDE", 4.0),
         ("LOCAL_POSITION_NED", 4.0),
         ("GLOBAL_POSITION_INT", 4.0),

@@ -489,19 +489,26 @@ pub fn wp(seq: u16, north: f64, east: f64) -> MISSION_ITEM_INT_DATA {
 /// (and re-sending after its own timeout when frames are lost).
 pub fn upload(g: &mut Gcs, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> MavMissionResult {
     g.take();
-    g.send(MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
+    let count = MavMessage::MISSION_COUNT(MISSION_COUNT_DATA {
         count: items.len() as u16,
         target_system: sysid,
         target_component: 1,
         ..Default::default()
-    }));
+    });
+    g.send(count.clone());
+    // Steps of 100 ms since the vehicle last asked for anything: as
+    // QGroundControl does, the count goes again after 1.5 s of silence
+    // (it may be the frame that was lost).
+    let mut quiet = 0;
     for _ in 0..200 {
+        quiet += 1;
         for (s, m) in g.take() {
             if s != sysid {
                 continue;
             }
             match m {
                 MavMessage::MISSION_REQUEST_INT(r) => {
+                    quiet = 0;
                     let mut it = items[r.seq as usize].clone();
                     it.target_system = sysid;
                     g.send(MavMessage::MISSION_ITEM_INT(it));
@@ -509,6 +516,10 @@ pub fn upload(g: &mut Gcs, sysid: u8, items: &[MISSION_ITEM_INT_DATA]) -> MavMis
                 MavMessage::MISSION_ACK(a) => return a.mavtype,
                 _ => {}
             }
+        }
+        if quiet >= 15 {
+            quiet = 0;
+            g.send(count.clone());
         }
         g.wait(100_000);
     }

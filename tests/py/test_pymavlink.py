@@ -3,6 +3,7 @@
 import math
 import subprocess
 import sys
+import threading
 import time
 
 import pytest
@@ -104,6 +105,40 @@ def test_commands_arm_takeoff_and_results(sitl):
     assert hb.custom_mode == 4
     p = sitl.recv("GLOBAL_POSITION_INT", timeout=10, cond=lambda m: m.get_srcSystem() == 1 and m.relative_alt > 4500)
     assert abs(p.lat - 473977420) < 100
+
+
+def test_a_script_waiting_for_a_gps_fix_gets_one_where_the_vehicle_is(sitl):
+    # mavutil's own wait_gps_fix (no timeout of its own): VFR_HUD, then
+    # GPS_RAW_INT with a 3D fix, a latitude and a height.
+    fixed = threading.Event()
+    threading.Thread(target=lambda: (sitl.gcs.wait_gps_fix(), fixed.set()), daemon=True).start()
+    assert fixed.wait(10), "wait_gps_fix did not return"
+    one = lambda m: m.get_srcSystem() == 2
+    g = sitl.recv("GPS_RAW_INT", cond=one)
+    p = sitl.recv("GLOBAL_POSITION_INT", cond=one)
+    assert g.fix_type == M.GPS_FIX_TYPE_3D_FIX and g.satellites_visible >= 6 and g.eph < 200
+    assert (g.lat, g.lon, g.alt) == (p.lat, p.lon, p.alt)
+    assert g.vel == 0 and g.cog == 65535  # at rest: no course
+    h = sitl.recv("VFR_HUD", cond=one)
+    assert h.groundspeed == 0 and h.throttle == 0 and abs(h.alt - p.alt / 1000) < 0.01
+    # In the air, moving: the same speed and course in all three.
+    assert sitl.command(2, M.MAV_CMD_DO_SET_MODE, 1, 4).result == M.MAV_RESULT_ACCEPTED
+    assert sitl.command(2, M.MAV_CMD_COMPONENT_ARM_DISARM, 1).result == M.MAV_RESULT_ACCEPTED
+    assert sitl.command(2, M.MAV_CMD_NAV_TAKEOFF, 0, 0, 0, 0, 0, 0, 5).result == M.MAV_RESULT_ACCEPTED
+    sitl.recv("GLOBAL_POSITION_INT", timeout=10, cond=lambda m: one(m) and m.relative_alt > 4900)
+    # East at 2 m/s, streamed as a script does (GUID_TIMEOUT ends a lone one).
+    seen = {}
+    end = time.time() + 15
+    while time.time() < end and len(seen) < 2:
+        sitl.gcs.mav.set_position_target_local_ned_send(
+            0, 2, 1, M.MAV_FRAME_LOCAL_NED, 0b110111000111, 0, 0, 0, 0, 2.0, 0, 0, 0, 0, 0, 0)
+        m = sitl.gcs.recv_match(type=["GPS_RAW_INT", "VFR_HUD"], blocking=True, timeout=0.2)
+        if m is not None and one(m) and (m.vel > 190 if m.get_type() == "GPS_RAW_INT" else m.groundspeed > 1.9):
+            seen[m.get_type()] = m
+    assert len(seen) == 2, (seen, sitl.output()[-2000:])
+    g, h = seen["GPS_RAW_INT"], seen["VFR_HUD"]
+    assert abs(g.cog - 9000) < 300, g  # flying east
+    assert abs(h.heading - 90) <= 3 and h.throttle > 0 and abs(h.airspeed - h.groundspeed) < 1e-6
 
 
 @pytest.mark.sitl_args("--speedup", "4")

@@ -2,6 +2,14 @@
 
 use super::*;
 
+/// What the simulated receiver reports: a fix as good as a clear sky gives
+/// (horizontal and vertical dilution 0.8 and 1.2, in hundredths).
+const GPS_HDOP_CENTI: u16 = 80;
+const GPS_VDOP_CENTI: u16 = 120;
+const GPS_SATELLITES: u8 = 12;
+/// Throttle in the air, percent: a multicopter hovers near half.
+const HOVER_THROTTLE: u16 = 50;
+
 impl Vehicle {
     /// The message `id` as this vehicle would send it now, if it can.
     pub fn message(&self, id: u32, sim_us: u64) -> Option<MavMessage> {
@@ -54,7 +62,9 @@ impl Vehicle {
                     hdg,
                 })
             }
+            24 => self.gps_raw_int(sim_us),
             42 => self.mission_current(),
+            74 => self.vfr_hud(),
             85 => {
                 let slot = self.target.at(sim_us);
                 MavMessage::POSITION_TARGET_LOCAL_NED(POSITION_TARGET_LOCAL_NED_DATA {
@@ -101,6 +111,43 @@ impl Vehicle {
                 },
             }),
             _ => return None,
+        })
+    }
+
+    /// What a script waits on before arming (pymavlink's `wait_gps_fix`
+    /// reads VFR_HUD, then a 3D fix with a position and height): the
+    /// simulated receiver always has one, and reports where the vehicle is.
+    fn gps_raw_int(&self, sim_us: u64) -> MavMessage {
+        let (lat, lon) = self.geo.to_global(self.state.pos);
+        MavMessage::GPS_RAW_INT(GPS_RAW_INT_DATA {
+            time_usec: sim_us,
+            lat: (lat * 1e7).round() as i32,
+            lon: (lon * 1e7).round() as i32,
+            alt: ((self.cfg.home[2] + self.alt) * 1000.0).round() as i32,
+            eph: GPS_HDOP_CENTI,
+            epv: GPS_VDOP_CENTI,
+            vel: (self.state.vel.norm() * 100.0).round() as u16,
+            cog: self.course().map_or(u16::MAX, |c| {
+                ((c.to_degrees() + 360.0) % 360.0 * 100.0) as u16
+            }),
+            fix_type: GpsFixType::GPS_FIX_TYPE_3D_FIX,
+            satellites_visible: GPS_SATELLITES,
+            ..Default::default()
+        })
+    }
+
+    fn vfr_hud(&self) -> MavMessage {
+        let speed = self.state.vel.norm() as f32;
+        MavMessage::VFR_HUD(VFR_HUD_DATA {
+            // No wind: the air moves with the ground.
+            airspeed: speed,
+            groundspeed: speed,
+            alt: (self.cfg.home[2] + self.alt) as f32,
+            climb: self.climb as f32,
+            heading: self
+                .course()
+                .map_or(0, |c| ((c.to_degrees() + 360.0) % 360.0) as i16),
+            throttle: if self.in_air() { HOVER_THROTTLE } else { 0 },
         })
     }
 
