@@ -104,3 +104,28 @@ def test_mavproxy_guided_flies_to_a_location(tmp_path):
 
     assert any(near(f, 473980000, 85459000, 12000) for f in fixes), fixes[-1]
     assert near(fixes[-1], 473979000, 85455940, 8000), fixes[-1]
+
+
+def test_mavproxy_setyaw_turns_the_vehicle(tmp_path):
+    """`setyaw ANGLE RATE MODE` (MAV_CMD_CONDITION_YAW) in GUIDED: the
+    heading turns at the rate asked and holds, as the .tlog shows it."""
+    from pymavlink import mavutil
+
+    tlog = tmp_path / "run.tlog"
+    script = [
+        (6, "mode GUIDED"),
+        (1, "arm throttle"),
+        (2, "takeoff 10"),
+        (6, "setyaw 90 30 0"),
+        (5, "setyaw 45 0 1"),
+        (3, "exit"),
+    ]
+    out = session_with_sitl(tmp_path, ["--vehicles", "1", "--tlog", str(tlog)], script)
+    assert out.count("Got COMMAND_ACK: CONDITION_YAW: ACCEPTED") == 2, out
+    log = mavutil.mavlink_connection(str(tlog), dialect="common")
+    hdgs = []
+    while (m := log.recv_match(type="GLOBAL_POSITION_INT")) is not None:
+        hdgs.append(m.hdg)
+    # Through 90 (held for the seconds between the two), then 135.
+    assert any(abs(h - 9000) < 50 for h in hdgs), hdgs
+    assert abs(hdgs[-1] - 13500) < 50, hdgs[-20:]

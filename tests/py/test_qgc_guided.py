@@ -1,6 +1,7 @@
 """QGroundControl's guided actions, replayed with pymavlink as its
 firmware plugins send them (PX4FirmwarePlugin and APMFirmwarePlugin):
-take-off, "Go to location", "Change altitude" and "Pause", on one
+take-off, "Go to location", "Change altitude", "Pause" and (ArduPilot)
+"Change heading", on one
 vehicle of each flavour, checked on the vehicle's own telemetry."""
 
 import math
@@ -78,6 +79,15 @@ def test_qgroundcontrol_guided_actions_fly_as_on_the_autopilot(tmp_path, flavour
                                                             0, 0, -5.0, 0, 0, 0, 0, 0, 0, 0, 0)
         position(sitl, lambda m: abs(m.relative_alt - 15000) < 200 and abs(m.lat - lat) < 60, 20,
                  "15 m, still there")
+        if flavour == "ardupilot":
+            # Change heading to face east: APMFirmwarePlugin turns by the
+            # difference from the heading it shows, relative, at
+            # ATC_RATE_Y_MAX (0 when the vehicle has no such parameter).
+            now = sitl.recv("GLOBAL_POSITION_INT", 2).hdg / 100.0
+            diff = (90.0 - now + 180.0) % 360.0 - 180.0
+            r = command_long(sitl, M.MAV_CMD_CONDITION_YAW, abs(diff), 0, 1 if diff > 0 else -1, 1, 0, 0, 0)
+            assert r == M.MAV_RESULT_ACCEPTED
+            position(sitl, lambda m: abs(m.hdg - 9000) < 100, 10, "facing east")
         if flavour == "px4":
             # Pause mid-flight: all NaN stops the vehicle where it can.
             r = command_long(sitl, M.MAV_CMD_DO_REPOSITION, -1, M.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE, 0, NAN,

@@ -143,6 +143,10 @@ impl Vehicle {
                 MAV_RESULT_ACCEPTED
             }
             MAV_CMD_DO_REPOSITION => self.cmd_reposition(ctx, c),
+            // PX4 turns by a reposition's heading instead.
+            MAV_CMD_CONDITION_YAW if self.cfg.flavour == Flavour::ArduPilot => {
+                self.cmd_condition_yaw([c.p[0], c.p[1], c.p[2], c.p[3]])
+            }
             MAV_CMD_DO_CHANGE_ALTITUDE => self.cmd_change_altitude(ctx, c),
             MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES => {
                 let m = self.autopilot_version();

@@ -40,6 +40,7 @@ impl Vehicle {
         let err = self.alt_target - self.alt;
         self.climb = (err / dt).clamp(-dn, up);
         self.alt = (self.alt + self.climb * dt).max(0.0);
+        self.step_yaw(dt);
         self.flight_logic(ctx);
         self.failsafes(ctx);
     }

@@ -24,6 +24,8 @@ pub(super) struct Goto {
     pub dest: Option<Vec2>,
     pub alt: Option<f64>,
     pub speed: Option<f64>,
+    /// The heading to turn to (rad); None: the automatic yaw.
+    pub yaw: Option<f64>,
 }
 
 impl Vehicle {
@@ -183,7 +185,16 @@ impl Vehicle {
         // ignores it and flies WPNAV_SPEED.
         let speed = (self.cfg.flavour == Flavour::Px4 && p[0].is_finite() && p[0] > 0.0)
             .then(|| (p[0] as f64).min(20.0));
-        Some(Goto { dest, alt, speed })
+        // PX4's navigator takes param4 as the heading in radians (what
+        // MAVSDK's goto_location sends); ArduCopter ignores it.
+        let yaw = (self.cfg.flavour == Flavour::Px4 && p[3].is_finite())
+            .then(|| yaw::wrap_pi(p[3] as f64));
+        Some(Goto {
+            dest,
+            alt,
+            speed,
+            yaw,
+        })
     }
 
     /// The fence limit a destination is beyond, while the fence is on.
@@ -196,10 +207,11 @@ impl Vehicle {
     /// The horizontal point and height a go-to ends at.
     fn goto_point(&self, g: Goto) -> (Vec2, f64) {
         let dest = g.dest.unwrap_or_else(|| match (&self.target, g.alt) {
-            // Neither position nor height: PX4's pause, a stop where the
-            // vehicle can.
-            (_, None) => self.stopping_point(),
-            // A height change alone keeps the present destination.
+            // Neither position, height nor heading: PX4's pause, a stop
+            // where the vehicle can.
+            (_, None) if g.yaw.is_none() => self.stopping_point(),
+            // A height or heading change alone keeps the present
+            // destination (QGroundControl's "Change heading" on PX4).
             (Target::Path { points, .. }, _) => points.last().copied().unwrap_or(self.state.pos),
             (Target::Hold(p), _) => *p,
             _ => self.state.pos,
@@ -234,6 +246,10 @@ impl Vehicle {
         );
         self.reached_next = 0;
         self.alt_target = alt;
+        self.yaw_mode = match g.yaw {
+            Some(y) => yaw::YawMode::To(y),
+            None => yaw::YawMode::Course,
+        };
     }
 
     /// Flies the go-to under way on at the speed now in force, if one is:
@@ -332,6 +348,7 @@ impl Vehicle {
                 dest: Some(dest),
                 alt: Some(alt),
                 speed: None,
+                yaw: None,
             },
         );
         MAV_MISSION_ACCEPTED

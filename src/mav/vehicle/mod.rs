@@ -25,6 +25,7 @@ mod setpoint;
 mod telemetry;
 #[cfg(test)]
 mod tests;
+mod yaw;
 
 use std::collections::{BTreeMap, VecDeque};
 use std::sync::Arc;
@@ -214,6 +215,9 @@ pub struct Vehicle {
     pub target: Target,
     /// Last commanded acceleration (for POSITION_TARGET_LOCAL_NED).
     pub accel: Vec2,
+    /// Heading, radians east of north in (-pi, pi], and what turns it.
+    pub yaw: f64,
+    pub yaw_mode: yaw::YawMode,
     /// The newest external setpoint.
     pub setpoint: Option<Setpoint>,
     pub params: Params,
@@ -364,6 +368,8 @@ impl Vehicle {
             mode: cfg.flavour.initial_mode(),
             target: Target::Hold(spawn),
             accel: Vec2::zeros(),
+            yaw: 0.0,
+            yaw_mode: yaw::YawMode::Course,
             setpoint: None,
             params,
             missions: Missions::default(),

@@ -14,8 +14,10 @@ impl Vehicle {
             if m != Mode::Offboard {
                 // A mode change ends the setpoint in force (ArduPilot's
                 // GUIDED starts from a hold); OFFBOARD needs the stream
-                // that led in.
+                // that led in. Every other mode starts on the automatic
+                // yaw, as each ArduCopter mode's init sets it.
                 self.setpoint = None;
+                self.yaw_mode = yaw::YawMode::Course;
             }
             if m != Mode::Takeoff {
                 self.pending_takeoff = None;

@@ -49,7 +49,21 @@ pub(super) struct Asked {
     pub vel: Option<Vec2>,
     pub vz: Option<f64>,
     pub acc: Option<Vec2>,
+    /// Heading (rad) and turn rate (rad/s), and whether the frame is a
+    /// body frame (ArduPilot reads the heading relative there).
+    pub yaw: Option<f64>,
+    pub yaw_rate: Option<f64>,
+    pub body: bool,
     pub time_boot_ms: u32,
+}
+
+/// Which of heading and turn rate the type_mask uses.
+fn used_yaw(mask: PositionTargetTypemask) -> [bool; 2] {
+    use PositionTargetTypemask as T;
+    [
+        !mask.contains(T::POSITION_TARGET_TYPEMASK_YAW_IGNORE),
+        !mask.contains(T::POSITION_TARGET_TYPEMASK_YAW_RATE_IGNORE),
+    ]
 }
 
 /// Which parts of a setpoint the type_mask uses: horizontal position,
@@ -169,8 +183,8 @@ impl Vehicle {
     ) {
         use MavFrame::*;
         let [p, z, v, vz, acc] = used(m.type_mask);
-        // Body axes turn with the yaw ATTITUDE reports: north at rest.
-        let yaw = self.course().unwrap_or(0.0);
+        // Body axes turn with the heading ATTITUDE reports.
+        let yaw = self.yaw;
         let (c, s) = (yaw.cos(), yaw.sin());
         let body =
             |x: f32, y: f32| Vec2::new(c * x as f64 - s * y as f64, s * x as f64 + c * y as f64);
@@ -199,6 +213,9 @@ impl Vehicle {
             vel: v.then(|| v2(m.vx, m.vy)),
             vz: vz.then_some(m.vz as f64),
             acc: acc.then(|| v2(m.afx, m.afy)),
+            yaw: used_yaw(m.type_mask)[0].then_some(m.yaw as f64),
+            yaw_rate: used_yaw(m.type_mask)[1].then_some(m.yaw_rate as f64),
+            body: in_body,
             time_boot_ms: m.time_boot_ms,
         };
         self.on_setpoint(ctx, asked);
@@ -235,6 +252,9 @@ impl Vehicle {
             vel: v.then(|| Vec2::new(m.vx as f64, m.vy as f64)),
             vz: vz.then_some(m.vz as f64),
             acc: acc.then(|| Vec2::new(m.afx as f64, m.afy as f64)),
+            yaw: used_yaw(m.type_mask)[0].then_some(m.yaw as f64),
+            yaw_rate: used_yaw(m.type_mask)[1].then_some(m.yaw_rate as f64),
+            body: false,
             time_boot_ms: m.time_boot_ms,
         };
         self.on_setpoint(ctx, asked);
@@ -257,7 +277,9 @@ impl Vehicle {
             && finite(m.vel)
             && finite(m.acc)
             && m.alt.is_none_or(f64::is_finite)
-            && m.vz.is_none_or(f64::is_finite);
+            && m.vz.is_none_or(f64::is_finite)
+            && m.yaw.is_none_or(f64::is_finite)
+            && m.yaw_rate.is_none_or(f64::is_finite);
         // ArduPilot takes setpoints only in GUIDED; PX4 takes them in any
         // mode (the stream must run before OFFBOARD is entered).
         let mode_ok = self.cfg.flavour == Flavour::Px4 || self.mode == Mode::Guided;
@@ -275,6 +297,7 @@ impl Vehicle {
         if let Some(alt) = m.alt {
             self.alt_target = alt.max(0.0);
         }
+        self.setpoint_yaw(m.yaw, m.yaw_rate, m.body);
         self.setpoint = Some(Setpoint {
             kind,
             climb: if m.alt.is_none() {

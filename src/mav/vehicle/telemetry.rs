@@ -27,16 +27,13 @@ impl Vehicle {
                 },
                 time_boot_ms: ms,
             }),
-            30 => {
-                let yaw = self.course().unwrap_or(0.0);
-                MavMessage::ATTITUDE(ATTITUDE_DATA {
-                    time_boot_ms: ms,
-                    roll: (self.accel.y / 9.81).atan() as f32,
-                    pitch: (-self.accel.x / 9.81).atan() as f32,
-                    yaw: yaw as f32,
-                    ..Default::default()
-                })
-            }
+            30 => MavMessage::ATTITUDE(ATTITUDE_DATA {
+                time_boot_ms: ms,
+                roll: (self.accel.y / 9.81).atan() as f32,
+                pitch: (-self.accel.x / 9.81).atan() as f32,
+                yaw: self.yaw as f32,
+                ..Default::default()
+            }),
             32 => MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
                 time_boot_ms: ms,
                 x: self.state.pos.x as f32,
@@ -47,9 +44,7 @@ impl Vehicle {
                 vz: -self.climb as f32,
             }),
             33 => {
-                let hdg = self.course().map_or(u16::MAX, |c| {
-                    ((c.to_degrees() + 360.0) % 360.0 * 100.0) as u16
-                });
+                let hdg = (self.heading_deg() * 100.0) as u16;
                 MavMessage::GLOBAL_POSITION_INT(GLOBAL_POSITION_INT_DATA {
                     time_boot_ms: ms,
                     lat: (lat * 1e7).round() as i32,
@@ -144,9 +139,7 @@ impl Vehicle {
             groundspeed: speed,
             alt: (self.cfg.home[2] + self.alt) as f32,
             climb: self.climb as f32,
-            heading: self
-                .course()
-                .map_or(0, |c| ((c.to_degrees() + 360.0) % 360.0) as i16),
+            heading: self.heading_deg() as i16,
             throttle: if self.in_air() { HOVER_THROTTLE } else { 0 },
         })
     }
@@ -178,13 +171,21 @@ impl Vehicle {
         })
     }
 
-    /// The vehicle has no attitude of its own: its yaw is its course, in
-    /// radians east of north, while it moves faster than 0.2 m/s (below
-    /// that the course is noise), and none at rest, where ATTITUDE reports
-    /// north and GLOBAL_POSITION_INT an unknown heading.
+    /// The direction of travel, radians east of north, while the vehicle
+    /// moves faster than 0.2 m/s (below that it is noise).
     pub(super) fn course(&self) -> Option<f64> {
         let v = self.state.vel;
         (v.norm() > 0.2).then(|| v.y.atan2(v.x))
+    }
+
+    /// The heading in degrees, 0 to under 360.
+    fn heading_deg(&self) -> f64 {
+        let d = self.yaw.to_degrees().rem_euclid(360.0);
+        if d >= 360.0 {
+            0.0
+        } else {
+            d
+        }
     }
 
     pub(super) fn sys_status(&self) -> MavMessage {

@@ -720,3 +720,4 @@ fn a_stopped_setpoint_stream_brakes_to_a_stop_and_holds_there() {
 }
 
 mod goto;
+mod yaw;
