@@ -141,6 +141,33 @@ def test_a_script_waiting_for_a_gps_fix_gets_one_where_the_vehicle_is(sitl):
     assert abs(h.heading - 90) <= 3 and h.throttle > 0 and abs(h.airspeed - h.groundspeed) < 1e-6
 
 
+def test_legacy_stream_requests_set_ardupilots_stream_groups(sitl):
+    # What MAVProxy sends each vehicle on connecting: every group at 4 Hz;
+    # here 10 Hz, then the ATTITUDE group (EXTRA1) stopped.
+    def rates(secs):
+        n = {}
+        sitl.drain()
+        end = time.time() + secs
+        while time.time() < end:
+            m = sitl.gcs.recv_match(blocking=True, timeout=0.1)
+            if m is not None and m.get_srcSystem() == 1:
+                n[m.get_type()] = n.get(m.get_type(), 0) + 1
+        return {k: v / secs for k, v in n.items()}
+
+    sitl.recv("HEARTBEAT")
+    sitl.gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_ALL, 10, 1)
+    time.sleep(0.5)
+    r = rates(3.0)
+    for name in ["ATTITUDE", "GLOBAL_POSITION_INT", "LOCAL_POSITION_NED", "SYS_STATUS", "GPS_RAW_INT", "VFR_HUD"]:
+        assert 8 <= r.get(name, 0) <= 12, (name, r)
+    assert r.get("HEARTBEAT", 0) <= 2, r  # in no group
+    sitl.gcs.mav.request_data_stream_send(1, 1, M.MAV_DATA_STREAM_EXTRA1, 0, 0)
+    time.sleep(0.5)
+    r = rates(2.0)
+    assert r.get("ATTITUDE", 0) == 0, r
+    assert 8 <= r.get("GLOBAL_POSITION_INT", 0) <= 12, r
+
+
 @pytest.mark.sitl_args("--speedup", "4")
 def test_library_formation_converges(sitl):
     """FORM_ID picks a formation, DO_SET_MODE FOLLOW (23) to system 0 starts

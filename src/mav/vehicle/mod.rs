@@ -614,6 +614,7 @@ impl Vehicle {
             }
             MavMessage::SET_POSITION_TARGET_LOCAL_NED(m) => self.on_setpoint_local(ctx, m),
             MavMessage::SET_POSITION_TARGET_GLOBAL_INT(m) => self.on_setpoint_global(ctx, m),
+            MavMessage::REQUEST_DATA_STREAM(r) => self.on_request_data_stream(ctx, r),
             // TIMESYNC as PX4 and ArduPilot answer it: our clock (simulation
             // time, ns) in tc1, the request's ts1 echoed.
             MavMessage::TIMESYNC(t) if t.tc1 == 0 => self.send(

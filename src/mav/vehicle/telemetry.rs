@@ -144,6 +144,57 @@ impl Vehicle {
         })
     }
 
+    /// ArduPilot's legacy stream groups (REQUEST_DATA_STREAM, what
+    /// MAVProxy sends every vehicle on connecting, `set streamrate`): each
+    /// group's messages that a vehicle here streams, as ArduCopter's
+    /// `STREAM_*_msgs` lists hold them, go to the rate asked (0 stops
+    /// them); MAV_DATA_STREAM_ALL sets every group. The heartbeat is in no
+    /// group. PX4 reads the stream id as a message id, which is not
+    /// modelled: the PX4 flavour ignores the message.
+    pub(super) fn on_request_data_stream(&mut self, ctx: &Ctx<'_>, r: &REQUEST_DATA_STREAM_DATA) {
+        use MavDataStream::*;
+        if self.cfg.flavour != Flavour::ArduPilot {
+            return;
+        }
+        let hz = match r.start_stop {
+            0 => 0.0,
+            1 => f64::from(r.req_message_rate),
+            _ => return,
+        };
+        let groups: &[(MavDataStream, &[u32])] = &[
+            // SYS_STATUS, MISSION_CURRENT, GPS_RAW_INT.
+            (MAV_DATA_STREAM_EXTENDED_STATUS, &[1, 42, 24]),
+            // GLOBAL_POSITION_INT, LOCAL_POSITION_NED.
+            (MAV_DATA_STREAM_POSITION, &[33, 32]),
+            (MAV_DATA_STREAM_EXTRA1, &[30]),
+            (MAV_DATA_STREAM_EXTRA2, &[74]),
+            (MAV_DATA_STREAM_EXTRA3, &[2]),
+        ];
+        let all = r.req_stream_id == MAV_DATA_STREAM_ALL;
+        for (g, ids) in groups {
+            if all || r.req_stream_id == *g {
+                for &id in *ids {
+                    self.set_stream_hz(id, hz, ctx.link_us);
+                }
+            }
+        }
+    }
+
+    /// Streams message `id` at `hz` (at most 50), or stops it (0).
+    fn set_stream_hz(&mut self, id: u32, hz: f64, now_us: u64) {
+        if hz > 0.0 {
+            self.streams.insert(
+                id,
+                Stream {
+                    interval_us: ((1e6 / hz) as u64).max(20_000),
+                    next_us: now_us,
+                },
+            );
+        } else {
+            self.streams.remove(id);
+        }
+    }
+
     pub fn heartbeat(&self) -> MavMessage {
         let mut base = MavModeFlag::MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
             | MavModeFlag::MAV_MODE_FLAG_STABILIZE_ENABLED
