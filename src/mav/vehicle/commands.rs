@@ -392,16 +392,9 @@ impl Vehicle {
                     }
                 }
             } else {
-                // At most 50 Hz per stream: the link is shared by the swarm.
-                (us as u64).max(20_000)
+                us as u64
             };
-            self.streams.insert(
-                id,
-                Stream {
-                    interval_us,
-                    next_us: ctx.link_us,
-                },
-            );
+            self.stream_every(id, interval_us, ctx.link_us);
         }
         MAV_RESULT_ACCEPTED
     }

@@ -180,19 +180,25 @@ impl Vehicle {
         }
     }
 
-    /// Streams message `id` at `hz` (at most 50), or stops it (0).
+    /// Streams message `id` at `hz`, or stops it (0).
     fn set_stream_hz(&mut self, id: u32, hz: f64, now_us: u64) {
         if hz > 0.0 {
-            self.streams.insert(
-                id,
-                Stream {
-                    interval_us: ((1e6 / hz) as u64).max(20_000),
-                    next_us: now_us,
-                },
-            );
+            self.stream_every(id, (1e6 / hz) as u64, now_us);
         } else {
             self.streams.remove(id);
         }
+    }
+
+    /// Streams message `id` every `interval_us`, the first now.
+    pub(super) fn stream_every(&mut self, id: u32, interval_us: u64, now_us: u64) {
+        self.streams.insert(
+            id,
+            Stream {
+                // At most 50 Hz per stream: the link is shared by the swarm.
+                interval_us: interval_us.max(20_000),
+                next_us: now_us,
+            },
+        );
     }
 
     pub fn heartbeat(&self) -> MavMessage {
