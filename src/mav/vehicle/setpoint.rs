@@ -183,6 +183,7 @@ impl Vehicle {
     ) {
         use MavFrame::*;
         let [p, z, v, vz, acc] = used(m.type_mask);
+        let [yaw_on, rate_on] = used_yaw(m.type_mask);
         // Body axes turn with the heading ATTITUDE reports.
         let yaw = self.yaw;
         let (c, s) = (yaw.cos(), yaw.sin());
@@ -213,8 +214,8 @@ impl Vehicle {
             vel: v.then(|| v2(m.vx, m.vy)),
             vz: vz.then_some(m.vz as f64),
             acc: acc.then(|| v2(m.afx, m.afy)),
-            yaw: used_yaw(m.type_mask)[0].then_some(m.yaw as f64),
-            yaw_rate: used_yaw(m.type_mask)[1].then_some(m.yaw_rate as f64),
+            yaw: yaw_on.then_some(m.yaw as f64),
+            yaw_rate: rate_on.then_some(m.yaw_rate as f64),
             body: in_body,
             time_boot_ms: m.time_boot_ms,
         };
@@ -228,6 +229,7 @@ impl Vehicle {
     ) {
         use MavFrame::*;
         let [p, z, v, vz, acc] = used(m.type_mask);
+        let [yaw_on, rate_on] = used_yaw(m.type_mask);
         let home_alt = match m.coordinate_frame {
             MAV_FRAME_GLOBAL | MAV_FRAME_GLOBAL_INT => self.cfg.home[2],
             // Flat terrain at home's height: above terrain is above home.
@@ -252,8 +254,8 @@ impl Vehicle {
             vel: v.then(|| Vec2::new(m.vx as f64, m.vy as f64)),
             vz: vz.then_some(m.vz as f64),
             acc: acc.then(|| Vec2::new(m.afx as f64, m.afy as f64)),
-            yaw: used_yaw(m.type_mask)[0].then_some(m.yaw as f64),
-            yaw_rate: used_yaw(m.type_mask)[1].then_some(m.yaw_rate as f64),
+            yaw: yaw_on.then_some(m.yaw as f64),
+            yaw_rate: rate_on.then_some(m.yaw_rate as f64),
             body: false,
             time_boot_ms: m.time_boot_ms,
         };
