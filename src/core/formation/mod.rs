@@ -23,11 +23,13 @@
 use std::collections::BTreeMap;
 use std::sync::Arc;
 
-use exmex::prelude::*;
 use serde::Deserialize;
 use toml::Spanned;
 
 use crate::core::diag::{Source, SourceError, SourceErrors};
+use expr::Expr;
+
+mod expr;
 use crate::core::sim::Vec2;
 
 mod scale;
@@ -81,84 +83,6 @@ struct RawKeyframe {
 }
 
 /// Where a variable of a compiled expression gets its value.
-#[derive(Debug, Clone, Copy)]
-enum Var {
-    T,
-    I,
-    N,
-    Const(f64),
-}
-
-/// A parsed expression with its variables resolved once, at load time.
-#[derive(Clone)]
-struct Expr {
-    src: String,
-    /// Boxed: exmex keeps its node arrays inline (~20 kB per expression).
-    flat: Box<FlatEx<f64>>,
-    vars: Vec<Var>,
-}
-
-impl std::fmt::Debug for Expr {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "{:?}", self.src)
-    }
-}
-
-impl Expr {
-    fn compile(src: &str, constants: &BTreeMap<String, f64>) -> Result<Expr, String> {
-        if src.trim().is_empty() {
-            return Err("empty expression".into());
-        }
-        let flat = exmex::parse::<f64>(src).map_err(|e| format!("cannot parse `{src}`: {e}"))?;
-        let mut vars = Vec::new();
-        for name in flat.var_names() {
-            let v = match name.as_str() {
-                "t" => Var::T,
-                "i" => Var::I,
-                "n" => Var::N,
-                "pi" => Var::Const(std::f64::consts::PI),
-                "tau" => Var::Const(std::f64::consts::TAU),
-                other => match constants.get(other) {
-                    Some(c) => Var::Const(*c),
-                    None => {
-                        return Err(format!(
-                            "unknown name `{other}` in `{src}` (use t, i, n, pi, tau or a key of [constants])"
-                        ))
-                    }
-                },
-            };
-            vars.push(v);
-        }
-        Ok(Expr {
-            src: src.to_string(),
-            flat: Box::new(flat),
-            vars,
-        })
-    }
-
-    fn eval(&self, t: f64, i: usize, n: usize) -> f64 {
-        // Few variables: a small stack array avoids an allocation per call.
-        let mut buf = [0.0f64; 16];
-        let mut heap;
-        let vals: &mut [f64] = if self.vars.len() <= buf.len() {
-            &mut buf[..self.vars.len()]
-        } else {
-            heap = vec![0.0; self.vars.len()];
-            &mut heap
-        };
-        for (slot, v) in vals.iter_mut().zip(&self.vars) {
-            *slot = match v {
-                Var::T => t,
-                Var::I => i as f64,
-                Var::N => n as f64,
-                Var::Const(c) => *c,
-            };
-        }
-        // exmex only fails on a wrong variable count, which compile() rules out.
-        self.flat.eval(vals).unwrap_or(f64::NAN)
-    }
-}
-
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Interpolation {
     /// Straight segments at constant speed between keyframes.
@@ -224,11 +148,11 @@ fn compile_constants(
 fn compile_expr(
     e: &Spanned<String>,
     key: String,
-    constants: &BTreeMap<String, f64>,
+    (constants, n): (&BTreeMap<String, f64>, usize),
     src: &Source<'_>,
     errs: &mut Vec<SourceError>,
 ) -> Option<Expr> {
-    match Expr::compile(e.get_ref(), constants) {
+    match Expr::compile(e.get_ref(), constants, n) {
         Ok(x) => Some(x),
         Err(m) => {
             errs.push(src.error(Some(e.span()), key, m));
@@ -285,8 +209,8 @@ fn compile_slots(
     }
     let mut out = Vec::new();
     for (k, s) in slots.iter().enumerate() {
-        let x = compile_expr(&s.x, format!("slot[{k}].x"), constants, src, errs);
-        let y = compile_expr(&s.y, format!("slot[{k}].y"), constants, src, errs);
+        let x = compile_expr(&s.x, format!("slot[{k}].x"), (constants, n), src, errs);
+        let y = compile_expr(&s.y, format!("slot[{k}].y"), (constants, n), src, errs);
         if let (Some(x), Some(y)) = (x, y) {
             out.push((x, y));
         }
@@ -435,7 +359,7 @@ impl Formation {
         }
 
         let compile = |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| {
-            compile_expr(e, key, &constants, &src, errs)
+            compile_expr(e, key, (&constants, n), &src, errs)
         };
 
         let mut kind = None;
@@ -483,14 +407,12 @@ impl Formation {
             counts,
             feasible: raw.feasible,
             kind: kind.expect("exactly one kind validated above"),
-        };
+        }
+        .for_count(n);
         f.check_finite(check_duration, CHECK_STEP)
             .map_err(|(i, t, key)| not_finite_error(&raw, &src, i, t, key))?;
         if counts.1 != n {
-            let top = Formation {
-                vehicles: counts.1,
-                ..f.clone()
-            };
+            let top = f.for_count(counts.1);
             // Coarser at the top of a range: 250 slots at 0.05 s would make
             // every start of the CLI half a second slower; each count a
             // swarm flies is checked at the full rate when it is built.
@@ -531,6 +453,28 @@ impl Formation {
             Kind::Parametric { .. } => "parametric",
             Kind::PerSlot(_) => "per-slot",
             Kind::Keyframes { .. } => "keyframes",
+        }
+    }
+
+    /// This formation flown by `n` vehicles, its expressions built for
+    /// that count (see `Expr::for_count`); no check that `n` is allowed.
+    fn for_count(&self, n: usize) -> Formation {
+        let kind = match &self.kind {
+            Kind::Parametric { x, y } => Kind::Parametric {
+                x: x.for_count(n),
+                y: y.for_count(n),
+            },
+            Kind::PerSlot(v) => Kind::PerSlot(
+                v.iter()
+                    .map(|(x, y)| (x.for_count(n), y.for_count(n)))
+                    .collect(),
+            ),
+            k @ Kind::Keyframes { .. } => k.clone(),
+        };
+        Formation {
+            vehicles: n,
+            kind,
+            ..self.clone()
         }
     }
 

@@ -112,10 +112,7 @@ impl Formation {
             ));
         }
         debug_assert!(matches!(self.kind, Kind::Parametric { .. }));
-        let f = Formation {
-            vehicles: n,
-            ..self.clone()
-        };
+        let f = self.for_count(n);
         f.check_finite(super::DEFAULT_CHECK_DURATION, super::CHECK_STEP)
             .map_err(|(i, t, key)| {
                 format!(
@@ -278,10 +275,7 @@ mod tests {
             // Not with_vehicles: its finiteness check samples 20 times
             // more densely and would dominate; a NaN shows up here as a
             // non-finite distance.
-            let g = Formation {
-                vehicles: n,
-                ..f.clone()
-            };
+            let g = f.for_count(n);
             let c = g.closest_approach(60.0, 0.25).unwrap();
             if !(c.distance >= MIN_SLOT_SEPARATION && c.distance.is_finite()) {
                 out.push(format!(
