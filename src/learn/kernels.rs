@@ -22,7 +22,18 @@
 
 use std::sync::OnceLock;
 
-type AccFn = unsafe fn(&[f32], isize, isize, usize, usize, &[f32], usize, &mut [f32], bool);
+type AccFn = unsafe fn(&[f32], isize, isize, usize, usize, &[f32], usize, &mut [f32], Start<'_>);
+
+/// Where each output's sum starts: at zero, at what C holds, or at one row
+/// of n values shared by every row (a layer's bias, so the forward pass
+/// need not copy it into C first). The sum from there is the same chain of
+/// operations in k order whichever it is.
+#[derive(Clone, Copy)]
+pub enum Start<'a> {
+    Zero,
+    C,
+    Row(&'a [f32]),
+}
 
 /// Which instruction set the kernels run with (reported by benchmarks).
 pub fn isa() -> &'static str {
@@ -59,7 +70,28 @@ pub fn matmul_acc(
     c: &mut [f32],
     accumulate: bool,
 ) {
+    let start = if accumulate { Start::C } else { Start::Zero };
+    matmul_from(a, rsa, csa, m, k, b, n, c, start)
+}
+
+/// C = A . B with each sum started at `start` (`Start::Row`: at least n
+/// values); the same bits as filling C's rows with that row and adding.
+#[allow(clippy::too_many_arguments)]
+pub fn matmul_from(
+    a: &[f32],
+    rsa: isize,
+    csa: isize,
+    m: usize,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    c: &mut [f32],
+    start: Start<'_>,
+) {
     assert!(b.len() >= k * n && c.len() >= m * n);
+    if let Start::Row(r) = start {
+        assert!(r.len() >= n, "start row");
+    }
     if m > 0 && k > 0 {
         let last = (m - 1) as isize * rsa + (k - 1) as isize * csa;
         assert!(
@@ -69,7 +101,7 @@ pub fn matmul_acc(
     }
     // SAFETY: the kernels only index within the extents asserted above; the
     // function pointer was chosen for features this CPU reported.
-    unsafe { (kernels().1)(a, rsa, csa, m, k, b, n, c, accumulate) }
+    unsafe { (kernels().1)(a, rsa, csa, m, k, b, n, c, start) }
 }
 
 const R: usize = 4;
@@ -86,7 +118,7 @@ fn acc_body(
     b: &[f32],
     n: usize,
     c: &mut [f32],
-    accumulate: bool,
+    start: Start<'_>,
 ) {
     let (rsa, csa) = (rsa as usize, csa as usize);
     let nb = n / W * W;
@@ -95,9 +127,11 @@ fn acc_body(
         let mut j0 = 0;
         while j0 < nb {
             let mut acc = [[0f32; W]; R];
-            if accumulate {
-                for (rr, row) in acc.iter_mut().enumerate() {
-                    row.copy_from_slice(&c[(r0 + rr) * n + j0..(r0 + rr) * n + j0 + W]);
+            for (rr, row) in acc.iter_mut().enumerate() {
+                match start {
+                    Start::Zero => {}
+                    Start::C => row.copy_from_slice(&c[(r0 + rr) * n + j0..(r0 + rr) * n + j0 + W]),
+                    Start::Row(b0) => row.copy_from_slice(&b0[j0..j0 + W]),
                 }
             }
             for kk in 0..k {
@@ -120,7 +154,11 @@ fn acc_body(
     for r in 0..m {
         let j_start = if r < r0 { nb } else { 0 };
         for j in j_start..n {
-            let mut s = if accumulate { c[r * n + j] } else { 0.0 };
+            let mut s = match start {
+                Start::Zero => 0.0,
+                Start::C => c[r * n + j],
+                Start::Row(b0) => b0[j],
+            };
             for kk in 0..k {
                 s += a[r * rsa + kk * csa] * b[kk * n + j];
             }
@@ -139,68 +177,14 @@ unsafe fn acc_base(
     b: &[f32],
     n: usize,
     c: &mut [f32],
-    acc: bool,
+    start: Start<'_>,
 ) {
-    acc_body(a, rsa, csa, m, k, b, n, c, acc)
-}
-
-/// Scalar fallback for the columns a SIMD block does not cover (fewer than
-/// 16: the Q head's 5 outputs). Each output is still one sum in k order,
-/// exactly as a plain loop would add it, but four rows and every leftover
-/// column are summed side by side: one output's sum is a chain of
-/// dependent adds, and interleaving independent chains keeps the adder
-/// busy instead of waiting on each add in turn.
-#[inline(always)]
-#[allow(clippy::too_many_arguments)]
-unsafe fn acc_scalar_part(
-    a: &[f32],
-    rsa: usize,
-    csa: usize,
-    rows: std::ops::Range<usize>,
-    k: usize,
-    b: &[f32],
-    n: usize,
-    cols: std::ops::Range<usize>,
-    c: &mut [f32],
-    accumulate: bool,
-) {
-    const RB: usize = 4;
-    const CB: usize = 16;
-    let mut r0 = rows.start;
-    while r0 < rows.end {
-        let rn = (rows.end - r0).min(RB);
-        let mut j0 = cols.start;
-        while j0 < cols.end {
-            let cn = (cols.end - j0).min(CB);
-            let mut s = [[0f32; CB]; RB];
-            if accumulate {
-                for (rr, row) in s.iter_mut().enumerate().take(rn) {
-                    for (jj, x) in row.iter_mut().enumerate().take(cn) {
-                        *x = *c.get_unchecked((r0 + rr) * n + j0 + jj);
-                    }
-                }
-            }
-            for kk in 0..k {
-                for (rr, row) in s.iter_mut().enumerate().take(rn) {
-                    let x = *a.get_unchecked((r0 + rr) * rsa + kk * csa);
-                    for (jj, acc) in row.iter_mut().enumerate().take(cn) {
-                        *acc += x * *b.get_unchecked(kk * n + j0 + jj);
-                    }
-                }
-            }
-            for (rr, row) in s.iter().enumerate().take(rn) {
-                for (jj, x) in row.iter().enumerate().take(cn) {
-                    *c.get_unchecked_mut((r0 + rr) * n + j0 + jj) = *x;
-                }
-            }
-            j0 += cn;
-        }
-        r0 += rn;
-    }
+    acc_body(a, rsa, csa, m, k, b, n, c, start)
 }
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
+    use super::Start;
     use core::arch::x86_64::*;
 
     /// C[rows r0..r0+RR, cols j0..j0+16V] (+)= A . B with AVX-512: RR x V
@@ -217,13 +201,15 @@ mod x86 {
         n: usize,
         j0: usize,
         c: *mut f32,
-        accumulate: bool,
+        start: Start<'_>,
     ) {
         let mut acc = [[_mm512_setzero_ps(); V]; RR];
-        if accumulate {
-            for (rr, row) in acc.iter_mut().enumerate() {
-                for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm512_loadu_ps(c.add((r0 + rr) * n + j0 + 16 * v));
+        for (rr, row) in acc.iter_mut().enumerate() {
+            for (v, x) in row.iter_mut().enumerate() {
+                match start {
+                    Start::Zero => {}
+                    Start::C => *x = _mm512_loadu_ps(c.add((r0 + rr) * n + j0 + 16 * v)),
+                    Start::Row(b0) => *x = _mm512_loadu_ps(b0.as_ptr().add(j0 + 16 * v)),
                 }
             }
         }
@@ -257,7 +243,7 @@ mod x86 {
         b: &[f32],
         n: usize,
         c: &mut [f32],
-        accumulate: bool,
+        start: Start<'_>,
     ) {
         let (rsa, csa) = (rsa as usize, csa as usize);
         let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
@@ -271,31 +257,100 @@ mod x86 {
             // per k, 2 vector loads and 8 broadcasts feed 16 FMAs.
             while r0 + 8 <= m {
                 if two {
-                    block512::<8, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<8, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 } else {
-                    block512::<8, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<8, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 }
                 r0 += 8;
             }
             while r0 + 4 <= m {
                 if two {
-                    block512::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 } else {
-                    block512::<4, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<4, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 }
                 r0 += 4;
             }
             while r0 < m {
                 if two {
-                    block512::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 } else {
-                    block512::<1, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                    block512::<1, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 }
                 r0 += 1;
             }
             j0 += if two { 32 } else { 16 };
         }
-        super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
+        if nb < n {
+            tail512(ap, rsa, csa, m, k, bp, n, nb, cp, start);
+        }
+    }
+
+    /// The columns j0..n (fewer than 16: the Q head's 5 outputs) of every
+    /// row, as masked vectors of 16 lanes. The same arithmetic as the
+    /// plain loop, lane by lane: a multiply rounded, then an add, in k
+    /// order (not fused), so each output keeps its bits whichever kernel
+    /// runs and whatever rows share the call.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tail512(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        m: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        c: *mut f32,
+        start: Start<'_>,
+    ) {
+        let mask = ((1u32 << (n - j0)) - 1) as __mmask16;
+        let mut r0 = 0;
+        // Eight rows side by side: eight independent chains of adds.
+        while r0 + 8 <= m {
+            tail_rows512::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            r0 += 8;
+        }
+        while r0 < m {
+            tail_rows512::<1>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            r0 += 1;
+        }
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tail_rows512<const RR: usize>(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        r0: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        c: *mut f32,
+        start: Start<'_>,
+        mask: __mmask16,
+    ) {
+        let mut acc = [_mm512_setzero_ps(); RR];
+        for (rr, x) in acc.iter_mut().enumerate() {
+            match start {
+                Start::Zero => {}
+                Start::C => *x = _mm512_maskz_loadu_ps(mask, c.add((r0 + rr) * n + j0)),
+                Start::Row(b0) => *x = _mm512_maskz_loadu_ps(mask, b0.as_ptr().add(j0)),
+            }
+        }
+        for kk in 0..k {
+            let bv = _mm512_maskz_loadu_ps(mask, b.add(kk * n + j0));
+            for (rr, x) in acc.iter_mut().enumerate() {
+                let av = _mm512_set1_ps(*a.add((r0 + rr) * rsa + kk * csa));
+                *x = _mm512_add_ps(*x, _mm512_mul_ps(av, bv));
+            }
+        }
+        for (rr, x) in acc.iter().enumerate() {
+            _mm512_mask_storeu_ps(c.add((r0 + rr) * n + j0), mask, *x);
+        }
     }
 
     #[inline(always)]
@@ -310,13 +365,15 @@ mod x86 {
         n: usize,
         j0: usize,
         c: *mut f32,
-        accumulate: bool,
+        start: Start<'_>,
     ) {
         let mut acc = [[_mm256_setzero_ps(); V]; RR];
-        if accumulate {
-            for (rr, row) in acc.iter_mut().enumerate() {
-                for (v, x) in row.iter_mut().enumerate() {
-                    *x = _mm256_loadu_ps(c.add((r0 + rr) * n + j0 + 8 * v));
+        for (rr, row) in acc.iter_mut().enumerate() {
+            for (v, x) in row.iter_mut().enumerate() {
+                match start {
+                    Start::Zero => {}
+                    Start::C => *x = _mm256_loadu_ps(c.add((r0 + rr) * n + j0 + 8 * v)),
+                    Start::Row(b0) => *x = _mm256_loadu_ps(b0.as_ptr().add(j0 + 8 * v)),
                 }
             }
         }
@@ -350,7 +407,7 @@ mod x86 {
         b: &[f32],
         n: usize,
         c: &mut [f32],
-        accumulate: bool,
+        start: Start<'_>,
     ) {
         let (rsa, csa) = (rsa as usize, csa as usize);
         let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
@@ -360,7 +417,7 @@ mod x86 {
         while j0 < nb {
             let mut r0 = 0;
             while r0 < m4 {
-                block256::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                block256::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 r0 += 4;
             }
             j0 += 16;
@@ -372,15 +429,86 @@ mod x86 {
         for r0 in m4..m {
             let mut j0 = 0;
             while j0 + 64 <= nb {
-                block256::<1, 8>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                block256::<1, 8>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 j0 += 64;
             }
             while j0 < nb {
-                block256::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, accumulate);
+                block256::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
                 j0 += 16;
             }
         }
-        super::acc_scalar_part(a, rsa, csa, 0..m, k, b, n, nb..n, c, accumulate);
+        let mut j0 = nb;
+        while j0 < n {
+            let w = (n - j0).min(8);
+            tail256(ap, rsa, csa, m, k, bp, n, j0, w, cp, start);
+            j0 += w;
+        }
+    }
+
+    /// `tail512` with 8 lanes: columns j0..j0+w (w <= 8) of every row,
+    /// lanes past w masked off, multiply then add in k order as the scalar
+    /// fallback does.
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tail256(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        m: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        w: usize,
+        c: *mut f32,
+        start: Start<'_>,
+    ) {
+        let lanes: [i32; 8] = std::array::from_fn(|l| if l < w { -1 } else { 0 });
+        let mask = _mm256_loadu_si256(lanes.as_ptr() as *const __m256i);
+        let mut r0 = 0;
+        while r0 + 8 <= m {
+            tail_rows256::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            r0 += 8;
+        }
+        while r0 < m {
+            tail_rows256::<1>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            r0 += 1;
+        }
+    }
+
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn tail_rows256<const RR: usize>(
+        a: *const f32,
+        rsa: usize,
+        csa: usize,
+        r0: usize,
+        k: usize,
+        b: *const f32,
+        n: usize,
+        j0: usize,
+        c: *mut f32,
+        start: Start<'_>,
+        mask: __m256i,
+    ) {
+        let mut acc = [_mm256_setzero_ps(); RR];
+        for (rr, x) in acc.iter_mut().enumerate() {
+            match start {
+                Start::Zero => {}
+                Start::C => *x = _mm256_maskload_ps(c.add((r0 + rr) * n + j0), mask),
+                Start::Row(b0) => *x = _mm256_maskload_ps(b0.as_ptr().add(j0), mask),
+            }
+        }
+        for kk in 0..k {
+            let bv = _mm256_maskload_ps(b.add(kk * n + j0), mask);
+            for (rr, x) in acc.iter_mut().enumerate() {
+                let av = _mm256_set1_ps(*a.add((r0 + rr) * rsa + kk * csa));
+                *x = _mm256_add_ps(*x, _mm256_mul_ps(av, bv));
+            }
+        }
+        for (rr, x) in acc.iter().enumerate() {
+            _mm256_maskstore_ps(c.add((r0 + rr) * n + j0), mask, *x);
+        }
     }
 }
 #[cfg(target_arch = "x86_64")]
@@ -434,10 +562,10 @@ mod tests {
         let b: Vec<f32> = (0..k * n).map(|i| val(i + 11)).collect();
         for (name, acc) in available() {
             let mut first = vec![0.0f32; m * n];
-            unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut first, false) };
+            unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut first, Start::Zero) };
             for fill in [0.0f32, -3.5, f32::MAX] {
                 let mut c = vec![fill; m * n];
-                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, false) };
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, Start::Zero) };
                 let same = c
                     .iter()
                     .zip(&first)
@@ -460,12 +588,13 @@ mod tests {
                 (9, 17, 21),
                 (4, 3, 37),
                 (13, 64, 15),
+                (17, 64, 5),
             ] {
                 let a: Vec<f32> = (0..m * k).map(val).collect();
                 let b: Vec<f32> = (0..k * n).map(|i| val(i + 3)).collect();
                 let mut c: Vec<f32> = (0..m * n).map(|i| val(i + 9)).collect();
                 let c0 = c.clone();
-                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, true) };
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, Start::C) };
                 for r in 0..m {
                     for j in n / 16 * 16..n {
                         let mut s = c0[r * n + j];
@@ -479,7 +608,7 @@ mod tests {
                         );
                     }
                     let mut one = c0[r * n..(r + 1) * n].to_vec();
-                    unsafe { acc(&a[r * k..], k as isize, 1, 1, k, &b, n, &mut one, true) };
+                    unsafe { acc(&a[r * k..], k as isize, 1, 1, k, &b, n, &mut one, Start::C) };
                     let same = (one.iter().zip(&c[r * n..(r + 1) * n]))
                         .all(|(x, y)| x.to_bits() == y.to_bits());
                     assert!(
@@ -487,6 +616,33 @@ mod tests {
                         "{name} {m}x{k}x{n}: row {r} alone differs from row {r} of {m}"
                     );
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn a_start_row_gives_the_bits_of_c_filled_with_it() {
+        let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
+        for (name, acc) in available() {
+            for &(m, k, n) in &[
+                (1, 26, 256),
+                (9, 256, 128),
+                (250, 128, 64),
+                (17, 64, 5),
+                (3, 7, 37),
+            ] {
+                let a: Vec<f32> = (0..m * k).map(val).collect();
+                let b: Vec<f32> = (0..k * n).map(|i| val(i + 3)).collect();
+                let row: Vec<f32> = (0..n).map(|i| val(i + 17)).collect();
+                let mut filled: Vec<f32> = (0..m).flat_map(|_| row.iter().copied()).collect();
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut filled, Start::C) };
+                let mut c = vec![f32::NAN; m * n];
+                unsafe { acc(&a, k as isize, 1, m, k, &b, n, &mut c, Start::Row(&row)) };
+                let same = c
+                    .iter()
+                    .zip(&filled)
+                    .all(|(x, y)| x.to_bits() == y.to_bits());
+                assert!(same, "{name} {m}x{k}x{n}");
             }
         }
     }
@@ -519,7 +675,19 @@ mod tests {
                     ),
                 ] {
                     let mut c = vec![1.0f32; m * n];
-                    unsafe { acc(&at, rsa as isize, csa as isize, m, k, &b, n, &mut c, true) };
+                    unsafe {
+                        acc(
+                            &at,
+                            rsa as isize,
+                            csa as isize,
+                            m,
+                            k,
+                            &b,
+                            n,
+                            &mut c,
+                            Start::C,
+                        )
+                    };
                     let want = naive_acc(&a, k, 1, m, k, &b, n);
                     for (x, y) in c.iter().zip(&want) {
                         assert!(
@@ -530,7 +698,19 @@ mod tests {
                     }
                     // Overwrite mode ignores what C held.
                     let mut c = vec![7.0f32; m * n];
-                    unsafe { acc(&at, rsa as isize, csa as isize, m, k, &b, n, &mut c, false) };
+                    unsafe {
+                        acc(
+                            &at,
+                            rsa as isize,
+                            csa as isize,
+                            m,
+                            k,
+                            &b,
+                            n,
+                            &mut c,
+                            Start::Zero,
+                        )
+                    };
                     for (x, y) in c.iter().zip(&want) {
                         assert!((*x as f64 - y).abs() < 1e-3, "{name} overwrite {m}x{k}x{n}");
                     }

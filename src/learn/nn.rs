@@ -15,7 +15,7 @@
 
 use rand::Rng;
 
-use super::kernels::matmul_acc;
+use super::kernels::{matmul_acc, matmul_from, Start};
 
 /// Shapes of a network: `sizes[0]` inputs, `sizes[last]` outputs.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -154,12 +154,10 @@ impl Mlp {
         }
         // acts[0] holds S Ws + b per state (not an input; backward is not allowed after this).
         let base = &mut ws.acts[0];
-        base.clear();
-        for _ in 0..rows {
-            base.extend_from_slice(&self.params[bo..bo + h]);
-        }
+        base.resize(rows * h, 0.0);
         // The first d rows of Wt are the state part: a contiguous [d x h] block.
-        matmul_acc(states, d as isize, 1, rows, d, &w[..d * h], h, base, true);
+        let bias = Start::Row(&self.params[bo..bo + h]);
+        matmul_from(states, d as isize, 1, rows, d, &w[..d * h], h, base, bias);
         let (first, rest) = ws.acts.split_at_mut(1);
         let y = &mut rest[0];
         y.clear();
@@ -194,12 +192,9 @@ impl Mlp {
         let (prev, rest) = ws.acts.split_at_mut(l + 1);
         let xin = &prev[l];
         let y = &mut rest[0];
-        y.clear();
-        // Start from the bias, then Y += X Wt.
-        for _ in 0..rows {
-            y.extend_from_slice(b);
-        }
-        matmul_acc(xin, inp as isize, 1, rows, inp, w, out, y, true);
+        // Y = b + X Wt, each sum started at the bias.
+        y.resize(rows * out, 0.0);
+        matmul_from(xin, inp as isize, 1, rows, inp, w, out, y, Start::Row(b));
         if l + 1 < s.layers() {
             for v in y.iter_mut() {
                 *v = v.max(0.0);

@@ -89,8 +89,6 @@ pub struct Swarm {
     controls: Vec<Control>,
     /// The (formation, origin) pairs `update_running` has keyed this step.
     seen_groups: Vec<(usize, [u64; 2])>,
-    /// One tracing span per vehicle: everything a vehicle logs carries its sysid.
-    spans: Vec<tracing::Span>,
     /// Vehicles currently flown by the catch-up guard.
     pub guarded: Vec<bool>,
     /// Each vehicle's slot samples, evaluated once each (see `SlotMemo`).
@@ -153,10 +151,6 @@ impl Swarm {
             guarded: vec![false; vehicles.len()],
             memos: (0..vehicles.len()).map(|_| Default::default()).collect(),
             ahead: Vec::new(),
-            spans: vehicles
-                .iter()
-                .map(|v| tracing::info_span!("vehicle", sysid = v.sysid))
-                .collect(),
             guard_gains: crate::core::policy::ClassicalGains::default(),
             spec,
             batch,
@@ -303,7 +297,6 @@ impl Swarm {
             running: &self.running,
         };
         for &i in &targets {
-            let _span = self.spans[i].enter();
             match &decoded {
                 Ok(m) => self.vehicles[i].handle_message(&ctx, peer, m),
                 Err(ParserError::InvalidEnum { enum_type, .. }) => {
@@ -391,7 +384,6 @@ impl Swarm {
             la.clear();
         }
         for (i, v) in self.vehicles.iter_mut().enumerate() {
-            let _span = self.spans[i].enter();
             // External setpoints (gateway mode) come first when in force.
             if let Some(a) = v.external_setpoint(&ctx) {
                 self.controls.push(Control::Accel(a));
@@ -413,11 +405,13 @@ impl Swarm {
             if !v.cfg.external && !self.guarded[i] && dist > GUARD_ENTER {
                 self.guarded[i] = true;
                 self.stats.guard_engagements += 1;
-                tracing::warn!(
-                    sysid = v.sysid,
-                    distance_m = format!("{dist:.1}"),
-                    "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m"
-                );
+                v.log_span.in_scope(|| {
+                    tracing::warn!(
+                        sysid = v.sysid,
+                        distance_m = format!("{dist:.1}"),
+                        "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m"
+                    )
+                });
                 v.notice(
                     MavSeverity::MAV_SEVERITY_WARNING,
                     &format!("Slot {dist:.0} m away: catch-up"),
@@ -456,7 +450,6 @@ impl Swarm {
         }
         let mut row = 0;
         for (i, v) in self.vehicles.iter_mut().enumerate() {
-            let _span = self.spans[i].enter();
             let accel = match self.controls[i] {
                 Control::Accel(a) => a,
                 Control::Agent => {
@@ -482,9 +475,9 @@ impl Swarm {
     /// Names this swarm's MAVLink network in everything its vehicles log
     /// (system ids repeat across the networks of one process).
     pub fn name_network(&mut self, network: usize) {
-        self.spans = (self.vehicles.iter())
-            .map(|v| tracing::info_span!("vehicle", network, sysid = v.sysid))
-            .collect();
+        for v in &mut self.vehicles {
+            v.log_span = tracing::info_span!("vehicle", network, sysid = v.sysid);
+        }
     }
 
     /// The groups this swarm's vehicles fly, by key, with their epochs.
@@ -558,10 +551,7 @@ impl Swarm {
             library: &self.library,
             running: &self.running,
         };
-        let r = {
-            let _span = self.spans[i].enter();
-            self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd)
-        };
+        let r = self.vehicles[i].run_command(&ctx, LOCAL_PEER, cmd);
         self.flush(i);
         self.timers.touch(i);
         self.update_running();

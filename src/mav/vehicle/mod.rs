@@ -264,6 +264,11 @@ pub struct Vehicle {
     /// A PX4 NAV_TAKEOFF received disarmed: the height to climb to once
     /// armed in AUTO.TAKEOFF.
     pending_takeoff: Option<f64>,
+    /// The span the vehicle's log lines carry (its system id, and its
+    /// network once the swarm names it). Entered only where a line is
+    /// written: entering a span costs a filter lookup, and a swarm steps
+    /// every vehicle every period.
+    pub log_span: tracing::Span,
 }
 
 /// The files a vehicle serves over MAVLink FTP: ArduPilot's `@PARAM`
@@ -394,6 +399,7 @@ impl Vehicle {
             announced_mode: None,
             pending_goto: None,
             pending_takeoff: None,
+            log_span: tracing::info_span!("vehicle", sysid),
             cfg,
         }
     }
@@ -498,7 +504,8 @@ impl Vehicle {
 
     fn statustext(&mut self, sev: MavSeverity, text: &str) {
         // Also the vehicle's log line (inside its span: the sysid is there).
-        tracing::info!(severity = ?sev, "{text}");
+        self.log_span
+            .in_scope(|| tracing::info!(severity = ?sev, "{text}"));
         let mut t = text.to_string();
         t.truncate(50);
         self.send(
