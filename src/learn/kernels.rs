@@ -248,38 +248,42 @@ mod x86 {
         let (rsa, csa) = (rsa as usize, csa as usize);
         let (ap, bp, cp) = (a.as_ptr(), b.as_ptr(), c.as_mut_ptr());
         let nb = n / 16 * 16;
+        let m8 = m / 8 * 8;
         let mut j0 = 0;
         while j0 < nb {
-            // Two vectors (32 columns) per block where they fit, else one.
-            let two = j0 + 32 <= nb;
-            let mut r0 = 0;
             // 8 rows x 32 columns = 16 accumulators of the 32 zmm registers:
-            // per k, 2 vector loads and 8 broadcasts feed 16 FMAs.
-            while r0 + 8 <= m {
-                if two {
+            // per k, 2 vector loads and 8 broadcasts feed 16 FMAs. One
+            // vector (16 columns) where two do not fit.
+            let mut r0 = 0;
+            if j0 + 32 <= nb {
+                while r0 < m8 {
                     block512::<8, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
-                } else {
+                    r0 += 8;
+                }
+                j0 += 32;
+            } else {
+                while r0 < m8 {
                     block512::<8, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
+                    r0 += 8;
                 }
-                r0 += 8;
+                j0 += 16;
             }
-            while r0 + 4 <= m {
-                if two {
-                    block512::<4, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
-                } else {
-                    block512::<4, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
-                }
-                r0 += 4;
-            }
-            while r0 < m {
-                if two {
-                    block512::<1, 2>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
-                } else {
-                    block512::<1, 1>(ap, rsa, csa, r0, k, bp, n, j0, cp, start);
-                }
-                r0 += 1;
-            }
-            j0 += if two { 32 } else { 16 };
+        }
+        // The rows left over (a batch of 5 vehicles is all left over, one
+        // of 250 leaves 2) in one strip, as many columns at a time as keep
+        // at least eight independent sums in flight: fewer would wait on
+        // each fused multiply-add's latency. Each output is the same chain
+        // of FMAs in k order as in an 8-row block.
+        let strip = (ap, rsa, csa, m8, k, bp, n, nb, cp, start);
+        match m - m8 {
+            0 => {}
+            1 => strip512::<1, 8>(strip),
+            2 => strip512::<2, 4>(strip),
+            3 => strip512::<3, 4>(strip),
+            4 => strip512::<4, 4>(strip),
+            5 => strip512::<5, 4>(strip),
+            6 => strip512::<6, 4>(strip),
+            _ => strip512::<7, 2>(strip),
         }
         if nb < n {
             tail512(ap, rsa, csa, m, k, bp, n, nb, cp, start);
@@ -312,10 +316,78 @@ mod x86 {
             tail_rows512::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
             r0 += 8;
         }
-        while r0 < m {
-            tail_rows512::<1>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
-            r0 += 1;
+        // The rest in one pass, so their chains of adds interleave too.
+        let args = (a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+        match m - r0 {
+            0 => {}
+            1 => call_tail512::<1>(args),
+            2 => call_tail512::<2>(args),
+            3 => call_tail512::<3>(args),
+            4 => call_tail512::<4>(args),
+            5 => call_tail512::<5>(args),
+            6 => call_tail512::<6>(args),
+            _ => call_tail512::<7>(args),
         }
+    }
+
+    type StripArgs<'a> = (
+        *const f32,
+        usize,
+        usize,
+        usize,
+        usize,
+        *const f32,
+        usize,
+        usize,
+        *mut f32,
+        Start<'a>,
+    );
+
+    /// Rows r0..r0+RR over the first nb columns: blocks of 16V columns,
+    /// then narrower ones for what is left.
+    #[inline(always)]
+    unsafe fn strip512<const RR: usize, const V: usize>(x: StripArgs<'_>) {
+        let (a, rsa, csa, r0, k, b, n, nb, c, start) = x;
+        let mut j0 = 0;
+        while j0 + 16 * V <= nb {
+            block512::<RR, V>(a, rsa, csa, r0, k, b, n, j0, c, start);
+            j0 += 16 * V;
+        }
+        if V > 4 {
+            while j0 + 64 <= nb {
+                block512::<RR, 4>(a, rsa, csa, r0, k, b, n, j0, c, start);
+                j0 += 64;
+            }
+        }
+        if V > 2 {
+            while j0 + 32 <= nb {
+                block512::<RR, 2>(a, rsa, csa, r0, k, b, n, j0, c, start);
+                j0 += 32;
+            }
+        }
+        while j0 < nb {
+            block512::<RR, 1>(a, rsa, csa, r0, k, b, n, j0, c, start);
+            j0 += 16;
+        }
+    }
+
+    type TailArgs512<'a> = (
+        *const f32,
+        usize,
+        usize,
+        usize,
+        usize,
+        *const f32,
+        usize,
+        usize,
+        *mut f32,
+        Start<'a>,
+        __mmask16,
+    );
+
+    #[inline(always)]
+    unsafe fn call_tail512<const RR: usize>(x: TailArgs512<'_>) {
+        tail_rows512::<RR>(x.0, x.1, x.2, x.3, x.4, x.5, x.6, x.7, x.8, x.9, x.10)
     }
 
     #[inline(always)]
@@ -470,10 +542,36 @@ mod x86 {
             tail_rows256::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
             r0 += 8;
         }
-        while r0 < m {
-            tail_rows256::<1>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
-            r0 += 1;
+        let args = (a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+        match m - r0 {
+            0 => {}
+            1 => call_tail256::<1>(args),
+            2 => call_tail256::<2>(args),
+            3 => call_tail256::<3>(args),
+            4 => call_tail256::<4>(args),
+            5 => call_tail256::<5>(args),
+            6 => call_tail256::<6>(args),
+            _ => call_tail256::<7>(args),
         }
+    }
+
+    type TailArgs256<'a> = (
+        *const f32,
+        usize,
+        usize,
+        usize,
+        usize,
+        *const f32,
+        usize,
+        usize,
+        *mut f32,
+        Start<'a>,
+        __m256i,
+    );
+
+    #[inline(always)]
+    unsafe fn call_tail256<const RR: usize>(x: TailArgs256<'_>) {
+        tail_rows256::<RR>(x.0, x.1, x.2, x.3, x.4, x.5, x.6, x.7, x.8, x.9, x.10)
     }
 
     #[inline(always)]
@@ -589,6 +687,11 @@ mod tests {
                 (4, 3, 37),
                 (13, 64, 15),
                 (17, 64, 5),
+                (15, 64, 5),
+                (3, 64, 5),
+                (5, 26, 256),
+                (6, 256, 128),
+                (250, 128, 64),
             ] {
                 let a: Vec<f32> = (0..m * k).map(val).collect();
                 let b: Vec<f32> = (0..k * n).map(|i| val(i + 3)).collect();
