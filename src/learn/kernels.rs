@@ -187,6 +187,39 @@ mod x86 {
     use super::Start;
     use core::arch::x86_64::*;
 
+    /// `f::<r>(args)` for the r (up to 7) rows left after blocks of 8.
+    macro_rules! rows_left {
+        ($r:expr, $f:ident, $args:expr) => {
+            match $r {
+                0 => {}
+                1 => $f::<1>($args),
+                2 => $f::<2>($args),
+                3 => $f::<3>($args),
+                4 => $f::<4>($args),
+                5 => $f::<5>($args),
+                6 => $f::<6>($args),
+                _ => $f::<7>($args),
+            }
+        };
+    }
+
+    /// A strip's or a masked tail's operands: A, its strides, the first
+    /// row, k, B, n, the first column (a strip: the columns it covers), C,
+    /// the start, the tail's lane mask.
+    type Operands<'a, M> = (
+        *const f32,
+        usize,
+        usize,
+        usize,
+        usize,
+        *const f32,
+        usize,
+        usize,
+        *mut f32,
+        Start<'a>,
+        M,
+    );
+
     /// C[rows r0..r0+RR, cols j0..j0+16V] (+)= A . B with AVX-512: RR x V
     /// accumulators of 16 lanes stay in registers over the whole k loop.
     #[inline(always)]
@@ -274,7 +307,7 @@ mod x86 {
         // at least eight independent sums in flight: fewer would wait on
         // each fused multiply-add's latency. Each output is the same chain
         // of FMAs in k order as in an 8-row block.
-        let strip = (ap, rsa, csa, m8, k, bp, n, nb, cp, start);
+        let strip = (ap, rsa, csa, m8, k, bp, n, nb, cp, start, ());
         match m - m8 {
             0 => {}
             1 => strip512::<1, 8>(strip),
@@ -313,41 +346,19 @@ mod x86 {
         let mut r0 = 0;
         // Eight rows side by side: eight independent chains of adds.
         while r0 + 8 <= m {
-            tail_rows512::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            tail_rows512::<8>((a, rsa, csa, r0, k, b, n, j0, c, start, mask));
             r0 += 8;
         }
         // The rest in one pass, so their chains of adds interleave too.
         let args = (a, rsa, csa, r0, k, b, n, j0, c, start, mask);
-        match m - r0 {
-            0 => {}
-            1 => call_tail512::<1>(args),
-            2 => call_tail512::<2>(args),
-            3 => call_tail512::<3>(args),
-            4 => call_tail512::<4>(args),
-            5 => call_tail512::<5>(args),
-            6 => call_tail512::<6>(args),
-            _ => call_tail512::<7>(args),
-        }
+        rows_left!(m - r0, tail_rows512, args);
     }
-
-    type StripArgs<'a> = (
-        *const f32,
-        usize,
-        usize,
-        usize,
-        usize,
-        *const f32,
-        usize,
-        usize,
-        *mut f32,
-        Start<'a>,
-    );
 
     /// Rows r0..r0+RR over the first nb columns: blocks of 16V columns,
     /// then narrower ones for what is left.
     #[inline(always)]
-    unsafe fn strip512<const RR: usize, const V: usize>(x: StripArgs<'_>) {
-        let (a, rsa, csa, r0, k, b, n, nb, c, start) = x;
+    unsafe fn strip512<const RR: usize, const V: usize>(x: Operands<'_, ()>) {
+        let (a, rsa, csa, r0, k, b, n, nb, c, start, ()) = x;
         let mut j0 = 0;
         while j0 + 16 * V <= nb {
             block512::<RR, V>(a, rsa, csa, r0, k, b, n, j0, c, start);
@@ -371,40 +382,9 @@ mod x86 {
         }
     }
 
-    type TailArgs512<'a> = (
-        *const f32,
-        usize,
-        usize,
-        usize,
-        usize,
-        *const f32,
-        usize,
-        usize,
-        *mut f32,
-        Start<'a>,
-        __mmask16,
-    );
-
     #[inline(always)]
-    unsafe fn call_tail512<const RR: usize>(x: TailArgs512<'_>) {
-        tail_rows512::<RR>(x.0, x.1, x.2, x.3, x.4, x.5, x.6, x.7, x.8, x.9, x.10)
-    }
-
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn tail_rows512<const RR: usize>(
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        r0: usize,
-        k: usize,
-        b: *const f32,
-        n: usize,
-        j0: usize,
-        c: *mut f32,
-        start: Start<'_>,
-        mask: __mmask16,
-    ) {
+    unsafe fn tail_rows512<const RR: usize>(x: Operands<'_, __mmask16>) {
+        let (a, rsa, csa, r0, k, b, n, j0, c, start, mask) = x;
         let mut acc = [_mm512_setzero_ps(); RR];
         for (rr, x) in acc.iter_mut().enumerate() {
             match start {
@@ -539,56 +519,16 @@ mod x86 {
         let mask = _mm256_loadu_si256(lanes.as_ptr() as *const __m256i);
         let mut r0 = 0;
         while r0 + 8 <= m {
-            tail_rows256::<8>(a, rsa, csa, r0, k, b, n, j0, c, start, mask);
+            tail_rows256::<8>((a, rsa, csa, r0, k, b, n, j0, c, start, mask));
             r0 += 8;
         }
         let args = (a, rsa, csa, r0, k, b, n, j0, c, start, mask);
-        match m - r0 {
-            0 => {}
-            1 => call_tail256::<1>(args),
-            2 => call_tail256::<2>(args),
-            3 => call_tail256::<3>(args),
-            4 => call_tail256::<4>(args),
-            5 => call_tail256::<5>(args),
-            6 => call_tail256::<6>(args),
-            _ => call_tail256::<7>(args),
-        }
-    }
-
-    type TailArgs256<'a> = (
-        *const f32,
-        usize,
-        usize,
-        usize,
-        usize,
-        *const f32,
-        usize,
-        usize,
-        *mut f32,
-        Start<'a>,
-        __m256i,
-    );
-
-    #[inline(always)]
-    unsafe fn call_tail256<const RR: usize>(x: TailArgs256<'_>) {
-        tail_rows256::<RR>(x.0, x.1, x.2, x.3, x.4, x.5, x.6, x.7, x.8, x.9, x.10)
+        rows_left!(m - r0, tail_rows256, args);
     }
 
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn tail_rows256<const RR: usize>(
-        a: *const f32,
-        rsa: usize,
-        csa: usize,
-        r0: usize,
-        k: usize,
-        b: *const f32,
-        n: usize,
-        j0: usize,
-        c: *mut f32,
-        start: Start<'_>,
-        mask: __m256i,
-    ) {
+    unsafe fn tail_rows256<const RR: usize>(x: Operands<'_, __m256i>) {
+        let (a, rsa, csa, r0, k, b, n, j0, c, start, mask) = x;
         let mut acc = [_mm256_setzero_ps(); RR];
         for (rr, x) in acc.iter_mut().enumerate() {
             match start {
