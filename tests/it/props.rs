@@ -290,3 +290,151 @@ proptest! {
         }
     }
 }
+
+/// An expression tree, its text with only the brackets precedence needs,
+/// and its value computed here in plain f64: what the text says.
+#[derive(Debug, Clone)]
+enum E {
+    Num(f64),
+    T,
+    I,
+    N,
+    Pi,
+    Fun(&'static str, Box<E>),
+    Bin(char, Box<E>, Box<E>),
+    MaxMin(&'static str, Box<E>, Box<E>),
+}
+
+fn expr_tree() -> impl Strategy<Value = E> {
+    // Literals often: exmex's flat form misreads some of their neighbours.
+    let leaf = prop_oneof![
+        4 => (0u32..40, 0u32..4).prop_map(|(a, b)| E::Num(a as f64 + b as f64 * 0.25)),
+        2 => Just(E::T),
+        1 => Just(E::I),
+        1 => Just(E::N),
+        1 => Just(E::Pi),
+    ];
+    leaf.prop_recursive(4, 24, 2, |inner| {
+        prop_oneof![
+            (
+                prop::sample::select(vec!["sin", "cos", "floor", "abs"]),
+                inner.clone()
+            )
+                .prop_map(|(f, e)| E::Fun(f, Box::new(e))),
+            (
+                prop::sample::select(vec!['+', '-', '*', '/']),
+                inner.clone(),
+                inner.clone()
+            )
+                .prop_map(|(o, a, b)| E::Bin(o, Box::new(a), Box::new(b))),
+            (
+                prop::sample::select(vec!["max", "min"]),
+                inner.clone(),
+                inner
+            )
+                .prop_map(|(o, a, b)| E::MaxMin(o, Box::new(a), Box::new(b))),
+        ]
+    })
+}
+
+fn prec(e: &E) -> u8 {
+    match e {
+        E::Bin('+' | '-', ..) => 1,
+        E::Bin(..) => 2,
+        _ => 3,
+    }
+}
+
+fn text(e: &E) -> String {
+    match e {
+        E::Num(v) => format!("{v}"),
+        E::T => "t".into(),
+        E::I => "i".into(),
+        E::N => "n".into(),
+        E::Pi => "pi".into(),
+        E::Fun(f, a) => format!("{f}({})", text(a)),
+        // exmex's infix max and min bind tighter than + and *.
+        E::MaxMin(o, a, b) => {
+            let w = |x: &E| {
+                if prec(x) < 3 {
+                    format!("({})", text(x))
+                } else {
+                    text(x)
+                }
+            };
+            format!("({} {o} {})", w(a), w(b))
+        }
+        E::Bin(o, a, b) => {
+            let p = prec(e);
+            let l = if prec(a) < p {
+                format!("({})", text(a))
+            } else {
+                text(a)
+            };
+            // Left to right: a right operand of the same precedence keeps
+            // its brackets (floating-point sums do not re-associate).
+            let r = if prec(b) <= p {
+                format!("({})", text(b))
+            } else {
+                text(b)
+            };
+            format!("{l} {o} {r}")
+        }
+    }
+}
+
+fn value(e: &E, t: f64, i: f64, n: f64) -> f64 {
+    match e {
+        E::Num(v) => *v,
+        E::T => t,
+        E::I => i,
+        E::N => n,
+        E::Pi => std::f64::consts::PI,
+        E::Fun(f, a) => {
+            let x = value(a, t, i, n);
+            match *f {
+                "sin" => x.sin(),
+                "cos" => x.cos(),
+                "floor" => x.floor(),
+                _ => x.abs(),
+            }
+        }
+        E::MaxMin(o, a, b) => {
+            let (x, y) = (value(a, t, i, n), value(b, t, i, n));
+            if *o == "max" {
+                x.max(y)
+            } else {
+                x.min(y)
+            }
+        }
+        E::Bin(o, a, b) => {
+            let (x, y) = (value(a, t, i, n), value(b, t, i, n));
+            match o {
+                '+' => x + y,
+                '-' => x - y,
+                '*' => x * y,
+                _ => x / y,
+            }
+        }
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(2000))]
+
+    #[test]
+    fn a_formation_expression_gives_what_its_text_says(e in expr_tree()) {
+        let x = text(&e);
+        let doc = format!("vehicles = 3\n[parametric]\nx = {x:?}\ny = \"t\"\n");
+        if let Ok(f) = Formation::from_toml_str("p.toml", "p", &doc) {
+            for (i, t) in [(0, 0.0), (1, 0.7), (2, 13.1), (1, 61.3)] {
+                let got = f.position(i, t).x;
+                let want = value(&e, t, i as f64, 3.0);
+                prop_assert!(
+                    got.to_bits() == want.to_bits() || (got - want).abs() <= 1e-9 * (1.0 + want.abs()),
+                    "`{}` at i = {}, t = {}: {} where the text says {}", x, i, t, got, want
+                );
+            }
+        }
+    }
+}
