@@ -365,6 +365,11 @@ pub struct EvalArgs {
     /// slot on average for the rest of the episode (default: always try).
     #[arg(long, value_name = "METRES")]
     pub rollout_within: Option<f64>,
+    /// For agents written AGENT@rollout: up to three hold times in
+    /// seconds (comma-separated; 0: none); each other candidate first
+    /// action is also flown held that long before the agent decides again.
+    #[arg(long, value_name = "SECONDS", value_delimiter = ',', default_values_t = crate::learn::rollout::DEFAULT_HOLDS_S)]
+    pub rollout_holds: Vec<f64>,
     #[command(flatten)]
     pub source: FormationSource,
 }

@@ -256,6 +256,7 @@ fn demo_episode(
                 horizon: d.rollin_rollout,
                 candidates: 2,
                 within: 0.0,
+                holds: [0; 3],
             },
         ))),
         _ => Expert::Beams((0..n).map(|_| Beam::new(search.clone())).collect()),

@@ -387,10 +387,13 @@ fn rollout_settings(a: &EvalArgs, config: &Config) -> Result<Rollout, CliError> 
             )))
         }
     };
+    let holds = Rollout::holds_of(&a.rollout_holds, config.sim.dt)
+        .map_err(|e| CliError::Usage(format!("--rollout-holds {e}")))?;
     Ok(Rollout {
         horizon,
         candidates: a.rollout_candidates,
         within,
+        holds,
     })
 }
 

@@ -16,7 +16,10 @@
 //! algorithm's cost improvement); a fixed horizon keeps no such promise.
 //! On a tie the agent's own action is kept. The other candidates are the
 //! next best actions by the agent's summed Q values: `candidates` 5 tries
-//! every action, 2 one more than the agent's own.
+//! every action, 2 one more than the agent's own. Each other candidate is
+//! also flown held for a few steps (`holds`) before the agent takes over:
+//! after a one-step deviation the agent steers straight back, so a longer
+//! turn, which a slot it cannot follow may need, is never tried otherwise.
 //!
 //! Every vehicle of a swarm is at the same step, so their flights all have
 //! the same length and are flown side by side, one row each of one forward
@@ -51,15 +54,60 @@ pub struct Rollout {
     /// rest of the episode (its return then lies within this much per step
     /// of the best any flight can have); 0, it always tries them.
     pub within: f64,
+    /// Held candidates beside them: for each nonzero entry L, every other
+    /// candidate first action is also flown held for L steps before the
+    /// agent decides again (a turn the agent's one-step deviations cannot
+    /// reach, since it steers back at once).
+    pub holds: [u16; 3],
 }
 
+/// The hold times, s, that `eval`'s rollout agents (`--rollout-holds`) and
+/// the SITL's (`--rollout-horizon`) try unless told otherwise.
+pub const DEFAULT_HOLDS_S: [f64; 2] = [0.5, 1.5];
+
 impl Rollout {
+    /// Hold times in seconds (0: none) as control steps of `dt`: at most
+    /// three, each of two steps or more and at most 600.
+    pub fn holds_of(seconds: &[f64], dt: f64) -> Result<[u16; 3], String> {
+        let mut holds = [0u16; 3];
+        if seconds.len() > holds.len() {
+            return Err(format!(
+                "at most {} hold times, {} given",
+                holds.len(),
+                seconds.len()
+            ));
+        }
+        for (slot, &s) in holds.iter_mut().zip(seconds) {
+            if s == 0.0 {
+                continue;
+            }
+            let steps = (s / dt).round();
+            if !(s.is_finite() && (2.0..=600.0).contains(&steps)) {
+                return Err(format!(
+                    "{s}: a hold is 0 (none) or a number of seconds from two control steps ({} s) to {} s",
+                    2.0 * dt,
+                    600.0 * dt
+                ));
+            }
+            *slot = steps as u16;
+        }
+        Ok(holds)
+    }
+
     /// How tables name it.
     pub fn label(&self) -> String {
         let far = if self.horizon == usize::MAX {
             "to the end".to_string()
         } else {
             format!("{} steps", self.horizon)
+        };
+        let holds: Vec<String> = (self.holds.iter().filter(|&&l| l > 1))
+            .map(|l| l.to_string())
+            .collect();
+        let far = if holds.is_empty() {
+            far
+        } else {
+            format!("{far}, held {}", holds.join("+"))
         };
         if self.within > 0.0 {
             format!(
@@ -200,12 +248,18 @@ impl RolloutSwarm {
         rest
     }
 
-    /// Flies every (decision, first action) for `h` steps, each vehicle's
-    /// agent deciding after the first, all of them in one batch per step.
-    fn fly(&mut self, ds: &[Decision<'_>], firsts: &[(usize, Action)], h: usize) -> Vec<Flight> {
+    /// Flies every (decision, first action, steps it is held) for `h`
+    /// steps, each vehicle's agent deciding after the hold, all of them in
+    /// one batch per step.
+    fn fly(
+        &mut self,
+        ds: &[Decision<'_>],
+        firsts: &[(usize, Action, usize)],
+        h: usize,
+    ) -> Vec<Flight> {
         self.flown += firsts.len();
         let mut fl: Vec<Flight> = Vec::with_capacity(firsts.len());
-        for &(n, a) in firsts {
+        for &(n, a, _) in firsts {
             let d = &ds[n];
             let mut s = *d.state;
             sim::step(&mut s, a, d.params);
@@ -225,9 +279,13 @@ impl RolloutSwarm {
                     .observe(&self.spec, &f.last, t, self.batch.next_row());
             }
             self.batch.decide();
-            for (row, f) in fl.iter_mut().enumerate() {
+            for (row, (f, &(_, first, hold))) in fl.iter_mut().zip(firsts).enumerate() {
                 let d = &ds[f.decision];
-                let a = self.batch.action(row);
+                let a = if t < hold {
+                    first
+                } else {
+                    self.batch.action(row)
+                };
                 let at = f.last;
                 sim::step(&mut f.last, a, d.params);
                 let r = sim::reward(f.last.pos, d.course.slot(t + 1));
@@ -290,6 +348,29 @@ impl RolloutSwarm {
         out
     }
 
+    /// Flies every (decision, first action, length, hold), flights of one
+    /// length together (in a swarm that is all of them: every vehicle is
+    /// at the same step).
+    fn fly_all(
+        &mut self,
+        ds: &[Decision<'_>],
+        firsts: &[(usize, Action, usize, usize)],
+    ) -> Vec<Flight> {
+        let mut lengths: Vec<usize> = firsts.iter().map(|f| f.2).collect();
+        lengths.sort_unstable();
+        lengths.dedup();
+        let mut flights = Vec::with_capacity(firsts.len());
+        for h in lengths {
+            let these: Vec<(usize, Action, usize)> = firsts
+                .iter()
+                .filter(|f| f.2 == h)
+                .map(|f| (f.0, f.1, f.3))
+                .collect();
+            flights.extend(self.fly(ds, &these, h));
+        }
+        flights
+    }
+
     /// Each decision's action into `out` (one per decision, in order).
     pub fn decide(&mut self, ds: &[Decision<'_>], out: &mut [Action]) {
         self.decided += ds.len();
@@ -302,12 +383,15 @@ impl RolloutSwarm {
                 course_key: 0,
             });
         }
-        // Each vehicle's own action, and the return of its own flight if
-        // the rest of the one chosen a step ago is it: the vehicle is where
-        // that flight put it, on the same course, and it ends where a new
-        // flight would (or a step short, with a fixed horizon).
+        // Each vehicle's own action, and the first action and return of the
+        // rest of the flight chosen a step ago, if the vehicle is where that
+        // flight put it, on the same course, and it ends where a new flight
+        // would (or a step short, with a fixed horizon). That flight is
+        // the agent's own from here on unless it is in a hold, and a
+        // candidate either way, so the return promised never falls.
         let mut own = Vec::with_capacity(ds.len());
         let mut kept: Vec<Option<f64>> = Vec::with_capacity(ds.len());
+        let mut kept_first: Vec<Option<Action>> = Vec::with_capacity(ds.len());
         let mut ext = Vec::new();
         let mut hs = Vec::with_capacity(ds.len());
         for (n, d) in ds.iter().enumerate() {
@@ -315,8 +399,10 @@ impl RolloutSwarm {
             let h = self.cfg.horizon.min(d.left);
             let v = &mut self.vehicles[d.id];
             let same = v.course_key == d.course_key;
+            let mut first = None;
             let k = match v.kept.pop_front() {
-                Some(w) if same && w.k == d.k && w.state == *d.state && w.action == a => {
+                Some(w) if same && w.k == d.k && w.state == *d.state => {
+                    first = Some(w.action);
                     if w.end == d.k + h {
                         Some(w.tail)
                     } else if w.end + 1 == d.k + h && h >= 2 {
@@ -335,9 +421,10 @@ impl RolloutSwarm {
                 }
             };
             own.push(a);
+            kept_first.push(k.and(first));
             kept.push(k);
             hs.push(h);
-            out[n] = a;
+            out[n] = k.and(first).unwrap_or(a);
         }
         if !ext.is_empty() {
             for (n, ret) in ext.clone().into_iter().zip(self.extend(ds, &ext)) {
@@ -348,7 +435,7 @@ impl RolloutSwarm {
                 kept[n] = Some(ret);
             }
         }
-        let mut firsts: Vec<(usize, Action, usize)> = Vec::new();
+        let mut firsts: Vec<(usize, Action, usize, usize)> = Vec::new();
         for (n, d) in ds.iter().enumerate() {
             let h = hs[n];
             if h < 2 || self.cfg.candidates < 2 {
@@ -362,27 +449,17 @@ impl RolloutSwarm {
             }
             // The agent's own flight is flown beside the others unless it
             // was kept.
-            if k.is_none() {
-                firsts.push((n, own[n], h));
+            if kept_first[n] != Some(own[n]) {
+                firsts.push((n, own[n], h, 1));
             }
             for b in self.others(d.id, d.obs, own[n]) {
-                firsts.push((n, b, h));
+                firsts.push((n, b, h, 1));
+                for &l in self.cfg.holds.iter().filter(|&&l| l > 1) {
+                    firsts.push((n, b, h, usize::from(l)));
+                }
             }
         }
-        // Flights of one length are flown together (in a swarm that is
-        // all of them: every vehicle is at the same step).
-        let mut lengths: Vec<usize> = firsts.iter().map(|f| f.2).collect();
-        lengths.sort_unstable();
-        lengths.dedup();
-        let mut flights = Vec::with_capacity(firsts.len());
-        for h in lengths {
-            let these: Vec<(usize, Action)> = firsts
-                .iter()
-                .filter(|f| f.2 == h)
-                .map(|f| (f.0, f.1))
-                .collect();
-            flights.extend(self.fly(ds, &these, h));
-        }
+        let flights = self.fly_all(ds, &firsts);
         let mut best: Vec<(Option<usize>, f64)> = kept
             .iter()
             .map(|k| (None, k.unwrap_or(f64::NEG_INFINITY)))
@@ -390,8 +467,9 @@ impl RolloutSwarm {
         for (j, f) in flights.iter().enumerate() {
             let (b, ret) = &mut best[f.decision];
             // The agent's own action wins ties: only a strictly better
-            // flight replaces it.
-            if f.first == own[f.decision] || f.ret > *ret + 1e-9 {
+            // flight replaces it (held flights are of the others only).
+            let mine = f.first == own[f.decision];
+            if (mine && f.ret >= *ret - 1e-9) || f.ret > *ret + 1e-9 {
                 *b = Some(j);
                 *ret = f.ret;
             }
@@ -481,6 +559,7 @@ mod tests {
                 horizon: usize::MAX,
                 candidates: 2,
                 within: w,
+                holds: [0; 3],
             };
             RolloutSwarm::new(m.nets(), spec, cfg)
         });

@@ -11,7 +11,7 @@ use std::hash::{Hash, Hasher};
 use crate::core::sensors::ObsSpec;
 use crate::core::sim::{Action, SimParams, Vec2, VehicleState};
 use crate::learn::model::Model;
-use crate::learn::rollout::{Course, Decision, Rollout, RolloutSwarm};
+use crate::learn::rollout::{Course, Decision, Rollout, RolloutSwarm, DEFAULT_HOLDS_S};
 use crate::mav::vehicle::{SlotMemo, Target};
 
 /// One vehicle's target over the next steps, sampled.
@@ -127,12 +127,14 @@ pub struct Lookahead {
 }
 
 impl Lookahead {
-    /// Rollouts of `horizon` control steps with `candidates` first actions.
+    /// Rollouts of `horizon` control steps with `candidates` first actions,
+    /// each other one also held for `eval`'s default hold times.
     pub fn new(model: &Model, horizon: usize, candidates: usize, vehicles: usize) -> Lookahead {
         let cfg = Rollout {
             horizon: horizon.max(1),
             candidates,
             within: 0.0,
+            holds: Rollout::holds_of(&DEFAULT_HOLDS_S, model.info.dt).unwrap_or_default(),
         };
         Lookahead {
             agents: RolloutSwarm::new(model.nets(), &model.info.obs, cfg),

@@ -24,6 +24,10 @@ fn fast_ring() -> Arc<Formation> {
     Arc::new(Formation::from_toml_str("ring.toml", "ring", text).expect("formation loads"))
 }
 
+fn cfg_dt() -> f64 {
+    Config::default().sim.dt
+}
+
 fn returns(factory: &dyn PolicyFactory, seed: u64) -> Vec<f64> {
     let mut cfg = Config::default();
     cfg.sim.episode_steps = 120;
@@ -44,18 +48,38 @@ fn rollouts_to_the_end_never_fly_worse_than_the_agent() {
         let base = returns(&agent, seed);
         // Stopping the search while the own flight is close enough keeps
         // the promise: the own action is still taken unless beaten.
-        for (candidates, within) in [(2, 0.0), (5, 0.0), (2, 0.05)] {
+        // Held candidates keep it too: they are flown beside the own one.
+        let held = Rollout::holds_of(&[0.5, 1.5], cfg_dt()).expect("holds in range");
+        for (candidates, within, holds) in [
+            (2, 0.0, [0; 3]),
+            (5, 0.0, [0; 3]),
+            (2, 0.05, [0; 3]),
+            (2, 0.0, held),
+        ] {
             let r = Rollout {
                 horizon: 10_000,
                 candidates,
                 within,
+                holds,
             };
             let improved = agent.with_rollout(r).expect("an agent takes rollouts");
             let got = returns(improved.as_ref(), seed);
+            if holds == held {
+                // The held candidates are flown and win somewhere: the
+                // flight is not the one without them.
+                let mut unheld = r;
+                unheld.holds = [0; 3];
+                let plain = agent.with_rollout(unheld).expect("an agent takes rollouts");
+                assert_ne!(
+                    got,
+                    returns(plain.as_ref(), seed),
+                    "seed {seed}: holds changed nothing"
+                );
+            }
             for (v, (g, b)) in got.iter().zip(&base).enumerate() {
                 assert!(
                     g >= &(b - 1e-9),
-                    "seed {seed}, {candidates} candidates within {within}, vehicle {v}: {g} < {b}"
+                    "seed {seed}, {candidates} candidates within {within} held {holds:?}, vehicle {v}: {g} < {b}"
                 );
                 gained += g - b;
             }
@@ -90,6 +114,7 @@ fn flying_the_swarm_in_one_batch_changes_no_decision() {
         horizon: 10_000,
         candidates: 3,
         within: 0.0,
+        holds: Rollout::holds_of(&[0.5], cfg_dt()).expect("hold in range"),
     };
     let batched = agent.with_rollout(r).expect("an agent takes rollouts");
     assert!(
@@ -141,14 +166,31 @@ fn sitl_rollouts_fly_their_own_flight_on_and_beat_the_greedy_agents() {
     assert!(decisions >= 5 * 200, "{decisions} decisions");
     // The course a rollout flies is exactly what the vehicle then flies:
     // the flight kept from a step ago is the agent's own from where the
-    // vehicle is, so each decision flies one new flight (the other
-    // candidate), not two. A course off by anything would double it.
+    // vehicle is (unless it is in a hold), so a decision flies the other
+    // candidate and its held flights, 1 + H, and the own one again only
+    // in a hold. A course off by anything would fly 2 + H every time.
+    let h = swarmgate::learn::rollout::DEFAULT_HOLDS_S.len();
     assert!(
-        flights * 100 < decisions * 105,
+        flights * 100 < decisions * (100 * (1 + h) + 25),
         "{flights} flights for {decisions} decisions"
     );
     assert!(
         rolled > greedy + 10.0,
         "return {rolled} with rollouts, {greedy} greedy"
     );
+}
+
+#[test]
+fn hold_times_out_of_range_are_refused_with_exit_2() {
+    for (holds, says) in [
+        ("0.5,1,2,4", "at most 3 hold times"),
+        ("0.1", "0.1: a hold is 0 (none)"),
+        ("-1", "-1: a hold is 0 (none)"),
+        ("nan", "a hold is 0 (none)"),
+    ] {
+        let arg = format!("--rollout-holds={holds}");
+        crate::run(&["eval", "--policy", "agent@rollout", &arg])
+            .fails_with(2)
+            .stderr_has(says);
+    }
 }
