@@ -316,7 +316,8 @@ pub struct EvalArgs {
     /// Comma-separated policies: random, classical, oracle (the oracle grid),
     /// agent (the shipped model for --sensor), .safetensors model files, or
     /// models joined by + (their ensemble); an agent written AGENT@rollout
-    /// decides by rollouts of itself (--rollout-horizon, --rollout-candidates).
+    /// decides by rollouts of itself (--rollout-horizon, --rollout-candidates,
+    /// --rollout-holds).
     #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
     pub policy: Vec<String>,
     /// Formation set: train, test, a directory, one formation file, or gen:FAMILY:SEED:COUNT (generated in memory).
