@@ -93,7 +93,7 @@ def main():
         files.append(f)
 
     subprocess.run([BIN, "eval", "--set", "test", "--sensor", a.sensor, "--seeds", "10", "--no-plots",
-                    "--policy", ",".join(["random", "classical", rust] + files + ["oracle"]), "--oracle-cache",
+                    "--policy", ",".join(["random", "classical"] + [f"{m}@greedy" for m in [rust] + files] + ["oracle"]), "--oracle-cache",
                     os.path.join(ROOT, "target", "oracle-cache"), "--out", os.path.join(out, "eval")],
                    check=True, capture_output=True)
     rows = json.load(open(os.path.join(out, "eval", "eval.json")))["rows"]

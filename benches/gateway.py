@@ -96,7 +96,8 @@ def run(bin_, agents, a, tmp):
     vport, gport = port(), port()
     g = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gport}", source_system=255, source_component=190,
                                    dialect="common")
-    cmd = [bin_, "sitl", "--endpoint", f"udpout:127.0.0.1:{gport}"]
+    # The gateway flies the greedy agents, so the in-process swarm does too.
+    cmd = [bin_, "sitl", "--rollout-horizon", "0", "--endpoint", f"udpout:127.0.0.1:{gport}"]
     if agents:
         cmd += ["--external", "--endpoint", f"udpin:127.0.0.1:{vport}"]
     sitl_log = os.path.join(tmp, f"sitl-{agents}.log")

@@ -35,6 +35,9 @@ use tokio::net::UdpSocket;
 fn options(n: usize) -> SitlOptions {
     let mut o = SitlOptions::shipped(n).unwrap();
     o.config.link.stats_interval = 0.0;
+    // The swarm machine's own throughput: the greedy agents at every size
+    // (rollouts, on by default up to 16 vehicles, cost about 1 ms each).
+    o.config.swarm.rollout = 0.0;
     o.demo = true;
     o
 }
@@ -351,7 +354,7 @@ async fn realtime(n: usize, secs: f64) {
 fn sitl_lockstep(n: usize, sim_secs: f64) {
     let bin = env!("CARGO_BIN_EXE_swarmgate");
     let cmd = format!(
-        "TIMEFORMAT='%R %U %S'; time {bin} sitl --vehicles {n} --demo --lockstep --duration {sim_secs} --endpoint udpout:127.0.0.1:9 --log-level error"
+        "TIMEFORMAT='%R %U %S'; time {bin} sitl --vehicles {n} --demo --lockstep --rollout-horizon 0 --duration {sim_secs} --endpoint udpout:127.0.0.1:9 --log-level error"
     );
     let out = std::process::Command::new("bash")
         .args(["-c", &cmd])

@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The held-out benchmark: 120 generated formations (generator seed 9100, all
 # six families, regenerated in memory from the seed), both shipped tuned
-# agents greedy and with decision-time rollouts over 10 s (@rollout, 2
-# candidates, the horizon the SITL's --rollout-horizon 10 flies), the paper
-# and paper-relative agents against random, classical and the oracle, two
+# agents greedy (@greedy) and as deployed, with decision-time rollouts over
+# 10 s (2 candidates, each also held; as the SITL flies them), the paper
+# and paper-relative agents (greedy, as the paper flies them) against
+# random, classical and the oracle, two
 # episodes per formation. Reported once per shipped model: nothing is
 # chosen on it. Writes docs/results/heldout/ (summary.md, eval.md, eval.csv,
 # eval.json, score_distribution.png).
@@ -23,6 +24,5 @@ set=${HELDOUT_SET:-gen:all:9100:120}
 out=docs/results/heldout
 mkdir -p "$out"
 "$bin" eval --set "$set" --seeds "${SEEDS:-2}" --config config/heldout.toml \
-  --policy "random,classical,models/paper-localization.safetensors,models/paper-landmarks.safetensors,models/paper-relative-localization.safetensors,models/paper-relative-landmarks.safetensors,models/localization.safetensors,models/landmarks.safetensors,models/localization.safetensors@rollout,models/landmarks.safetensors@rollout,oracle" \
-  --rollout-horizon 10 \
+  --policy "random,classical,models/paper-localization.safetensors@greedy,models/paper-landmarks.safetensors@greedy,models/paper-relative-localization.safetensors@greedy,models/paper-relative-landmarks.safetensors@greedy,models/localization.safetensors@greedy,models/landmarks.safetensors@greedy,models/localization.safetensors,models/landmarks.safetensors,oracle" \
   --oracle-cache "${ORACLE_CACHE:-$out/oracle-cache}" --no-plots --out "$out"

@@ -176,9 +176,13 @@ pub struct SitlArgs {
     #[arg(long, value_enum)]
     pub sensor: Option<SensorKind>,
     /// Fly the agents with decision-time rollouts over this many seconds
-    /// (2 candidate actions each step; 0: the greedy agents, the default).
+    /// (2 candidate actions each step, default 10; 0: the greedy agents).
     #[arg(long, value_name = "SECONDS")]
     pub rollout_horizon: Option<f64>,
+    /// The most vehicles that fly rollouts; a larger swarm flies the
+    /// greedy agents (default 16; 0: never).
+    #[arg(long, value_name = "N")]
+    pub rollout_vehicles: Option<usize>,
     /// Library formation flown in the formation mode (while FORM_ID = -1).
     #[arg(long)]
     pub formation: Option<String>,
@@ -315,9 +319,10 @@ pub enum FormationsAction {
 pub struct EvalArgs {
     /// Comma-separated policies: random, classical, oracle (the oracle grid),
     /// agent (the shipped model for --sensor), .safetensors model files, or
-    /// models joined by + (their ensemble); an agent written AGENT@rollout
-    /// decides by rollouts of itself (--rollout-horizon, --rollout-candidates,
-    /// --rollout-holds).
+    /// models joined by + (their ensemble). An agent flies as the SITL flies
+    /// it, deciding by rollouts of itself (--rollout-horizon,
+    /// --rollout-candidates, --rollout-holds); AGENT@greedy is its network
+    /// alone, the paper's greedy policy (AGENT@rollout: the default, said).
     #[arg(long, default_value = "random,classical,oracle", value_delimiter = ',')]
     pub policy: Vec<String>,
     /// Formation set: train, test, a directory, one formation file, or gen:FAMILY:SEED:COUNT (generated in memory).
@@ -352,21 +357,21 @@ pub struct EvalArgs {
     /// the episode seed, so a figure never changes by being cached.
     #[arg(long, value_name = "DIR")]
     pub oracle_cache: Option<PathBuf>,
-    /// For agents written AGENT@rollout: how far each rollout flies, s
-    /// (default: to the episode's end, where no vehicle can do worse than
-    /// the greedy agent).
-    #[arg(long, value_name = "SECONDS")]
-    pub rollout_horizon: Option<f64>,
-    /// For agents written AGENT@rollout: first actions tried per decision,
-    /// the agent's own and the next best by its Q values (1 to 5).
+    /// How far each agent's rollouts fly, s (default 10, as in the SITL),
+    /// or `end`: to the episode's end, where no vehicle can do worse than
+    /// its greedy agent.
+    #[arg(long, value_name = "SECONDS|end")]
+    pub rollout_horizon: Option<String>,
+    /// First actions an agent's rollouts try per decision, the agent's own
+    /// and the next best by its Q values (1 to 5).
     #[arg(long, value_name = "N", default_value_t = 2)]
     pub rollout_candidates: usize,
-    /// For agents written AGENT@rollout: stop trying other first actions
-    /// while the agent's own flight stays within this many metres of its
-    /// slot on average for the rest of the episode (default: always try).
+    /// Stop an agent trying other first actions while its own flight stays
+    /// within this many metres of its slot on average for the rest of the
+    /// episode (default: always try).
     #[arg(long, value_name = "METRES")]
     pub rollout_within: Option<f64>,
-    /// For agents written AGENT@rollout: up to three hold times in
+    /// Up to three hold times of an agent's rollouts in
     /// seconds (comma-separated; 0: none); each other candidate first
     /// action is also flown held that long before the agent decides again.
     #[arg(long, value_name = "SECONDS", value_delimiter = ',', default_values_t = crate::learn::rollout::DEFAULT_HOLDS_S)]

@@ -35,6 +35,7 @@ pub fn sitl_options(a: &SitlArgs) -> Result<crate::service::SitlOptions, CliErro
         rates: a.rates.clone(),
         model: a.model.as_ref().map(|p| p.display().to_string()),
         rollout: a.rollout_horizon,
+        rollout_vehicles: a.rollout_vehicles,
         duration: a.duration,
         groups: a.groups.clone(),
     };
@@ -181,6 +182,21 @@ pub(super) fn sitl_cmd(a: SitlArgs) -> Result<(), CliError> {
     } else {
         format!("{}x real time", o.config.clock.speedup)
     };
+    let horizon = s.rollout_flown();
+    if s.control == crate::config::sitl::Control::External {
+        eprintln!("  agents: none (external setpoints)");
+    } else if horizon > 0.0 {
+        eprintln!(
+            "  agents: decision-time rollouts over {horizon} s (2 candidates, each also held)"
+        );
+    } else if s.rollout > 0.0 {
+        eprintln!(
+            "  agents: greedy ({} vehicles is above --rollout-vehicles {})",
+            s.vehicles, s.rollout_vehicles
+        );
+    } else {
+        eprintln!("  agents: greedy");
+    }
     eprintln!("  clock: {clock}; stop with Ctrl-C");
     // At real time one thread carries the hub and its sockets: a second
     // thread only adds a wake-up across threads per batch of frames, which

@@ -142,58 +142,7 @@ pub(super) fn eval_cmd(a: EvalArgs) -> Result<(), CliError> {
     if let Some(name) = &a.formation {
         set = set.select(name).map_err(CliError::Usage)?;
     }
-    let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
-    let mut oracle = false;
-    let mut sensors: Vec<SensorKind> = Vec::new();
-    let rollout = rollout_settings(&a, &config)?;
-    for p in &a.policy {
-        let (name, improved) = match p.trim().strip_suffix("@rollout") {
-            Some(n) => (n.trim(), true),
-            None => (p.trim(), false),
-        };
-        let before = policies.len();
-        match name {
-            "random" => policies.push(Arc::new(RandomFactory)),
-            "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
-            "oracle" => oracle = true,
-            "agent" => {
-                // The shipped model for the sensor (compiled in).
-                let sensor = a.sensor.unwrap_or(SensorKind::Localization);
-                let model = crate::learn::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?;
-                model.check_compatible("shipped model", sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
-                sensors.push(sensor);
-                policies.push(Arc::new(AgentFactory::from_model(format!("agent ({} {})", model.info.preset, sensor), &model)));
-            }
-            other if other.contains('+') => {
-                let (factory, sensor) = ensemble_policy(other, a.sensor, &config)?;
-                sensors.push(sensor);
-                policies.push(Arc::new(factory));
-            }
-            other if other.ends_with(".safetensors") => {
-                let model = load_policy_model(other, a.sensor, &config)?;
-                let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
-                sensors.push(model.info.obs.sensor);
-                policies.push(Arc::new(AgentFactory::from_model(format!("{} ({})", model.info.preset, stem), &model)));
-            }
-            other => {
-                return Err(CliError::Usage(format!(
-                    "--policy: unknown policy `{other}` (random, classical, oracle, agent, a .safetensors model, or models joined by + for their ensemble; an agent may end in @rollout)"
-                )))
-            }
-        }
-        if improved {
-            let agent = (policies.len() > before).then(|| policies.pop()).flatten();
-            match agent.and_then(|f| f.with_rollout(rollout)) {
-                Some(f) => policies.push(f),
-                None => {
-                    return Err(CliError::Usage(format!(
-                        "--policy `{}`: @rollout follows an agent (agent, a .safetensors model or an ensemble)",
-                        p.trim()
-                    )))
-                }
-            }
-        }
-    }
+    let (policies, oracle, mut sensors) = eval_policies(&a, &config)?;
     sensors.dedup();
     let sensor = match (a.sensor, sensors.as_slice()) {
         (Some(s), _) => s,
@@ -344,6 +293,75 @@ pub(super) fn train_cmd(a: TrainArgs) -> Result<(), CliError> {
     Ok(())
 }
 
+/// `--policy`'s factories, whether the oracle is asked for, and the
+/// sensors the agents read.
+type Policies = (Vec<Arc<dyn PolicyFactory>>, bool, Vec<SensorKind>);
+
+fn eval_policies(a: &EvalArgs, config: &Config) -> Result<Policies, CliError> {
+    let mut policies: Vec<Arc<dyn PolicyFactory>> = Vec::new();
+    let mut oracle = false;
+    let mut sensors: Vec<SensorKind> = Vec::new();
+    let rollout = rollout_settings(a, config)?;
+    for p in &a.policy {
+        // An agent flies as the SITL flies it, with rollouts of itself;
+        // @greedy is its network alone, @rollout says the default aloud.
+        let p = p.trim();
+        let (name, mode) = if let Some(n) = p.strip_suffix("@rollout") {
+            (n.trim(), Some(true))
+        } else if let Some(n) = p.strip_suffix("@greedy") {
+            (n.trim(), Some(false))
+        } else {
+            (p, None)
+        };
+        let before = policies.len();
+        match name {
+            "random" => policies.push(Arc::new(RandomFactory)),
+            "classical" => policies.push(Arc::new(ClassicalFactory(config.classical))),
+            "oracle" => oracle = true,
+            "agent" => {
+                // The shipped model for the sensor (compiled in).
+                let sensor = a.sensor.unwrap_or(SensorKind::Localization);
+                let model = crate::learn::shipped_model(sensor).map_err(|e| CliError::Runtime(e.into()))?;
+                model.check_compatible("shipped model", sensor, &config.sim).map_err(|e| CliError::Usage(e.to_string()))?;
+                sensors.push(sensor);
+                policies.push(Arc::new(AgentFactory::from_model(format!("agent ({} {})", model.info.preset, sensor), &model)));
+            }
+            other if other.contains('+') => {
+                let (factory, sensor) = ensemble_policy(other, a.sensor, config)?;
+                sensors.push(sensor);
+                policies.push(Arc::new(factory));
+            }
+            other if other.ends_with(".safetensors") => {
+                let model = load_policy_model(other, a.sensor, config)?;
+                let stem = Path::new(other).file_stem().and_then(|s| s.to_str()).unwrap_or("model").to_string();
+                sensors.push(model.info.obs.sensor);
+                policies.push(Arc::new(AgentFactory::from_model(format!("{} ({})", model.info.preset, stem), &model)));
+            }
+            other => {
+                return Err(CliError::Usage(format!(
+                    "--policy: unknown policy `{other}` (random, classical, oracle, agent, a .safetensors model, or models joined by + for their ensemble; an agent may end in @greedy or @rollout)"
+                )))
+            }
+        }
+        let improved = policies[before..]
+            .first()
+            .and_then(|f| f.with_rollout(rollout));
+        match (mode, improved) {
+            (Some(_), None) => {
+                return Err(CliError::Usage(format!(
+                    "--policy `{p}`: @greedy and @rollout follow an agent (agent, a .safetensors model or an ensemble)"
+                )))
+            }
+            (None | Some(true), Some(f)) => {
+                policies.pop();
+                policies.push(f);
+            }
+            _ => {}
+        }
+    }
+    Ok((policies, oracle, sensors))
+}
+
 /// A model file for `--policy`, checked against the sensor asked for (or
 /// its own) and the simulation it will fly in.
 fn load_policy_model(
@@ -359,16 +377,23 @@ fn load_policy_model(
     Ok(model)
 }
 
-/// The rollouts of `--policy AGENT@rollout`, checked.
+/// The rollouts every agent of `--policy` flies (unless `@greedy`), checked.
 fn rollout_settings(a: &EvalArgs, config: &Config) -> Result<Rollout, CliError> {
-    let horizon = match a.rollout_horizon {
+    let text = a.rollout_horizon.as_deref().map(str::trim);
+    let seconds = match text {
+        None => Some(crate::learn::rollout::DEFAULT_HORIZON_S),
+        Some("end") => None,
+        Some(t) => Some(t.parse::<f64>().unwrap_or(f64::NAN)),
+    };
+    let horizon = match seconds {
         None => usize::MAX,
         Some(s) if s.is_finite() && s >= config.sim.dt => (s / config.sim.dt).round() as usize,
-        Some(s) => {
+        Some(_) => {
+            let dt = config.sim.dt;
+            let t = text.unwrap_or_default();
             return Err(CliError::Usage(format!(
-                "--rollout-horizon {s}: must be a number of seconds >= one control step ({} s)",
-                config.sim.dt
-            )))
+                "--rollout-horizon {t}: must be `end` or a number of seconds >= one control step ({dt} s)"
+            )));
         }
     };
     if !(1..=Action::COUNT).contains(&a.rollout_candidates) {

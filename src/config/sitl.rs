@@ -84,6 +84,11 @@ pub struct GroupSection {
 pub const ROLLOUT_MIN: f64 = 0.2;
 pub const ROLLOUT_MAX: f64 = 60.0;
 
+/// How many vehicles fly rollouts by default: at about 1 ms of one core
+/// per decision (measured on a 2.45 GHz Zen 3) and 10 decisions a second,
+/// 16 vehicles take about 15% of a core in real time.
+pub const ROLLOUT_VEHICLES: usize = 16;
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields, default)]
 pub struct SwarmSection {
@@ -102,6 +107,23 @@ pub struct SwarmSection {
     /// Decision-time rollouts of the agents over this many seconds (0:
     /// the greedy agents).
     pub rollout: f64,
+    /// The most vehicles that fly rollouts: a larger swarm flies the
+    /// greedy agents, since each rollout decision costs about a
+    /// millisecond of one core (0: never).
+    pub rollout_vehicles: usize,
+}
+
+impl SwarmSection {
+    /// The rollout horizon the agents fly, s (0: the greedy agents):
+    /// `rollout` while the swarm has at most `rollout_vehicles` vehicles.
+    pub fn rollout_flown(&self) -> f64 {
+        let agents = self.control == Control::Agent;
+        if agents && self.vehicles <= self.rollout_vehicles {
+            self.rollout
+        } else {
+            0.0
+        }
+    }
 }
 
 impl Default for SwarmSection {
@@ -119,7 +141,8 @@ impl Default for SwarmSection {
             takeoff_alt: 10.0,
             mission_speed: 3.0,
             control: Control::Agent,
-            rollout: 0.0,
+            rollout: crate::learn::rollout::DEFAULT_HORIZON_S,
+            rollout_vehicles: ROLLOUT_VEHICLES,
         }
     }
 }
@@ -228,6 +251,8 @@ pub struct SitlFlags {
     pub model: Option<String>,
     /// Rollout horizon, s, over `swarm.rollout`.
     pub rollout: Option<f64>,
+    /// Over `swarm.rollout_vehicles`.
+    pub rollout_vehicles: Option<usize>,
     /// Simulation seconds to run (flag only).
     pub duration: Option<f64>,
     /// `FORMATION:COUNT[@NORTH,EAST]`, replacing the `[[group]]` tables
@@ -412,6 +437,10 @@ impl SitlPlan {
         if let Some(r) = f.rollout {
             c.swarm.rollout = r;
             set.insert("swarm.rollout".into(), "--rollout-horizon");
+        }
+        if let Some(n) = f.rollout_vehicles {
+            c.swarm.rollout_vehicles = n;
+            set.insert("swarm.rollout_vehicles".into(), "--rollout-vehicles");
         }
         for r in &f.rates {
             let Some((name, hz)) = r.split_once('=') else {
@@ -698,6 +727,21 @@ mod tests {
     #[test]
     fn shipped_file_is_the_defaults() {
         assert_eq!(SitlConfig::embedded(), SitlConfig::default());
+    }
+
+    #[test]
+    fn rollouts_are_flown_by_small_swarms_of_agents_only() {
+        let mut s = SwarmSection::default();
+        for (n, flown) in [(1, 10.0), (16, 10.0), (17, 0.0), (250, 0.0)] {
+            s.vehicles = n;
+            assert_eq!(s.rollout_flown(), flown, "{n} vehicles");
+        }
+        s.vehicles = 5;
+        s.control = Control::External;
+        assert_eq!(s.rollout_flown(), 0.0);
+        s.control = Control::Agent;
+        s.rollout_vehicles = 0;
+        assert_eq!(s.rollout_flown(), 0.0);
     }
 
     #[test]

@@ -65,6 +65,10 @@ pub struct Rollout {
 /// the SITL's (`--rollout-horizon`) try unless told otherwise.
 pub const DEFAULT_HOLDS_S: [f64; 2] = [0.5, 1.5];
 
+/// How far the agents' rollouts fly unless told otherwise, s, in `eval`
+/// and the SITL alike (a mission has no episode end to fly to).
+pub const DEFAULT_HORIZON_S: f64 = 10.0;
+
 impl Rollout {
     /// Hold times in seconds (0: none) as control steps of `dt`: at most
     /// three, each of two steps or more and at most 600.

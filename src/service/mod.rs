@@ -243,9 +243,10 @@ pub fn build_swarm(o: &SitlOptions) -> Swarm {
     swarm
 }
 
-/// The agents' decision-time rollouts as configured (`swarm.rollout`).
+/// The agents' decision-time rollouts as configured (`swarm.rollout`,
+/// `swarm.rollout_vehicles`).
 fn with_rollouts(swarm: &mut Swarm, o: &SitlOptions) {
-    let steps = (o.config.swarm.rollout / o.model.info.dt).round() as usize;
+    let steps = (o.config.swarm.rollout_flown() / o.model.info.dt).round() as usize;
     swarm.set_rollout(&o.model, steps, 2);
 }
 

@@ -83,9 +83,11 @@ fn bad_config_names_file_line_and_key_and_exits_2() {
     run(&["eval", "--policy", "magic"])
         .fails_with(2)
         .stderr_has("unknown policy `magic`");
-    run(&["eval", "--policy", "classical@rollout"])
-        .fails_with(2)
-        .stderr_has("@rollout follows an agent");
+    for p in ["classical@rollout", "random@greedy", "oracle@greedy"] {
+        run(&["eval", "--policy", p])
+            .fails_with(2)
+            .stderr_has("@greedy and @rollout follow an agent");
+    }
     run(&[
         "eval",
         "--policy",
@@ -391,7 +393,7 @@ fn train_writes_model_csv_png_and_is_deterministic() {
     run(&[
         "eval",
         "--policy",
-        &format!("random,{},{}+{}", a.display(), a.display(), a.display()),
+        &format!("random,{0}@greedy,{0}+{0}@greedy", a.display()),
         "--seeds",
         "1",
         "--formation",

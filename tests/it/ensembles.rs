@@ -100,7 +100,7 @@ fn members_train_as_their_lone_seeds_and_the_model_decides_by_their_sum() {
     // member 0 alone (on these formations the two differ).
     let out = d.path().join("ev");
     let policies = format!(
-        "{},{}+{},{}",
+        "{}@greedy,{}+{}@greedy,{}@greedy",
         ens.display(),
         lone3.display(),
         lone4.display(),

@@ -193,4 +193,90 @@ fn hold_times_out_of_range_are_refused_with_exit_2() {
             .fails_with(2)
             .stderr_has(says);
     }
+    crate::run(&["eval", "--policy", "agent", "--rollout-horizon", "soon"])
+        .fails_with(2)
+        .stderr_has("--rollout-horizon soon: must be `end` or a number of seconds");
+}
+
+/// `eval` flies an agent as the SITL flies it: with rollouts over 10 s
+/// unless written `@greedy`; `@rollout` says the same aloud.
+#[test]
+fn eval_flies_agents_with_rollouts_unless_written_greedy() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("ev");
+    crate::run(&[
+        "eval",
+        "--set",
+        "test",
+        "--formation",
+        "acute-star-5",
+        "--seeds",
+        "1",
+        "--policy",
+        "agent,agent@rollout,agent@greedy",
+        "--no-plots",
+        "--out",
+        out.to_str().unwrap(),
+    ])
+    .ok();
+    let text = std::fs::read_to_string(out.join("eval.json")).unwrap();
+    let json: serde_json::Value = serde_json::from_str(&text).unwrap();
+    let ret = |label: &str| -> Vec<f64> {
+        let rows = json["rows"].as_array().unwrap();
+        rows.iter()
+            .filter(|r| r["policy"] == label)
+            .map(|r| r["mean_return"].as_f64().unwrap())
+            .collect()
+    };
+    let rolled = ret("agent (tuned localization) @rollout (2 of 5, 100 steps, held 5+15)");
+    let greedy = ret("agent (tuned localization)");
+    assert_eq!(rolled.len(), 2, "the default and @rollout rows\n{text}");
+    assert_eq!(rolled[0], rolled[1], "{text}");
+    assert_eq!(greedy.len(), 1, "{text}");
+    // On the infeasible star the rollouts find a better flight.
+    assert!(
+        rolled[0] > greedy[0] + 10.0,
+        "rollouts {rolled:?}, greedy {greedy:?}"
+    );
+}
+
+/// The SITL flies rollouts up to `--rollout-vehicles` vehicles and the
+/// greedy agents beyond, and its banner says which.
+#[test]
+fn sitl_flies_rollouts_for_small_swarms_only_and_says_so() {
+    let sitl = |extra: &[&str]| {
+        let mut args = vec![
+            "sitl",
+            "--lockstep",
+            "--demo",
+            "--duration",
+            "3",
+            "--endpoint",
+            "udpout:127.0.0.1:9",
+        ];
+        args.extend_from_slice(extra);
+        crate::run(&args).ok()
+    };
+    let decisions = |r: &crate::Run| -> usize {
+        let e = r.stderr();
+        let at = e
+            .find("rollout_decisions=")
+            .expect("the swarm counters line")
+            + 18;
+        e[at..]
+            .split(|c: char| !c.is_ascii_digit())
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let r = sitl(&["--vehicles", "3"]).stderr_has("agents: decision-time rollouts over 10 s");
+    assert!(decisions(&r) > 0, "{}", r.stderr());
+    let r = sitl(&["--vehicles", "3", "--rollout-vehicles", "2"])
+        .stderr_has("agents: greedy (3 vehicles is above --rollout-vehicles 2)");
+    assert_eq!(decisions(&r), 0);
+    let r = sitl(&["--vehicles", "3", "--rollout-horizon", "0"]).stderr_has("agents: greedy\n");
+    assert_eq!(decisions(&r), 0);
+    let r = sitl(&["--vehicles", "17"]).stderr_has("above --rollout-vehicles 16");
+    assert_eq!(decisions(&r), 0);
 }

@@ -21,7 +21,10 @@ from conftest import BIN, ROOT, free_udp_port
 ])
 def test_example_reaches_its_goal(script):
     port = free_udp_port()
-    sitl = subprocess.Popen([BIN, "sitl", "--speedup", "8", "--endpoint", f"udpout:127.0.0.1:{port}"],
+    # Five vehicles at 8x real time: the greedy agents, since the test
+    # build's rollouts (about 4 ms a decision) would not keep up.
+    sitl = subprocess.Popen([BIN, "sitl", "--speedup", "8", "--rollout-horizon", "0",
+                             "--endpoint", f"udpout:127.0.0.1:{port}"],
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         name, *args = script.split()

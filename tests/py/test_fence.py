@@ -52,7 +52,9 @@ def download(sitl, sysid, mtype):
     return out
 
 
-@pytest.mark.sitl_args("--speedup", "4")
+# Five vehicles at 4x: the greedy agents (the test build's rollouts cost
+# about 4 ms a decision, near a core here).
+@pytest.mark.sitl_args("--speedup", "4", "--rollout-horizon", "0")
 def test_uploaded_fence_comes_back_equal_and_flying_out_runs_the_action(sitl):
     sitl.recv("HEARTBEAT")
     items = fence_items(1)

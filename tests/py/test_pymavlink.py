@@ -168,7 +168,9 @@ def test_legacy_stream_requests_set_ardupilots_stream_groups(sitl):
     assert 8 <= r.get("GLOBAL_POSITION_INT", 0) <= 12, r
 
 
-@pytest.mark.sitl_args("--speedup", "4")
+# Five vehicles at 4x: the greedy agents (the test build's rollouts cost
+# about 4 ms a decision, near a core here).
+@pytest.mark.sitl_args("--speedup", "4", "--rollout-horizon", "0")
 def test_library_formation_converges(sitl):
     """FORM_ID picks a formation, DO_SET_MODE FOLLOW (23) to system 0 starts
     all vehicles at once; distances to the slots come from telemetry."""

@@ -104,7 +104,7 @@ def python_return(policy, formation, sensor, seeds):
 
 
 def rust_return(model, formation_file, sensor, seeds, out):
-    subprocess.run([BIN, "eval", "--set", formation_file, "--sensor", sensor, "--policy", model,
+    subprocess.run([BIN, "eval", "--set", formation_file, "--sensor", sensor, "--policy", f"{model}@greedy",
                     "--seeds", str(seeds), "--no-plots", "--out", str(out)],
                    check=True, capture_output=True, text=True)
     rows = json.load(open(out / "eval.json"))["rows"]

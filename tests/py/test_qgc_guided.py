@@ -65,8 +65,11 @@ def test_qgroundcontrol_guided_actions_fly_as_on_the_autopilot(tmp_path, flavour
                                           here.alt / 1000.0)
             r = ack(sitl, M.MAV_CMD_DO_REPOSITION)
         assert r == M.MAV_RESULT_ACCEPTED
-        # float32 degrees carry about 0.4 m here.
-        position(sitl, lambda m: abs(m.lat - lat) < 60 and abs(m.lon - lon) < 60 and abs(m.vx) < 5, 30,
+        # float32 degrees carry about 0.4 m here. Stopped is within a step
+        # of the action set's velocities (a_max dt = 0.2 m/s): the agents
+        # hold a point by stepping between neighbouring ones (the rollout
+        # agents, on by default, keep the slot within about a centimetre).
+        position(sitl, lambda m: abs(m.lat - lat) < 60 and abs(m.lon - lon) < 60 and abs(m.vx) < 25, 30,
                  "the go-to location")
         # Change altitude by +5 m.
         if flavour == "px4":

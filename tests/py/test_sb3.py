@@ -51,7 +51,7 @@ def test_the_exported_file_gives_sb3s_q_values(trained):
 def test_sb3_in_python_scores_what_swarmgate_eval_scores_with_the_file(trained, tmp_path):
     model, _, path, _ = trained
     f = os.path.join(ROOT, "formations", "test", "figure-eight-5.toml")
-    subprocess.run([BIN, "eval", "--set", f, "--sensor", "localization", "--policy", str(path),
+    subprocess.run([BIN, "eval", "--set", f, "--sensor", "localization", "--policy", f"{path}@greedy",
                     "--seeds", "2", "--no-plots", "--out", str(tmp_path)], check=True, capture_output=True)
     rows = json.load(open(tmp_path / "eval.json"))["rows"]
     (rust,) = [r["mean_return"] for r in rows if r["policy"] not in ("random", "classical")
