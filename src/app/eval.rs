@@ -536,14 +536,21 @@ fn opt(v: Option<f64>, prec: usize) -> String {
 
 /// Human-readable table of the report's rows.
 pub fn format_table(rows: &[Row]) -> String {
+    // Columns as wide as their longest entry, so long labels (an agent's
+    // rollouts) keep the figures aligned.
+    let fw = rows.iter().map(|r| r.formation.len()).fold(20, usize::max);
+    let pw = rows
+        .iter()
+        .map(|r| row_name(r, "").len())
+        .fold(24, usize::max);
     let mut s = format!(
-        "{:<20} {:<24} {:>9} {:>7} {:>7} {:>9} {:>9} {:>7}\n",
+        "{:<fw$} {:<pw$} {:>9} {:>7} {:>7} {:>9} {:>9} {:>7}\n",
         "formation", "policy", "return", "std", "S", "err(m)", "reach(s)", "reached"
     );
     for r in rows {
         let name = row_name(r, "");
         s += &format!(
-            "{:<20} {:<24} {:>9.1} {:>7.1} {:>7} {:>9.2} {:>9} {:>6.0}%\n",
+            "{:<fw$} {:<pw$} {:>9.1} {:>7.1} {:>7} {:>9.2} {:>9} {:>6.0}%\n",
             r.formation,
             name,
             r.mean_return,

@@ -137,8 +137,9 @@ pub fn text(summary: &[PolicySummary]) -> String {
     let head = [
         "policy", "forms", "median S", "p10 S", "mean S", ">classic", "feas", "err feas", "S feas",
     ];
+    let w = summary.iter().map(|p| p.policy.len()).fold(28, usize::max);
     let row = |c: &[String]| {
-        let mut line = format!("{:<28}", c[0]);
+        let mut line = format!("{:<w$}", c[0]);
         for x in &c[1..] {
             line += &format!(" {x:>8}");
         }
