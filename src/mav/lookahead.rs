@@ -128,13 +128,18 @@ pub struct Lookahead {
 
 impl Lookahead {
     /// Rollouts of `horizon` control steps with `candidates` first actions,
-    /// each other one also held for `eval`'s default hold times.
+    /// each other one also held for `eval`'s default hold times (as near
+    /// as a model's control step allows: from two steps to 600).
     pub fn new(model: &Model, horizon: usize, candidates: usize, vehicles: usize) -> Lookahead {
+        let mut holds = [0u16; 3];
+        for (h, s) in holds.iter_mut().zip(DEFAULT_HOLDS_S) {
+            *h = (s / model.info.dt).round().clamp(2.0, 600.0) as u16;
+        }
         let cfg = Rollout {
             horizon: horizon.max(1),
             candidates,
             within: 0.0,
-            holds: Rollout::holds_of(&DEFAULT_HOLDS_S, model.info.dt).unwrap_or_default(),
+            holds,
         };
         Lookahead {
             agents: RolloutSwarm::new(model.nets(), &model.info.obs, cfg),
