@@ -85,8 +85,8 @@ pub const ROLLOUT_MIN: f64 = 0.2;
 pub const ROLLOUT_MAX: f64 = 60.0;
 
 /// How many vehicles fly rollouts by default: at about 1 ms of one core
-/// per decision (measured on a 2.45 GHz Zen 3) and 10 decisions a second,
-/// 16 vehicles take about 15% of a core in real time.
+/// per decision and 10 decisions a second, 16 vehicles took 20% of a
+/// core in real time (measured on a 2.45 GHz Zen 3).
 pub const ROLLOUT_VEHICLES: usize = 16;
 
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
