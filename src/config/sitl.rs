@@ -636,10 +636,10 @@ impl SitlConfig {
 
     /// Each vehicle's formation (by name) and seat in it, in vehicle
     /// order, or what is wrong as (`key`, why). Without `[[group]]` tables
-    /// the swarm is one group flying `swarm.formation`: a formation that
-    /// scales is flown with every vehicle; a fixed one with its own count
-    /// (vehicles beyond its slots report that they do not fit, once). A
-    /// group's formation must allow the group's count.
+    /// the swarm is one group flying `swarm.formation` (a formation that
+    /// scales past its largest count is split into groups of it side by
+    /// side). Every formation must allow its group's count: a fixed one
+    /// flown by fewer vehicles than its slots would fly with holes in it.
     pub fn seats(&self, library: &FormationSet) -> Result<Vec<(String, Seat)>, Vec<KeyProblem>> {
         let s = &self.swarm;
         let groups: Vec<(&str, usize, [f64; 2], String)> = if self.group.is_empty() {
@@ -676,7 +676,7 @@ impl SitlConfig {
             let f = &library.formations[idx];
             let scales = f.counts.0 != f.counts.1;
             let explicit = table != "swarm";
-            if (scales || explicit) && !f.allows(n) {
+            if !f.allows(n) {
                 let key = if explicit {
                     format!("{table}.vehicles")
                 } else {
@@ -688,7 +688,7 @@ impl SitlConfig {
                 ));
                 continue;
             }
-            if let Err(m) = library.instance(idx, n.max(f.counts.0)) {
+            if let Err(m) = library.instance(idx, n) {
                 errs.push((format!("{table}.formation"), m));
                 continue;
             }

@@ -17,6 +17,7 @@ use ::mavlink::error::ParserError;
 use ::mavlink::{MavHeader, Message};
 
 use crate::core::formation::FormationSet;
+use crate::core::policy::SlotMotion;
 use crate::core::sensors::ObsSpec;
 use crate::core::sim::Vec2;
 use crate::learn::model::Model;
@@ -24,6 +25,7 @@ use crate::learn::AgentBatch;
 use crate::mav::codec::{self, RawFrame};
 use crate::mav::lookahead::Lookahead;
 use crate::mav::mission::Peer;
+use crate::mav::params::P;
 use crate::mav::router::{LinkId, Local, Router};
 use crate::mav::timers::Timers;
 use crate::mav::vehicle::{Ctx, Mode, SlotMemo, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
@@ -45,11 +47,26 @@ pub struct Outgoing {
 /// Farther out it is outside what it has seen and can run away (measured:
 /// a formation-centre mission with the figure-eight shape drove vehicles
 /// kilometres off). Beyond `GUARD_ENTER` m the vehicle is flown back by the
-/// classical tracking controller (the baseline of `swarmgate eval`, same
-/// action set) until it is within `GUARD_EXIT` m, then the agent resumes.
+/// classical tracking controller's square-root approach (the baseline of
+/// `swarmgate eval` near the slot, a bounded closing speed far from it;
+/// same action set) until it is within `GUARD_EXIT` m, then the agent
+/// resumes.
 /// Engagements are counted, logged and announced by STATUSTEXT.
 pub const GUARD_ENTER: f64 = 12.0;
 pub const GUARD_EXIT: f64 = 3.0;
+
+/// The catch-up guard's (and an external vehicle's own) acceleration
+/// towards its slot, quantised to the agent's actions.
+fn catch_up(gains: crate::core::policy::ClassicalGains, v: &Vehicle, slot: SlotMotion) -> Vec2 {
+    // Braking at what the one-axis actions give in every direction
+    // (1/sqrt(2) of an axis's): a full axis's overshoots on diagonals
+    // (measured: 405 hand-overs for 250 vehicles closing from hundreds of
+    // metres, against 249).
+    let brake = v.cfg.a_max * std::f64::consts::FRAC_1_SQRT_2;
+    let max_closing = v.params.value(P::MPC_XY_VEL_MAX);
+    let u = gains.approach(slot, &v.state, brake, max_closing);
+    crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max)
+}
 
 /// Counters for `swarmgate sitl` status lines and tests.
 #[derive(Debug, Default, Clone, Copy)]
@@ -424,11 +441,13 @@ impl Swarm {
                 if self.guarded[i] {
                     self.stats.guard_steps += 1;
                 }
-                let acc = (next - now_p * 2.0 + prev) / (h * h);
-                let g = self.guard_gains;
-                let u = acc + (now_p - v.state.pos) * g.kp + (vel - v.state.vel) * g.kd;
-                let a = crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max);
-                self.controls.push(Control::Accel(a));
+                let slot = SlotMotion {
+                    pos: now_p,
+                    vel,
+                    acc: (next - now_p * 2.0 + prev) / (h * h),
+                };
+                self.controls
+                    .push(Control::Accel(catch_up(self.guard_gains, v, slot)));
                 continue;
             }
             self.controls.push(Control::Agent);

@@ -108,6 +108,28 @@ fn a_group_its_formation_does_not_allow_is_refused_at_its_line() {
 }
 
 #[test]
+fn a_swarm_fewer_than_its_fixed_formations_slots_is_refused_by_its_flag() {
+    let o = options(4, "ardupilot");
+    let flags = swarmgate::config::sitl::SitlFlags {
+        vehicles: Some(4),
+        formation: Some("figure-eight-5".into()),
+        ..Default::default()
+    };
+    let plan = SitlConfig::compile("g.toml", "", &flags).unwrap();
+    let errs = plan.config.seats(&o.library).unwrap_err();
+    assert_eq!(errs.len(), 1, "{errs:?}");
+    assert_eq!(errs[0].0, "swarm.formation");
+    assert!(errs[0].1.contains("for 5 vehicles, not 4"), "{errs:?}");
+    // Five fly it; a scaling formation takes any count it allows.
+    let mut five = plan.config.clone();
+    five.swarm.vehicles = 5;
+    assert!(five.seats(&o.library).is_ok());
+    five.swarm.vehicles = 4;
+    five.swarm.formation = "ring".into();
+    assert!(five.seats(&o.library).is_ok());
+}
+
+#[test]
 fn a_count_the_formation_does_not_allow_is_refused_over_mavlink_once() {
     let mut g = Gcs::new(3, "ardupilot");
     let ring = g.swarm.library.index_of("ring").unwrap();

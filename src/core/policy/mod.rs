@@ -18,7 +18,7 @@ use crate::core::formation::SlotTrack;
 use crate::core::sim::{Action, SimParams, VehicleState};
 
 pub use beam::{Beam, BeamSearch};
-pub use classical::{Classical, ClassicalGains};
+pub use classical::{Classical, ClassicalGains, SlotMotion};
 pub use oracle::{Oracle, OracleSetting};
 pub use random::RandomPolicy;
 
