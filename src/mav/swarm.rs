@@ -58,14 +58,26 @@ pub const GUARD_EXIT: f64 = 3.0;
 /// The catch-up guard's (and an external vehicle's own) acceleration
 /// towards its slot, quantised to the agent's actions.
 fn catch_up(gains: crate::core::policy::ClassicalGains, v: &Vehicle, slot: SlotMotion) -> Vec2 {
+    let max_closing = v.params.value(P::MPC_XY_VEL_MAX);
+    catch_up_accel(gains, slot, &v.state, v.cfg.a_max, max_closing)
+}
+
+/// The catch-up guard's acceleration for a vehicle at `s` with actions of
+/// `a_max`, closing at most `max_closing` m/s faster than its slot.
+pub(crate) fn catch_up_accel(
+    gains: crate::core::policy::ClassicalGains,
+    slot: SlotMotion,
+    s: &crate::core::sim::VehicleState,
+    a_max: f64,
+    max_closing: f64,
+) -> Vec2 {
     // Braking at what the one-axis actions give in every direction
     // (1/sqrt(2) of an axis's): a full axis's overshoots on diagonals
     // (measured: 405 hand-overs for 250 vehicles closing from hundreds of
     // metres, against 249).
-    let brake = v.cfg.a_max * std::f64::consts::FRAC_1_SQRT_2;
-    let max_closing = v.params.value(P::MPC_XY_VEL_MAX);
-    let u = gains.approach(slot, &v.state, brake, max_closing);
-    crate::core::sim::Action::nearest(u, v.cfg.a_max).acceleration(v.cfg.a_max)
+    let brake = a_max * std::f64::consts::FRAC_1_SQRT_2;
+    let u = gains.approach(slot, s, brake, max_closing);
+    crate::core::sim::Action::nearest(u, a_max).acceleration(a_max)
 }
 
 /// Counters for `swarmgate sitl` status lines and tests.

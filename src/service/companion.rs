@@ -172,6 +172,8 @@ pub async fn run(
                     engaged = l.engaged,
                     states = l.stats.states,
                     setpoints = l.stats.setpoints,
+                    catch_up = l.guarded,
+                    guard_steps = l.stats.guard_steps,
                     "agent"
                 );
                 if l.stats.states == 0 {

@@ -2,6 +2,13 @@
 //! setpoint out, the mode watch and its back-off.
 
 use super::*;
+use crate::core::policy::{ClassicalGains, SlotMotion};
+use crate::mav::swarm::catch_up_accel;
+
+/// The catch-up guard's closing speed bound: PX4's `MPC_XY_VEL_MAX` and
+/// the SITL vehicles' default (the agent component has no such parameter;
+/// the autopilot enforces its own limit on top).
+const GUARD_MAX_CLOSING: f64 = 12.0;
 
 impl AgentLink {
     pub(super) fn on_vehicle_message(&mut self, now_us: u64, msg: &MavMessage) {
@@ -120,6 +127,70 @@ impl AgentLink {
         }
     }
 
+    /// Whether the catch-up guard flies at `dist` m from the slot: from
+    /// beyond `GUARD_ENTER` until within `GUARD_EXIT`, as the SITL's
+    /// in-process agents (the agent was trained within 10 m of its slot and
+    /// can run away from a far one). Each hand-over is logged and sent as
+    /// one STATUSTEXT.
+    fn out_of_range(&mut self, dist: f64) -> bool {
+        use crate::mav::swarm::{GUARD_ENTER, GUARD_EXIT};
+        if !self.guarded && dist > GUARD_ENTER {
+            self.guarded = true;
+            self.stats.guard_engagements += 1;
+            let distance_m = format!("{dist:.1}");
+            tracing::warn!(
+                sysid = self.sysid,
+                distance_m,
+                "slot out of the agent's range: classical catch-up until within {GUARD_EXIT} m"
+            );
+            self.statustext(
+                MavSeverity::MAV_SEVERITY_WARNING,
+                &format!("Slot {dist:.0} m away: catch-up"),
+            );
+        } else if self.guarded && dist < GUARD_EXIT {
+            self.guarded = false;
+            tracing::info!(sysid = self.sysid, "agent back on its slot");
+            self.statustext(MavSeverity::MAV_SEVERITY_INFO, "Agent back on its slot");
+        }
+        self.guarded
+    }
+
+    /// The slot now and the acceleration to send: the agent's action, or
+    /// the catch-up guard's while the slot is out of the agent's range.
+    fn decide(&mut self, tgt: &Target, s: Seen) -> (Vec2, Vec2) {
+        let t = self.clock_us(s.time_ms as f64);
+        let dt = (self.dt * 1e6) as u64;
+        let sp = tgt.at(t);
+        let (prev, next) = (tgt.at(t.saturating_sub(dt)), tgt.at(t + dt));
+        let vel = (next - prev) / (2.0 * self.dt);
+        if self.out_of_range((sp - s.pos).norm()) {
+            self.stats.guard_steps += 1;
+            let slot = SlotMotion {
+                pos: sp,
+                vel,
+                acc: (next - sp * 2.0 + prev) / (self.dt * self.dt),
+            };
+            let world = VehicleState {
+                pos: s.pos,
+                vel: s.vel,
+            };
+            let gains = ClassicalGains::default();
+            let a = catch_up_accel(gains, slot, &world, self.a_max, GUARD_MAX_CLOSING);
+            return (sp, a);
+        }
+        // Seen from the target's formation frame, as the in-process agent
+        // sees it (swarm.rs): a mission far from home looks like a
+        // formation at the origin.
+        let o = tgt.frame_origin(t);
+        let local = VehicleState {
+            pos: s.pos - o,
+            vel: s.vel,
+        };
+        let mut obs = vec![0.0f32; self.spec.dim()];
+        (self.spec).observe_at(&local, |j| tgt.at(t + j as u64 * dt) - o, vel, &mut obs);
+        (sp, self.agent.decide(&obs).acceleration(self.a_max))
+    }
+
     /// One control decision per state report: the slot from the formation
     /// and the start time only, the agent's action as an acceleration.
     pub(super) fn control(&mut self, now_us: u64, s: Seen) {
@@ -127,25 +198,11 @@ impl AgentLink {
         if !self.engaged || !self.armed || s.alt < 0.5 || self.flavour.is_none() {
             return;
         }
-        let Some(tgt) = self.target.as_ref() else {
+        let Some(tgt) = self.target.take() else {
             return;
         };
-        let t = self.clock_us(s.time_ms as f64);
-        let dt = (self.dt * 1e6) as u64;
-        // Seen from the target's formation frame, as the in-process agent
-        // sees it (swarm.rs): a mission far from home looks like a
-        // formation at the origin.
-        let o = tgt.frame_origin(t);
-        let vel = (tgt.at(t + dt) - tgt.at(t.saturating_sub(dt))) / (2.0 * self.dt);
-        let local = VehicleState {
-            pos: s.pos - o,
-            vel: s.vel,
-        };
-        let mut obs = vec![0.0f32; self.spec.dim()];
-        self.spec
-            .observe_at(&local, |j| tgt.at(t + j as u64 * dt) - o, vel, &mut obs);
-        let sp = tgt.at(t);
-        let a = self.agent.decide(&obs).acceleration(self.a_max);
+        let (sp, a) = self.decide(&tgt, s);
+        self.target = Some(tgt);
         self.slot_pos = Some(sp);
         use PositionTargetTypemask as T;
         let mask = crate::mav::vehicle::accel_only_typemask();

@@ -86,6 +86,10 @@ pub struct AgentStats {
     pub mode_requests: u64,
     pub mode_refusals: u64,
     pub link_losses: u64,
+    /// Times the slot was out of the agent's range, and setpoints the
+    /// catch-up guard sent meanwhile (as the SITL's in-process agents).
+    pub guard_engagements: u64,
+    pub guard_steps: u64,
 }
 
 /// A started formation, enough to rebuild the slot's target.
@@ -161,6 +165,8 @@ pub struct AgentLink {
     pub stats: AgentStats,
     /// The last slot flown (for POSITION_TARGET_LOCAL_NED and logs).
     pub slot_pos: Option<Vec2>,
+    /// The slot is out of the agent's range: the catch-up guard flies.
+    pub guarded: bool,
 }
 
 impl AgentLink {
@@ -222,6 +228,7 @@ impl AgentLink {
             out: Vec::new(),
             stats: AgentStats::default(),
             slot_pos: None,
+            guarded: false,
         }
     }
 

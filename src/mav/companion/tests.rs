@@ -124,6 +124,62 @@ fn an_unknown_autopilot_is_not_flown_and_a_pilot_switch_stands_the_agent_by() {
         .all(|m| !matches!(m, MavMessage::SET_POSITION_TARGET_LOCAL_NED(_))));
 }
 
+#[test]
+fn a_slot_out_of_the_agents_range_is_flown_by_the_catch_up_guard_reported_once() {
+    let mut l = link(true);
+    let px4 = heartbeat(MavAutopilot::MAV_AUTOPILOT_PX4, 6 << 16);
+    let at = |ms: u32, x: f32, y: f32| {
+        MavMessage::LOCAL_POSITION_NED(LOCAL_POSITION_NED_DATA {
+            time_boot_ms: ms,
+            x,
+            y,
+            z: -10.0,
+            ..Default::default()
+        })
+    };
+    // 500 m north of every slot of the formation, for 5 s.
+    for k in 0..50u64 {
+        l.handle_message(k * 100_000, 1, 1, &px4);
+        l.handle_message(k * 100_000, 1, 1, &at((k * 100) as u32, 500.0, 0.0));
+    }
+    let out = drain(&mut l);
+    let texts = |out: &[MavMessage], says: &str| {
+        (out.iter())
+            .filter(|m| matches!(m, MavMessage::STATUSTEXT(t) if t.text.to_str().unwrap_or("").contains(says)))
+            .count()
+    };
+    assert_eq!(texts(&out, "catch-up"), 1);
+    assert_eq!(l.stats.guard_engagements, 1);
+    assert!(l.guarded && l.stats.guard_steps >= 45, "{:?}", l.stats);
+    // Every setpoint heads south, at the action's full acceleration.
+    let south: Vec<f32> = (out.iter())
+        .filter_map(|m| match m {
+            MavMessage::SET_POSITION_TARGET_LOCAL_NED(p) => Some(p.afx),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        south.len() >= 45 && south.iter().all(|&a| a == -2.0),
+        "{south:?}"
+    );
+    // On its slot: the agent again, said once.
+    for k in 50..80u64 {
+        let p = l.slot_pos.unwrap();
+        l.handle_message(k * 100_000, 1, 1, &px4);
+        l.handle_message(
+            k * 100_000,
+            1,
+            1,
+            &at((k * 100) as u32, p.x as f32, p.y as f32),
+        );
+    }
+    let out = drain(&mut l);
+    assert!(!l.guarded);
+    assert_eq!(texts(&out, "Agent back on its slot"), 1);
+    assert_eq!(texts(&out, "catch-up"), 0);
+    assert_eq!(l.stats.guard_engagements, 1);
+}
+
 /// Found by `cargo fuzz run gateway`: a SYSTEM_TIME with a Unix time
 /// past i64 overflowed the offset.
 #[test]
