@@ -58,7 +58,7 @@ pub struct SlotMotion {
 impl ClassicalGains {
     /// The command that brings a vehicle back to a slot from any distance:
     /// a square-root controller, as autopilots fly to a far position
-    /// (ArduPilot's `sqrt_controller`). Within `kd brake / kp^2` m of the
+    /// (ArduPilot's `sqrt_controller`). Within `brake (kd / kp)^2` m of the
     /// slot it is the tracking law above; farther out it closes at most at
     /// `max_closing` m/s, and never faster than it can stop from at
     /// `brake` m/s^2. The plain law asks a closing speed of kp / kd times
