@@ -10,6 +10,7 @@ pub mod optim;
 pub mod preset;
 pub mod replay;
 pub mod rollout;
+pub mod sparse;
 
 use crate::core::policy::{Policy, VehicleView};
 use crate::core::sensors::{ObsSpec, SensorKind, Square};

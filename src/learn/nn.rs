@@ -16,6 +16,7 @@
 use rand::Rng;
 
 use super::kernels::{matmul_acc, matmul_from, Start};
+use super::sparse::{matmul_skip_zeros, SkipScratch};
 
 /// Shapes of a network: `sizes[0]` inputs, `sizes[last]` outputs.
 #[derive(Debug, Clone, PartialEq, Eq)]
@@ -65,6 +66,8 @@ pub struct Workspace {
     d_a: Vec<f32>,
     d_b: Vec<f32>,
     d_t: Vec<f32>,
+    /// The rows' nonzero inputs, for `matmul_skip_zeros`.
+    nz: SkipScratch,
     rows: usize,
 }
 
@@ -194,8 +197,15 @@ impl Mlp {
         let y = &mut rest[0];
         // Y = b + X Wt, each sum started at the bias.
         y.resize(rows * out, 0.0);
+        let relu = l + 1 < s.layers();
+        if l > 0 && out >= 16 {
+            // A hidden layer's inputs are ReLU outputs, mostly zeros: the
+            // same bits for a third of the work.
+            matmul_skip_zeros(xin, rows, inp, w, out, y, b, relu, &mut ws.nz);
+            return;
+        }
         matmul_from(xin, inp as isize, 1, rows, inp, w, out, y, Start::Row(b));
-        if l + 1 < s.layers() {
+        if relu {
             for v in y.iter_mut() {
                 *v = v.max(0.0);
             }

@@ -269,14 +269,15 @@ fn fail_if_any(rule: &str, problems: Vec<String>) {
 }
 
 /// The files whose `unsafe` code ARCHITECTURE.md accounts for.
-const UNSAFE_FILES: [&str; 3] = [
+const UNSAFE_FILES: [&str; 4] = [
     "src/learn/kernels.rs",
+    "src/learn/sparse.rs",
     "src/learn/optim.rs",
     "src/core/policy/columns.rs",
 ];
 
 #[test]
-fn tidy_unsafe_code_stays_in_its_three_files() {
+fn tidy_unsafe_code_stays_in_its_four_files() {
     let srcs = sources(&["src", "python/src"]);
     fail_if_any(
         "`unsafe` only in the vector-unit files",
