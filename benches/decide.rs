@@ -9,7 +9,8 @@
 //! 250 and 1,000 rows are drawn from them in order.
 //!
 //! Run: `cargo bench --bench decide`. Prints, per batch size, microseconds
-//! per row for one member network, dense and skipping zeros, and the ratio.
+//! per row for one member network (the best of five runs), dense and
+//! skipping zeros, and the ratio.
 
 use std::hint::black_box;
 use std::time::Instant;
@@ -128,13 +129,18 @@ fn main() {
             );
         }
         let reps = (200_000 / batch).max(1);
+        // The best of five runs: this machine's neighbours come and go.
         let time = |f: &mut dyn FnMut(&[f32])| {
-            let t0 = Instant::now();
             let chunks: Vec<&[f32]> = pool.chunks_exact(batch * d).collect();
-            for r in 0..reps {
-                f(black_box(chunks[r % chunks.len()]));
-            }
-            t0.elapsed().as_secs_f64() * 1e6 / (reps * batch) as f64
+            (0..5)
+                .map(|_| {
+                    let t0 = Instant::now();
+                    for r in 0..reps {
+                        f(black_box(chunks[r % chunks.len()]));
+                    }
+                    t0.elapsed().as_secs_f64() * 1e6 / (reps * batch) as f64
+                })
+                .fold(f64::INFINITY, f64::min)
         };
         let t_dense = time(&mut |x| {
             black_box(dense(net, x, batch, &mut bufs));

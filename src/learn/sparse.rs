@@ -17,10 +17,12 @@
 //! width, so the AVX2 code here matches both the AVX2 and AVX-512 dense
 //! kernels.
 //!
-//! Each row is its own pass (the rows' nonzeros differ), so the weights are
-//! not reused from registers across rows as in the dense kernel; it wins by
-//! doing a third of the work. Weights must be finite (0 x inf is NaN in the
-//! dense kernel, skipped here).
+//! Rows go four at a time over the inputs nonzero in any of the four (a
+//! zero that another row's nonzero brings in adds a signed zero too), so
+//! each weight vector loaded still feeds four rows, as in the dense
+//! kernel's blocks; it wins by leaving out the inputs all four have at
+//! zero, which in a formation flight is 40% of them. Weights must be finite
+//! (0 x inf is NaN in the dense kernel, skipped here).
 
 use std::sync::OnceLock;
 
@@ -42,13 +44,16 @@ fn kernel() -> SparseFn {
     })
 }
 
-/// One row's nonzero inputs, reused across rows and calls.
+/// The nonzero inputs of one row or group of rows, reused across rows
+/// and calls.
 #[derive(Debug, Default, Clone)]
 pub struct SkipScratch {
-    /// The nonzero values, in k order.
+    /// A row's nonzero values, in k order.
     vals: Vec<f32>,
     /// The offset into B of each value's weight row (k * n).
     offs: Vec<u32>,
+    /// The inputs (k) nonzero in any row of a group, in order.
+    cols: Vec<u32>,
 }
 
 /// C[m x n] = bias + A[m x k] . B[k x n] (all row-major), then ReLU if
@@ -72,6 +77,7 @@ pub fn matmul_skip_zeros(
     // Eight entries past k: the vector scan stores whole vectors.
     sc.vals.resize(k + 8, 0.0);
     sc.offs.resize(k + 8, 0);
+    sc.cols.resize(k + 8, 0);
     // SAFETY: the kernels index A, B, C and the bias within the extents
     // asserted above and the scratch within the k + 8 entries just sized;
     // the function was chosen for features this CPU reported.
@@ -129,12 +135,14 @@ mod x86 {
     use super::{nonzeros, SkipScratch};
     use core::arch::x86_64::*;
 
-    /// Row by row: its nonzero list, then 64 columns at a time (eight
-    /// independent chains of FMAs, as many as the two FMA units' latency
-    /// needs in flight), each entry one broadcast value and eight weight
-    /// vectors. Measured faster than running blocks of columns over groups
-    /// of rows to keep the weights in the first-level cache: the weight
-    /// rows a row reads ascend, which the prefetcher follows.
+    /// Rows four at a time over the inputs nonzero in any of them (`group`),
+    /// the last m % 4 row by row over their own (`block`). Measured slower
+    /// on a Zen 3 core: every row alone over its own nonzeros (1.11 against
+    /// 0.94-1.02 us per row and network at 250 rows: each weight vector
+    /// feeds one FMA, from the second-level cache); pairs of rows over 32
+    /// columns (the same as fours, within the noise); blocks of columns run
+    /// over chunks of rows padded to their longest list, and prefetching
+    /// weight rows ahead (both slower than one row alone).
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn sparse_avx2(
@@ -150,7 +158,28 @@ mod x86 {
     ) {
         let nb = n / 16 * 16;
         let ops = (b.as_ptr(), bias.as_ptr(), relu);
-        for r in 0..m {
+        let m4 = m / GROUP * GROUP;
+        for r0 in (0..m4).step_by(GROUP) {
+            let rows = a.as_ptr().add(r0 * k);
+            let len = union8::<GROUP>(rows, k, &mut sc.cols);
+            let out = c.as_mut_ptr().add(r0 * n);
+            for j0 in (0..nb).step_by(16) {
+                group::<GROUP>((rows, k, sc.cols.as_ptr(), len, j0, out, n, ops));
+            }
+            // The dense kernel's tail columns: multiply, round, add (a
+            // zero input adds a signed zero).
+            for r in r0..r0 + GROUP {
+                for j in nb..n {
+                    let mut s = bias[j];
+                    for kk in &sc.cols[..len] {
+                        let kk = *kk as usize;
+                        s += a[r * k + kk] * b[kk * n + j];
+                    }
+                    c[r * n + j] = if relu { s.max(0.0) } else { s };
+                }
+            }
+        }
+        for r in m4..m {
             let row = &a[r * k..(r + 1) * k];
             let len = nonzeros8(row, n, &mut sc.vals, &mut sc.offs);
             let out = c.as_mut_ptr().add(r * n);
@@ -175,8 +204,85 @@ mod x86 {
         }
     }
 
+    /// Rows run side by side: 4 rows x 2 vectors are the eight independent
+    /// chains of FMAs the two FMA units' latency needs in flight.
+    const GROUP: usize = 4;
+
     /// B, the bias, ReLU.
     type Ops = (*const f32, *const f32, bool);
+
+    /// The inputs nonzero in any of R rows of A (k apart from `rows`),
+    /// into `cols` (k + 8 entries), in order; returns how many.
+    #[inline(always)]
+    unsafe fn union8<const R: usize>(rows: *const f32, k: usize, cols: &mut [u32]) -> usize {
+        let k8 = k / 8 * 8;
+        let op = cols.as_mut_ptr();
+        let zero = _mm256_setzero_ps();
+        let mut cnt = 0;
+        let mut j = 0;
+        while j < k8 {
+            let mut any = 0;
+            for r in 0..R {
+                let x = _mm256_loadu_ps(rows.add(r * k + j));
+                any |= _mm256_movemask_ps(_mm256_cmp_ps::<_CMP_NEQ_UQ>(x, zero));
+            }
+            let at = _mm256_loadu_si256(POSITIONS[any as usize].as_ptr() as *const __m256i);
+            let idx = _mm256_add_epi32(at, _mm256_set1_epi32(j as i32));
+            _mm256_storeu_si256(op.add(cnt) as *mut __m256i, idx);
+            cnt += any.count_ones() as usize;
+            j += 8;
+        }
+        for j in k8..k {
+            cols[cnt] = j as u32;
+            let nonzero = (0..R).any(|r| *rows.add(r * k + j) != 0.0);
+            cnt += nonzero as usize;
+        }
+        cnt
+    }
+
+    /// Columns j0..j0+16 of R rows over the inputs nonzero in any of them:
+    /// the dense kernel's block of rows with the inputs zero in all of them
+    /// left out. Neighbouring vehicles' activations are alike, so 4 rows
+    /// share most of their nonzeros (in F_test flights 156 of 256 inputs
+    /// are nonzero in some row of 4, 94 in each), and each weight vector
+    /// loaded feeds R FMAs.
+    #[inline(always)]
+    #[allow(clippy::type_complexity)]
+    unsafe fn group<const R: usize>(
+        x: (
+            *const f32,
+            usize,
+            *const u32,
+            usize,
+            usize,
+            *mut f32,
+            usize,
+            Ops,
+        ),
+    ) {
+        let (rows, k, cols, len, j0, out, n, (b, bias, relu)) = x;
+        let b0 = _mm256_loadu_ps(bias.add(j0));
+        let b1 = _mm256_loadu_ps(bias.add(j0 + 8));
+        let mut acc = [[b0, b1]; R];
+        let bj = b.add(j0);
+        for t in 0..len {
+            let kk = *cols.add(t) as usize;
+            let w0 = _mm256_loadu_ps(bj.add(kk * n));
+            let w1 = _mm256_loadu_ps(bj.add(kk * n + 8));
+            for (r, s) in acc.iter_mut().enumerate() {
+                let x = _mm256_broadcast_ss(&*rows.add(r * k + kk));
+                s[0] = _mm256_fmadd_ps(x, w0, s[0]);
+                s[1] = _mm256_fmadd_ps(x, w1, s[1]);
+            }
+        }
+        let zero = _mm256_setzero_ps();
+        for (r, s) in acc.iter().enumerate() {
+            for (v, x) in s.iter().enumerate() {
+                let y = if relu { _mm256_max_ps(*x, zero) } else { *x };
+                _mm256_storeu_ps(out.add(r * n + j0 + 8 * v), y);
+            }
+        }
+    }
 
     /// Columns j0..j0+8V of one row: each sum from the bias by one FMA per
     /// nonzero input, in k order.
@@ -320,6 +426,7 @@ mod tests {
         SkipScratch {
             vals: vec![0.0; k + 8],
             offs: vec![0; k + 8],
+            cols: Vec::new(),
         }
     }
 
