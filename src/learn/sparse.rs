@@ -14,8 +14,8 @@
 //! (the first n/16*16) and a rounded multiply then an add in the rest,
 //! as `kernels` does; the portable baseline multiplies then adds in every
 //! column. A fused multiply-add's result does not depend on the vector
-//! width, so the AVX2 code here matches both the AVX2 and AVX-512 dense
-//! kernels.
+//! width, so the AVX2 and AVX-512 code here each match either dense
+//! kernel; each runs where its dense kernel would.
 //!
 //! Rows go four at a time over the inputs nonzero in any of the four (a
 //! zero that another row's nonzero brings in adds a signed zero too), so
@@ -34,10 +34,12 @@ fn kernel() -> SparseFn {
     *K.get_or_init(|| {
         #[cfg(target_arch = "x86_64")]
         {
-            if super::kernels::isa() != "baseline" {
+            match super::kernels::isa() {
+                "avx512f" => return x86::sparse_avx512 as SparseFn,
                 // Either dense kernel fuses multiply and add, so this CPU
                 // has AVX2 and FMA.
-                return x86::sparse_avx2 as SparseFn;
+                "baseline" => {}
+                _ => return x86::sparse_avx2 as SparseFn,
             }
         }
         sparse_base as SparseFn
@@ -135,14 +137,83 @@ mod x86 {
     use super::{nonzeros, SkipScratch};
     use core::arch::x86_64::*;
 
-    /// Rows four at a time over the inputs nonzero in any of them (`group`),
-    /// the last m % 4 row by row over their own (`block`). Measured slower
-    /// on a Zen 3 core: every row alone over its own nonzeros (1.11 against
-    /// 0.94-1.02 us per row and network at 250 rows: each weight vector
-    /// feeds one FMA, from the second-level cache); pairs of rows over 32
-    /// columns (the same as fours, within the noise); blocks of columns run
-    /// over chunks of rows padded to their longest list, and prefetching
-    /// weight rows ahead (both slower than one row alone).
+    /// One instruction set's blocks of columns: `groups` covers the first
+    /// nb columns of ROWS rows over the inputs nonzero in any of them,
+    /// `row` those of one row over its own nonzeros.
+    pub trait Width {
+        const ROWS: usize;
+        unsafe fn groups(x: Group, nb: usize);
+        unsafe fn row(x: Row, nb: usize);
+    }
+
+    /// A group's rows (k apart), k, the union of their nonzero inputs and
+    /// its length, C at the group's first row, n, B and the rest.
+    pub type Group = (*const f32, usize, *const u32, usize, *mut f32, usize, Ops);
+    /// A row's nonzero values, their weight offsets, how many, C at the
+    /// row, B and the rest.
+    pub type Row = (*const f32, *const u32, usize, *mut f32, Ops);
+
+    /// Rows ROWS at a time over the inputs nonzero in any of them
+    /// (`Width::groups`), the last m % ROWS row by row over their own
+    /// (`Width::row`), then the dense kernel's tail columns: multiply,
+    /// round, add (a zero input adds a signed zero).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    unsafe fn sparse_with<W: Width>(
+        a: &[f32],
+        m: usize,
+        k: usize,
+        b: &[f32],
+        n: usize,
+        c: &mut [f32],
+        bias: &[f32],
+        relu: bool,
+        sc: &mut SkipScratch,
+    ) {
+        let nb = n / 16 * 16;
+        let ops = (b.as_ptr(), bias.as_ptr(), relu);
+        let mg = m / W::ROWS * W::ROWS;
+        for r0 in (0..mg).step_by(W::ROWS) {
+            let rows = a.as_ptr().add(r0 * k);
+            let len = match W::ROWS {
+                4 => union8::<4>(rows, k, &mut sc.cols),
+                _ => union8::<8>(rows, k, &mut sc.cols),
+            };
+            let out = c.as_mut_ptr().add(r0 * n);
+            W::groups((rows, k, sc.cols.as_ptr(), len, out, n, ops), nb);
+            for r in r0..r0 + W::ROWS {
+                for j in nb..n {
+                    let mut s = bias[j];
+                    for kk in &sc.cols[..len] {
+                        let kk = *kk as usize;
+                        s += a[r * k + kk] * b[kk * n + j];
+                    }
+                    c[r * n + j] = if relu { s.max(0.0) } else { s };
+                }
+            }
+        }
+        for r in mg..m {
+            let row = &a[r * k..(r + 1) * k];
+            let len = nonzeros8(row, n, &mut sc.vals, &mut sc.offs);
+            let out = c.as_mut_ptr().add(r * n);
+            W::row((sc.vals.as_ptr(), sc.offs.as_ptr(), len, out, ops), nb);
+            for j in nb..n {
+                let mut s = bias[j];
+                for (x, w) in sc.vals[..len].iter().zip(&sc.offs) {
+                    s += x * b[*w as usize + j];
+                }
+                *out.add(j) = if relu { s.max(0.0) } else { s };
+            }
+        }
+    }
+
+    /// Measured slower on a Zen 3 core: every row alone over its own
+    /// nonzeros (1.11 against 0.94-1.02 us per row and network at 250
+    /// rows: each weight vector feeds one FMA, from the second-level
+    /// cache); pairs of rows over 32 columns (the same as fours, within
+    /// the noise); blocks of columns run over chunks of rows padded to
+    /// their longest list, and prefetching weight rows ahead (both slower
+    /// than one row alone).
     #[target_feature(enable = "avx2,fma")]
     #[allow(clippy::too_many_arguments)]
     pub unsafe fn sparse_avx2(
@@ -156,50 +227,50 @@ mod x86 {
         relu: bool,
         sc: &mut SkipScratch,
     ) {
-        let nb = n / 16 * 16;
-        let ops = (b.as_ptr(), bias.as_ptr(), relu);
-        let m4 = m / GROUP * GROUP;
-        for r0 in (0..m4).step_by(GROUP) {
-            let rows = a.as_ptr().add(r0 * k);
-            let len = union8::<GROUP>(rows, k, &mut sc.cols);
-            let out = c.as_mut_ptr().add(r0 * n);
+        sparse_with::<Avx2>(a, m, k, b, n, c, bias, relu, sc)
+    }
+
+    /// The AVX2 code on a core with 512-bit units does the work of the
+    /// dense AVX-512 kernel's in more instructions: 0.85x its speed on a
+    /// Zen 5 core.
+    #[target_feature(enable = "avx512f,avx2,fma")]
+    #[allow(clippy::too_many_arguments)]
+    pub unsafe fn sparse_avx512(
+        a: &[f32],
+        m: usize,
+        k: usize,
+        b: &[f32],
+        n: usize,
+        c: &mut [f32],
+        bias: &[f32],
+        relu: bool,
+        sc: &mut SkipScratch,
+    ) {
+        sparse_with::<Avx512>(a, m, k, b, n, c, bias, relu, sc)
+    }
+
+    pub struct Avx2;
+
+    impl Width for Avx2 {
+        const ROWS: usize = GROUP;
+
+        #[inline(always)]
+        unsafe fn groups(x: Group, nb: usize) {
             for j0 in (0..nb).step_by(16) {
-                group::<GROUP>((rows, k, sc.cols.as_ptr(), len, j0, out, n, ops));
-            }
-            // The dense kernel's tail columns: multiply, round, add (a
-            // zero input adds a signed zero).
-            for r in r0..r0 + GROUP {
-                for j in nb..n {
-                    let mut s = bias[j];
-                    for kk in &sc.cols[..len] {
-                        let kk = *kk as usize;
-                        s += a[r * k + kk] * b[kk * n + j];
-                    }
-                    c[r * n + j] = if relu { s.max(0.0) } else { s };
-                }
+                group::<GROUP>(x, j0);
             }
         }
-        for r in m4..m {
-            let row = &a[r * k..(r + 1) * k];
-            let len = nonzeros8(row, n, &mut sc.vals, &mut sc.offs);
-            let out = c.as_mut_ptr().add(r * n);
-            let x = |j0| (sc.vals.as_ptr(), sc.offs.as_ptr(), len, j0, out, ops);
+
+        #[inline(always)]
+        unsafe fn row(x: Row, nb: usize) {
             let mut j0 = 0;
             while j0 + 64 <= nb {
-                block::<8>(x(j0));
+                block::<8>(x, j0);
                 j0 += 64;
             }
             while j0 < nb {
-                block::<2>(x(j0));
+                block::<2>(x, j0);
                 j0 += 16;
-            }
-            // The dense kernel's tail columns: multiply, round, add.
-            for j in nb..n {
-                let mut s = bias[j];
-                for (x, w) in sc.vals[..len].iter().zip(&sc.offs) {
-                    s += x * b[*w as usize + j];
-                }
-                *out.add(j) = if relu { s.max(0.0) } else { s };
             }
         }
     }
@@ -209,7 +280,7 @@ mod x86 {
     const GROUP: usize = 4;
 
     /// B, the bias, ReLU.
-    type Ops = (*const f32, *const f32, bool);
+    pub type Ops = (*const f32, *const f32, bool);
 
     /// The inputs nonzero in any of R rows of A (k apart from `rows`),
     /// into `cols` (k + 8 entries), in order; returns how many.
@@ -247,20 +318,8 @@ mod x86 {
     /// are nonzero in some row of 4, 94 in each), and each weight vector
     /// loaded feeds R FMAs.
     #[inline(always)]
-    #[allow(clippy::type_complexity)]
-    unsafe fn group<const R: usize>(
-        x: (
-            *const f32,
-            usize,
-            *const u32,
-            usize,
-            usize,
-            *mut f32,
-            usize,
-            Ops,
-        ),
-    ) {
-        let (rows, k, cols, len, j0, out, n, (b, bias, relu)) = x;
+    unsafe fn group<const R: usize>(x: Group, j0: usize) {
+        let (rows, k, cols, len, out, n, (b, bias, relu)) = x;
         let b0 = _mm256_loadu_ps(bias.add(j0));
         let b1 = _mm256_loadu_ps(bias.add(j0 + 8));
         let mut acc = [[b0, b1]; R];
@@ -287,8 +346,8 @@ mod x86 {
     /// Columns j0..j0+8V of one row: each sum from the bias by one FMA per
     /// nonzero input, in k order.
     #[inline(always)]
-    unsafe fn block<const V: usize>(x: (*const f32, *const u32, usize, usize, *mut f32, Ops)) {
-        let (vals, offs, len, j0, out, (b, bias, relu)) = x;
+    unsafe fn block<const V: usize>(x: Row, j0: usize) {
+        let (vals, offs, len, out, (b, bias, relu)) = x;
         let mut acc = [_mm256_setzero_ps(); V];
         for (v, s) in acc.iter_mut().enumerate() {
             *s = _mm256_loadu_ps(bias.add(j0 + 8 * v));
@@ -305,6 +364,98 @@ mod x86 {
         for (v, s) in acc.iter().enumerate() {
             let y = if relu { _mm256_max_ps(*s, zero) } else { *s };
             _mm256_storeu_ps(out.add(j0 + 8 * v), y);
+        }
+    }
+
+    pub struct Avx512;
+
+    /// Four rows by 64 columns: 16 accumulators of the 32 zmm registers,
+    /// each weight row's four vectors feeding four rows. Rows in eights by
+    /// 32 columns (the dense kernel's block) bring in more inputs that
+    /// some row has nonzero.
+    impl Width for Avx512 {
+        const ROWS: usize = 4;
+
+        #[inline(always)]
+        unsafe fn groups(x: Group, nb: usize) {
+            let mut j0 = 0;
+            while j0 + 64 <= nb {
+                group512::<4, 4>(x, j0);
+                j0 += 64;
+            }
+            while j0 < nb {
+                group512::<4, 1>(x, j0);
+                j0 += 16;
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn row(x: Row, nb: usize) {
+            let mut j0 = 0;
+            while j0 + 128 <= nb {
+                block512::<8>(x, j0);
+                j0 += 128;
+            }
+            while j0 < nb {
+                block512::<1>(x, j0);
+                j0 += 16;
+            }
+        }
+    }
+
+    /// `group` with 16-lane vectors: columns j0..j0+16V of R rows.
+    #[inline(always)]
+    unsafe fn group512<const R: usize, const V: usize>(x: Group, j0: usize) {
+        let (rows, k, cols, len, out, n, (b, bias, relu)) = x;
+        let mut acc = [[_mm512_setzero_ps(); V]; R];
+        for s in acc.iter_mut() {
+            for (v, x) in s.iter_mut().enumerate() {
+                *x = _mm512_loadu_ps(bias.add(j0 + 16 * v));
+            }
+        }
+        let bj = b.add(j0);
+        for t in 0..len {
+            let kk = *cols.add(t) as usize;
+            let mut w = [_mm512_setzero_ps(); V];
+            for (v, x) in w.iter_mut().enumerate() {
+                *x = _mm512_loadu_ps(bj.add(kk * n + 16 * v));
+            }
+            for (r, s) in acc.iter_mut().enumerate() {
+                let x = _mm512_set1_ps(*rows.add(r * k + kk));
+                for (v, s) in s.iter_mut().enumerate() {
+                    *s = _mm512_fmadd_ps(x, w[v], *s);
+                }
+            }
+        }
+        let zero = _mm512_setzero_ps();
+        for (r, s) in acc.iter().enumerate() {
+            for (v, x) in s.iter().enumerate() {
+                let y = if relu { _mm512_max_ps(*x, zero) } else { *x };
+                _mm512_storeu_ps(out.add(r * n + j0 + 16 * v), y);
+            }
+        }
+    }
+
+    /// `block` with 16-lane vectors: columns j0..j0+16V of one row.
+    #[inline(always)]
+    unsafe fn block512<const V: usize>(x: Row, j0: usize) {
+        let (vals, offs, len, out, (b, bias, relu)) = x;
+        let mut acc = [_mm512_setzero_ps(); V];
+        for (v, s) in acc.iter_mut().enumerate() {
+            *s = _mm512_loadu_ps(bias.add(j0 + 16 * v));
+        }
+        let bj = b.add(j0);
+        for t in 0..len {
+            let x = _mm512_set1_ps(*vals.add(t));
+            let w = bj.add(*offs.add(t) as usize);
+            for (v, s) in acc.iter_mut().enumerate() {
+                *s = _mm512_fmadd_ps(x, _mm512_loadu_ps(w.add(16 * v)), *s);
+            }
+        }
+        let zero = _mm512_setzero_ps();
+        for (v, s) in acc.iter().enumerate() {
+            let y = if relu { _mm512_max_ps(*s, zero) } else { *s };
+            _mm512_storeu_ps(out.add(j0 + 16 * v), y);
         }
     }
 
