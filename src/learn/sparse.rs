@@ -74,6 +74,22 @@ pub fn matmul_skip_zeros(
     relu: bool,
     sc: &mut SkipScratch,
 ) {
+    skip_with(kernel(), a, m, k, b, n, c, bias, relu, sc)
+}
+
+#[allow(clippy::too_many_arguments)]
+fn skip_with(
+    f: SparseFn,
+    a: &[f32],
+    m: usize,
+    k: usize,
+    b: &[f32],
+    n: usize,
+    c: &mut [f32],
+    bias: &[f32],
+    relu: bool,
+    sc: &mut SkipScratch,
+) {
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n && bias.len() >= n);
     assert!(k * n <= u32::MAX as usize, "weight offsets fit 32 bits");
     // Eight entries past k: the vector scan stores whole vectors.
@@ -82,8 +98,8 @@ pub fn matmul_skip_zeros(
     sc.cols.resize(k + 8, 0);
     // SAFETY: the kernels index A, B, C and the bias within the extents
     // asserted above and the scratch within the k + 8 entries just sized;
-    // the function was chosen for features this CPU reported.
-    unsafe { kernel()(a, m, k, b, n, c, bias, relu, sc) }
+    // the caller chose the function for features this CPU reported.
+    unsafe { f(a, m, k, b, n, c, bias, relu, sc) }
 }
 
 /// Row `row`'s nonzero values and their weight offsets into `vals` and
@@ -511,7 +527,7 @@ mod x86 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::learn::kernels::{matmul_from, Start};
+    use crate::learn::kernels::{self, matmul_from, Start};
 
     /// Inputs with about 70% exact zeros (some of them -0.0), as ReLU
     /// leaves them.
@@ -528,6 +544,22 @@ mod tests {
             .collect()
     }
 
+    /// The kernel `matmul_skip_zeros` picks, and every SIMD one this CPU
+    /// can run.
+    fn simd() -> Vec<(&'static str, SparseFn)> {
+        let mut v: Vec<(&str, SparseFn)> = vec![("picked", kernel())];
+        #[cfg(target_arch = "x86_64")]
+        {
+            if kernels::isa() != "baseline" {
+                v.push(("avx2", x86::sparse_avx2));
+            }
+            if kernels::isa() == "avx512f" {
+                v.push(("avx512", x86::sparse_avx512));
+            }
+        }
+        v
+    }
+
     #[test]
     fn skipping_zeros_gives_the_dense_kernels_bits() {
         let val = |i: usize| ((i * 7919 % 97) as f32 - 48.0) / 50.0;
@@ -539,6 +571,8 @@ mod tests {
             (7, 33, 37),
             (4, 16, 16),
             (2, 0, 16),
+            (9, 200, 100),
+            (13, 50, 144),
         ] {
             let a = relu_like(m * k, n);
             let b: Vec<f32> = (0..k * n).map(|i| val(i + 3)).collect();
@@ -561,13 +595,18 @@ mod tests {
                         *v = v.max(0.0);
                     }
                 }
-                let mut skip = vec![f32::NAN; m * n];
-                let mut nz = SkipScratch::default();
-                matmul_skip_zeros(&a, m, k, &b, n, &mut skip, &bias, relu, &mut nz);
-                for (i, (x, y)) in skip.iter().zip(&dense).enumerate() {
-                    // Zeros may differ in sign only.
-                    let same = x.to_bits() == y.to_bits() || (*x == 0.0 && *y == 0.0);
-                    assert!(same, "{m}x{k}x{n} relu {relu} at {i}: {x} vs dense {y}");
+                // Every SIMD kernel this CPU runs against the dense kernel
+                // it picks: a fused multiply-add does not depend on the
+                // vector width.
+                for (isa, f) in simd() {
+                    let mut skip = vec![f32::NAN; m * n];
+                    let mut nz = SkipScratch::default();
+                    skip_with(f, &a, m, k, &b, n, &mut skip, &bias, relu, &mut nz);
+                    for (i, (x, y)) in skip.iter().zip(&dense).enumerate() {
+                        // Zeros may differ in sign only.
+                        let same = x.to_bits() == y.to_bits() || (*x == 0.0 && *y == 0.0);
+                        assert!(same, "{isa} {m}x{k}x{n} relu {relu} at {i}: {x} vs {y}");
+                    }
                 }
             }
         }
