@@ -31,7 +31,7 @@ impl TargetCourse {
     pub fn sample(
         &mut self,
         tgt: &Target,
-        memo: &mut SlotMemo,
+        memo: &mut SlotMemo<'_>,
         t_us: u64,
         dt_us: u64,
         horizon: usize,
@@ -173,7 +173,7 @@ impl Lookahead {
         state: VehicleState,
         params: SimParams,
         tgt: &Target,
-        memo: &mut SlotMemo,
+        memo: &mut SlotMemo<'_>,
         t_us: u64,
         dt_us: u64,
     ) {

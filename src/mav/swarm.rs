@@ -28,7 +28,9 @@ use crate::mav::mission::Peer;
 use crate::mav::params::P;
 use crate::mav::router::{LinkId, Local, Router};
 use crate::mav::timers::Timers;
-use crate::mav::vehicle::{Ctx, Mode, SlotMemo, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK};
+use crate::mav::vehicle::{
+    Ctx, Mode, SlotMemo, SlotMemos, Vehicle, VehicleConfig, COMPID, RAW_ACK_MARK,
+};
 
 /// The in-process pilot's address (system 0 never sends on a link).
 pub const LOCAL_PEER: Peer = Peer {
@@ -121,7 +123,7 @@ pub struct Swarm {
     /// Vehicles currently flown by the catch-up guard.
     pub guarded: Vec<bool>,
     /// Each vehicle's slot samples, evaluated once each (see `SlotMemo`).
-    memos: Vec<SlotMemo>,
+    memos: SlotMemos,
     /// The current step's slot samples for the agent's state: (steps
     /// ahead, position in the formation frame).
     ahead: Vec<(usize, Vec2)>,
@@ -178,7 +180,7 @@ impl Swarm {
             router: Router::new(vehicles.iter().map(|v| v.sysid)),
             seq: vec![0; vehicles.len()],
             guarded: vec![false; vehicles.len()],
-            memos: (0..vehicles.len()).map(|_| Default::default()).collect(),
+            memos: SlotMemos::new(vehicles.len(), 0),
             ahead: Vec::new(),
             guard_gains: crate::core::policy::ClassicalGains::default(),
             spec,
@@ -212,9 +214,7 @@ impl Swarm {
             return;
         }
         let la = Lookahead::new(model, horizon, candidates, self.vehicles.len());
-        self.memos = (0..self.vehicles.len())
-            .map(|_| SlotMemo::with_steps(la.span()))
-            .collect();
+        self.memos = SlotMemos::new(self.vehicles.len(), la.span());
         self.lookahead = Some(la);
     }
 
@@ -423,7 +423,7 @@ impl Swarm {
                 continue;
             }
             let h = dt as f64 * 1e-6;
-            let memo = &mut self.memos[i];
+            let memo = &mut self.memos.of(i);
             let (prev, now_p, next) = (
                 memo.at(&v.target, t.saturating_sub(dt), dt),
                 memo.at(&v.target, t, dt),
@@ -610,7 +610,7 @@ struct Rows<'a> {
 impl Rows<'_> {
     /// Vehicle `v`'s (index `i`) state vector now as the batch's next row;
     /// `vel` is its slot's velocity.
-    fn push(self, v: &Vehicle, i: usize, memo: &mut SlotMemo, t: u64, dt: u64, vel: Vec2) {
+    fn push(self, v: &Vehicle, i: usize, memo: &mut SlotMemo<'_>, t: u64, dt: u64, vel: Vec2) {
         let tgt = &v.target;
         // Seen from the target's formation frame (see
         // `Target::frame_origin`): a mission 100 m from home looks

@@ -44,7 +44,7 @@ pub use commands::{Command, RAW_ACK_MARK};
 pub use flavour::{Flavour, Mode, Refusal};
 use flight::landed;
 use geo::Geo;
-pub use path::{group_key, path_motion, plan_path, PathPlan, SlotMemo, Target};
+pub use path::{group_key, path_motion, plan_path, PathPlan, SlotMemo, SlotMemos, Target};
 pub use setpoint::{Setpoint, SetpointKind};
 
 /// A waypoint is reached when the vehicle is this close to its slot after

@@ -46,32 +46,70 @@ pub fn group_key(f: &Formation, origin: Vec2) -> String {
 /// after: one new expression evaluation per step instead of one per sample.
 /// Values are bit for bit what `Target::at` gives; only formation targets
 /// are kept (the others are cheap), and a new target starts afresh.
+///
+/// One table holds every vehicle's samples, cell by cell: cell c of
+/// vehicle i sits beside cell c of vehicle i + 1. A step reads the same
+/// few cells of every vehicle in turn, so its reads run through memory in
+/// order. Kept per vehicle (128 cells of 32 bytes each), the tables of
+/// 250 vehicles made a step's reads land on 1,500 scattered cache lines,
+/// which the network's weights had pushed out of the cache since the
+/// last step: a tenth of a 250-vehicle lockstep run and a sixth of a
+/// 1,000-vehicle one waited on them.
 #[derive(Debug, Default)]
-pub struct SlotMemo {
-    /// The target the samples belong to (its formation kept alive, so a
-    /// new formation cannot reuse its address).
-    key: Option<(Arc<Formation>, usize, [u64; 2], u64)>,
-    /// Direct-mapped by control step: (time, slot position).
+pub struct SlotMemos {
+    /// The target each vehicle's samples belong to (its formation kept
+    /// alive, so a new formation cannot reuse its address).
+    keys: Vec<Option<MemoKey>>,
+    /// Direct-mapped by control step: (time, slot position) of vehicle i
+    /// at step k in cell `(k % cells) * n + i`.
     table: Vec<Option<(u64, Vec2)>>,
-    /// The table's size when more than `MEMO_STEPS` (rollouts read further
-    /// ahead than the agent's preview).
-    steps: usize,
+    /// Cells per vehicle.
+    cells: usize,
 }
+
+type MemoKey = (Arc<Formation>, usize, [u64; 2], u64);
 
 /// Slots of the direct-mapped table: more than the 82 steps a step of the
 /// shipped models reads (a longer preview still gets the right values,
 /// only some evaluated twice).
 const MEMO_STEPS: usize = 128;
 
-impl SlotMemo {
-    /// A memo holding at least `steps` consecutive samples.
-    pub fn with_steps(steps: usize) -> SlotMemo {
-        SlotMemo {
-            steps,
-            ..SlotMemo::default()
+impl SlotMemos {
+    /// Memos for `n` vehicles, each holding at least `steps` consecutive
+    /// samples.
+    pub fn new(n: usize, steps: usize) -> SlotMemos {
+        let cells = MEMO_STEPS.max(steps);
+        SlotMemos {
+            keys: vec![None; n],
+            table: vec![None; cells * n],
+            cells,
         }
     }
 
+    /// Vehicle `i`'s memo.
+    pub fn of(&mut self, i: usize) -> SlotMemo<'_> {
+        let n = self.keys.len();
+        SlotMemo {
+            key: &mut self.keys[i],
+            table: &mut self.table,
+            i,
+            n,
+            cells: self.cells,
+        }
+    }
+}
+
+/// One vehicle's slot samples in the swarm's `SlotMemos`.
+#[derive(Debug)]
+pub struct SlotMemo<'a> {
+    key: &'a mut Option<MemoKey>,
+    table: &'a mut [Option<(u64, Vec2)>],
+    i: usize,
+    n: usize,
+    cells: usize,
+}
+
+impl SlotMemo<'_> {
     /// `tgt.at(t_us)`, from the table when it holds that time; `dt_us` is
     /// the control period the times are multiples of.
     pub fn at(&mut self, tgt: &Target, t_us: u64, dt_us: u64) -> Vec2 {
@@ -84,19 +122,20 @@ impl SlotMemo {
         else {
             return tgt.at(t_us);
         };
-        let same = matches!(&self.key, Some((g, s, o, e))
+        let same = matches!(&*self.key, Some((g, s, o, e))
             if Arc::ptr_eq(f, g) && s == slot && *o == [origin.x.to_bits(), origin.y.to_bits()] && e == epoch_us);
         if !same {
-            self.key = Some((
+            *self.key = Some((
                 f.clone(),
                 *slot,
                 [origin.x.to_bits(), origin.y.to_bits()],
                 *epoch_us,
             ));
-            self.table.clear();
-            self.table.resize(MEMO_STEPS.max(self.steps), None);
+            for c in 0..self.cells {
+                self.table[c * self.n + self.i] = None;
+            }
         }
-        let cell = (t_us / dt_us.max(1)) as usize % self.table.len();
+        let cell = (t_us / dt_us.max(1)) as usize % self.cells * self.n + self.i;
         match self.table[cell] {
             Some((t, p)) if t == t_us => p,
             _ => {
@@ -352,19 +391,23 @@ mod memo_tests {
             },
             Target::Hold(Vec2::new(1.0, 1.0)),
         ];
-        let mut memo = SlotMemo::default();
+        // Two vehicles, the other flying its own target in between.
+        let mut memos = SlotMemos::new(2, 0);
+        let other = &targets[2];
         for (n, tgt) in targets.iter().enumerate() {
             for k in 0..150u64 {
                 let t = (n as u64 * 150 + k) * dt;
                 for j in [0u64, 1, 2, 5, 10, 40] {
                     let want = tgt.at(t + j * dt);
-                    let got = memo.at(tgt, t + j * dt, dt);
+                    let got = memos.of(0).at(tgt, t + j * dt, dt);
+                    let theirs = memos.of(1).at(other, t + j * dt, dt);
+                    assert_eq!(theirs, other.at(t + j * dt));
                     assert_eq!(
                         (got.x.to_bits(), got.y.to_bits()),
                         (want.x.to_bits(), want.y.to_bits())
                     );
                 }
-                let back = memo.at(tgt, t.saturating_sub(dt), dt);
+                let back = memos.of(0).at(tgt, t.saturating_sub(dt), dt);
                 assert_eq!(back, tgt.at(t.saturating_sub(dt)));
             }
         }
