@@ -26,8 +26,18 @@
 
 use std::sync::OnceLock;
 
-type SparseFn =
-    unsafe fn(&[f32], usize, usize, &[f32], usize, &mut [f32], &[f32], bool, &mut SkipScratch);
+type SparseFn = unsafe fn(&Layer<'_>, &mut [f32], &mut SkipScratch);
+
+/// A layer's operands: A [m x k], B [k x n], the bias [n], ReLU or not.
+pub(crate) struct Layer<'a> {
+    a: &'a [f32],
+    m: usize,
+    k: usize,
+    b: &'a [f32],
+    n: usize,
+    bias: &'a [f32],
+    relu: bool,
+}
 
 fn kernel() -> SparseFn {
     static K: OnceLock<SparseFn> = OnceLock::new();
@@ -74,22 +84,28 @@ pub fn matmul_skip_zeros(
     relu: bool,
     sc: &mut SkipScratch,
 ) {
-    skip_with(kernel(), a, m, k, b, n, c, bias, relu, sc)
+    let l = Layer {
+        a,
+        m,
+        k,
+        b,
+        n,
+        bias,
+        relu,
+    };
+    skip_with(kernel(), &l, c, sc)
 }
 
-#[allow(clippy::too_many_arguments)]
-fn skip_with(
-    f: SparseFn,
-    a: &[f32],
-    m: usize,
-    k: usize,
-    b: &[f32],
-    n: usize,
-    c: &mut [f32],
-    bias: &[f32],
-    relu: bool,
-    sc: &mut SkipScratch,
-) {
+fn skip_with(f: SparseFn, l: &Layer<'_>, c: &mut [f32], sc: &mut SkipScratch) {
+    let Layer {
+        a,
+        m,
+        k,
+        b,
+        n,
+        bias,
+        ..
+    } = *l;
     assert!(a.len() >= m * k && b.len() >= k * n && c.len() >= m * n && bias.len() >= n);
     assert!(k * n <= u32::MAX as usize, "weight offsets fit 32 bits");
     // Eight entries past k: the vector scan stores whole vectors.
@@ -99,7 +115,7 @@ fn skip_with(
     // SAFETY: the kernels index A, B, C and the bias within the extents
     // asserted above and the scratch within the k + 8 entries just sized;
     // the caller chose the function for features this CPU reported.
-    unsafe { f(a, m, k, b, n, c, bias, relu, sc) }
+    unsafe { f(l, c, sc) }
 }
 
 /// Row `row`'s nonzero values and their weight offsets into `vals` and
@@ -117,18 +133,16 @@ fn nonzeros(row: &[f32], n: usize, from: usize, vals: &mut [f32], offs: &mut [u3
     cnt
 }
 
-#[allow(clippy::too_many_arguments)]
-unsafe fn sparse_base(
-    a: &[f32],
-    m: usize,
-    k: usize,
-    b: &[f32],
-    n: usize,
-    c: &mut [f32],
-    bias: &[f32],
-    relu: bool,
-    sc: &mut SkipScratch,
-) {
+unsafe fn sparse_base(l: &Layer<'_>, c: &mut [f32], sc: &mut SkipScratch) {
+    let Layer {
+        a,
+        m,
+        k,
+        b,
+        n,
+        bias,
+        relu,
+    } = *l;
     for r in 0..m {
         let row = &a[r * k..(r + 1) * k];
         let cnt = nonzeros(row, n, 0, &mut sc.vals, &mut sc.offs);
@@ -150,14 +164,13 @@ unsafe fn sparse_base(
 
 #[cfg(target_arch = "x86_64")]
 mod x86 {
-    use super::{nonzeros, SkipScratch};
+    use super::{nonzeros, Layer, SkipScratch};
     use core::arch::x86_64::*;
 
     /// One instruction set's blocks of columns: `groups` covers the first
     /// nb columns of ROWS rows over the inputs nonzero in any of them,
     /// `row` those of one row over its own nonzeros.
     pub trait Width {
-        const ROWS: usize;
         unsafe fn groups(x: Group, nb: usize);
         unsafe fn row(x: Row, nb: usize);
     }
@@ -174,30 +187,25 @@ mod x86 {
     /// (`Width::row`), then the dense kernel's tail columns: multiply,
     /// round, add (a zero input adds a signed zero).
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    unsafe fn sparse_with<W: Width>(
-        a: &[f32],
-        m: usize,
-        k: usize,
-        b: &[f32],
-        n: usize,
-        c: &mut [f32],
-        bias: &[f32],
-        relu: bool,
-        sc: &mut SkipScratch,
-    ) {
+    unsafe fn sparse_with<W: Width>(l: &Layer<'_>, c: &mut [f32], sc: &mut SkipScratch) {
+        let Layer {
+            a,
+            m,
+            k,
+            b,
+            n,
+            bias,
+            relu,
+        } = *l;
         let nb = n / 16 * 16;
         let ops = (b.as_ptr(), bias.as_ptr(), relu);
-        let mg = m / W::ROWS * W::ROWS;
-        for r0 in (0..mg).step_by(W::ROWS) {
+        let mg = m / ROWS * ROWS;
+        for r0 in (0..mg).step_by(ROWS) {
             let rows = a.as_ptr().add(r0 * k);
-            let len = match W::ROWS {
-                4 => union8::<4>(rows, k, &mut sc.cols),
-                _ => union8::<8>(rows, k, &mut sc.cols),
-            };
+            let len = union8::<ROWS>(rows, k, &mut sc.cols);
             let out = c.as_mut_ptr().add(r0 * n);
             W::groups((rows, k, sc.cols.as_ptr(), len, out, n, ops), nb);
-            for r in r0..r0 + W::ROWS {
+            for r in r0..r0 + ROWS {
                 for j in nb..n {
                     let mut s = bias[j];
                     for kk in &sc.cols[..len] {
@@ -231,49 +239,28 @@ mod x86 {
     /// their longest list, and prefetching weight rows ahead (both slower
     /// than one row alone).
     #[target_feature(enable = "avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn sparse_avx2(
-        a: &[f32],
-        m: usize,
-        k: usize,
-        b: &[f32],
-        n: usize,
-        c: &mut [f32],
-        bias: &[f32],
-        relu: bool,
-        sc: &mut SkipScratch,
-    ) {
-        sparse_with::<Avx2>(a, m, k, b, n, c, bias, relu, sc)
+    pub unsafe fn sparse_avx2(l: &Layer<'_>, c: &mut [f32], sc: &mut SkipScratch) {
+        sparse_with::<Avx2>(l, c, sc)
     }
 
-    /// The AVX2 code on a core with 512-bit units does the work of the
-    /// dense AVX-512 kernel's in more instructions: 0.85x its speed on a
-    /// Zen 5 core.
+    /// With 16-lane vectors: on a core with 512-bit units the AVX2 code
+    /// does the dense AVX-512 kernel's work in more instructions, and ran
+    /// at 0.85x its speed on a Zen 5 core.
     #[target_feature(enable = "avx512f,avx2,fma")]
-    #[allow(clippy::too_many_arguments)]
-    pub unsafe fn sparse_avx512(
-        a: &[f32],
-        m: usize,
-        k: usize,
-        b: &[f32],
-        n: usize,
-        c: &mut [f32],
-        bias: &[f32],
-        relu: bool,
-        sc: &mut SkipScratch,
-    ) {
-        sparse_with::<Avx512>(a, m, k, b, n, c, bias, relu, sc)
+    pub unsafe fn sparse_avx512(l: &Layer<'_>, c: &mut [f32], sc: &mut SkipScratch) {
+        sparse_with::<Avx512>(l, c, sc)
     }
 
     pub struct Avx2;
 
+    /// Four rows by 16 columns (two 8-lane vectors): eight independent
+    /// chains of FMAs, what the two FMA units' latency needs in flight; a
+    /// row alone 64 columns at a time.
     impl Width for Avx2 {
-        const ROWS: usize = GROUP;
-
         #[inline(always)]
         unsafe fn groups(x: Group, nb: usize) {
             for j0 in (0..nb).step_by(16) {
-                group::<GROUP>(x, j0);
+                group::<F8, 4, 2>(x, j0);
             }
         }
 
@@ -281,22 +268,134 @@ mod x86 {
         unsafe fn row(x: Row, nb: usize) {
             let mut j0 = 0;
             while j0 + 64 <= nb {
-                block::<8>(x, j0);
+                block::<F8, 8>(x, j0);
                 j0 += 64;
             }
             while j0 < nb {
-                block::<2>(x, j0);
+                block::<F8, 2>(x, j0);
                 j0 += 16;
             }
         }
     }
 
-    /// Rows run side by side: 4 rows x 2 vectors are the eight independent
-    /// chains of FMAs the two FMA units' latency needs in flight.
-    const GROUP: usize = 4;
+    pub struct Avx512;
+
+    /// Four rows by 64 columns (four 16-lane vectors): 16 accumulators of
+    /// the 32 zmm registers, each weight row's four vectors feeding four
+    /// rows; a row alone 128 columns at a time. Rows in eights by 32
+    /// columns (the dense kernel's block) bring in more inputs that some
+    /// row has nonzero.
+    impl Width for Avx512 {
+        #[inline(always)]
+        unsafe fn groups(x: Group, nb: usize) {
+            let mut j0 = 0;
+            while j0 + 64 <= nb {
+                group::<F16, 4, 4>(x, j0);
+                j0 += 64;
+            }
+            while j0 < nb {
+                group::<F16, 4, 1>(x, j0);
+                j0 += 16;
+            }
+        }
+
+        #[inline(always)]
+        unsafe fn row(x: Row, nb: usize) {
+            let mut j0 = 0;
+            while j0 + 128 <= nb {
+                block::<F16, 8>(x, j0);
+                j0 += 128;
+            }
+            while j0 < nb {
+                block::<F16, 1>(x, j0);
+                j0 += 16;
+            }
+        }
+    }
+
+    /// Rows a group runs side by side, in both widths.
+    const ROWS: usize = 4;
 
     /// B, the bias, ReLU.
     pub type Ops = (*const f32, *const f32, bool);
+
+    /// One vector width's operations: a fused multiply-add and plain
+    /// loads and stores (ReLU on the way out).
+    trait Lanes {
+        type V: Copy;
+        const W: usize;
+        unsafe fn zero() -> Self::V;
+        unsafe fn load(p: *const f32) -> Self::V;
+        unsafe fn splat(p: *const f32) -> Self::V;
+        unsafe fn fmadd(a: Self::V, b: Self::V, c: Self::V) -> Self::V;
+        unsafe fn store(p: *mut f32, v: Self::V, relu: bool);
+    }
+
+    /// 8 lanes, AVX2 and FMA.
+    struct F8;
+
+    impl Lanes for F8 {
+        type V = __m256;
+        const W: usize = 8;
+        #[inline(always)]
+        unsafe fn zero() -> __m256 {
+            _mm256_setzero_ps()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> __m256 {
+            _mm256_loadu_ps(p)
+        }
+        #[inline(always)]
+        unsafe fn splat(p: *const f32) -> __m256 {
+            _mm256_broadcast_ss(&*p)
+        }
+        #[inline(always)]
+        unsafe fn fmadd(a: __m256, b: __m256, c: __m256) -> __m256 {
+            _mm256_fmadd_ps(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m256, relu: bool) {
+            let y = if relu {
+                _mm256_max_ps(v, _mm256_setzero_ps())
+            } else {
+                v
+            };
+            _mm256_storeu_ps(p, y)
+        }
+    }
+
+    /// 16 lanes, AVX-512F.
+    struct F16;
+
+    impl Lanes for F16 {
+        type V = __m512;
+        const W: usize = 16;
+        #[inline(always)]
+        unsafe fn zero() -> __m512 {
+            _mm512_setzero_ps()
+        }
+        #[inline(always)]
+        unsafe fn load(p: *const f32) -> __m512 {
+            _mm512_loadu_ps(p)
+        }
+        #[inline(always)]
+        unsafe fn splat(p: *const f32) -> __m512 {
+            _mm512_set1_ps(*p)
+        }
+        #[inline(always)]
+        unsafe fn fmadd(a: __m512, b: __m512, c: __m512) -> __m512 {
+            _mm512_fmadd_ps(a, b, c)
+        }
+        #[inline(always)]
+        unsafe fn store(p: *mut f32, v: __m512, relu: bool) {
+            let y = if relu {
+                _mm512_max_ps(v, _mm512_setzero_ps())
+            } else {
+                v
+            };
+            _mm512_storeu_ps(p, y)
+        }
+    }
 
     /// The inputs nonzero in any of R rows of A (k apart from `rows`),
     /// into `cols` (k + 8 entries), in order; returns how many.
@@ -327,151 +426,61 @@ mod x86 {
         cnt
     }
 
-    /// Columns j0..j0+16 of R rows over the inputs nonzero in any of them:
-    /// the dense kernel's block of rows with the inputs zero in all of them
-    /// left out. Neighbouring vehicles' activations are alike, so 4 rows
-    /// share most of their nonzeros (in F_test flights 156 of 256 inputs
-    /// are nonzero in some row of 4, 94 in each), and each weight vector
-    /// loaded feeds R FMAs.
+    /// Columns j0..j0+W*V of R rows over the inputs nonzero in any of
+    /// them: the dense kernel's block of rows with the inputs zero in all
+    /// of them left out. Neighbouring vehicles' activations are alike, so
+    /// 4 rows share most of their nonzeros (in F_test flights 156 of 256
+    /// inputs are nonzero in some row of 4, 94 in each), and each weight
+    /// vector loaded feeds R FMAs.
     #[inline(always)]
-    unsafe fn group<const R: usize>(x: Group, j0: usize) {
+    unsafe fn group<L: Lanes, const R: usize, const V: usize>(x: Group, j0: usize) {
         let (rows, k, cols, len, out, n, (b, bias, relu)) = x;
-        let b0 = _mm256_loadu_ps(bias.add(j0));
-        let b1 = _mm256_loadu_ps(bias.add(j0 + 8));
-        let mut acc = [[b0, b1]; R];
-        let bj = b.add(j0);
-        for t in 0..len {
-            let kk = *cols.add(t) as usize;
-            let w0 = _mm256_loadu_ps(bj.add(kk * n));
-            let w1 = _mm256_loadu_ps(bj.add(kk * n + 8));
-            for (r, s) in acc.iter_mut().enumerate() {
-                let x = _mm256_broadcast_ss(&*rows.add(r * k + kk));
-                s[0] = _mm256_fmadd_ps(x, w0, s[0]);
-                s[1] = _mm256_fmadd_ps(x, w1, s[1]);
-            }
-        }
-        let zero = _mm256_setzero_ps();
-        for (r, s) in acc.iter().enumerate() {
-            for (v, x) in s.iter().enumerate() {
-                let y = if relu { _mm256_max_ps(*x, zero) } else { *x };
-                _mm256_storeu_ps(out.add(r * n + j0 + 8 * v), y);
-            }
-        }
-    }
-
-    /// Columns j0..j0+8V of one row: each sum from the bias by one FMA per
-    /// nonzero input, in k order.
-    #[inline(always)]
-    unsafe fn block<const V: usize>(x: Row, j0: usize) {
-        let (vals, offs, len, out, (b, bias, relu)) = x;
-        let mut acc = [_mm256_setzero_ps(); V];
-        for (v, s) in acc.iter_mut().enumerate() {
-            *s = _mm256_loadu_ps(bias.add(j0 + 8 * v));
-        }
-        let bj = b.add(j0);
-        for t in 0..len {
-            let x = _mm256_broadcast_ss(&*vals.add(t));
-            let w = bj.add(*offs.add(t) as usize);
-            for (v, s) in acc.iter_mut().enumerate() {
-                *s = _mm256_fmadd_ps(x, _mm256_loadu_ps(w.add(8 * v)), *s);
-            }
-        }
-        let zero = _mm256_setzero_ps();
-        for (v, s) in acc.iter().enumerate() {
-            let y = if relu { _mm256_max_ps(*s, zero) } else { *s };
-            _mm256_storeu_ps(out.add(j0 + 8 * v), y);
-        }
-    }
-
-    pub struct Avx512;
-
-    /// Four rows by 64 columns: 16 accumulators of the 32 zmm registers,
-    /// each weight row's four vectors feeding four rows. Rows in eights by
-    /// 32 columns (the dense kernel's block) bring in more inputs that
-    /// some row has nonzero.
-    impl Width for Avx512 {
-        const ROWS: usize = 4;
-
-        #[inline(always)]
-        unsafe fn groups(x: Group, nb: usize) {
-            let mut j0 = 0;
-            while j0 + 64 <= nb {
-                group512::<4, 4>(x, j0);
-                j0 += 64;
-            }
-            while j0 < nb {
-                group512::<4, 1>(x, j0);
-                j0 += 16;
-            }
-        }
-
-        #[inline(always)]
-        unsafe fn row(x: Row, nb: usize) {
-            let mut j0 = 0;
-            while j0 + 128 <= nb {
-                block512::<8>(x, j0);
-                j0 += 128;
-            }
-            while j0 < nb {
-                block512::<1>(x, j0);
-                j0 += 16;
-            }
-        }
-    }
-
-    /// `group` with 16-lane vectors: columns j0..j0+16V of R rows.
-    #[inline(always)]
-    unsafe fn group512<const R: usize, const V: usize>(x: Group, j0: usize) {
-        let (rows, k, cols, len, out, n, (b, bias, relu)) = x;
-        let mut acc = [[_mm512_setzero_ps(); V]; R];
+        let mut acc = [[L::zero(); V]; R];
         for s in acc.iter_mut() {
             for (v, x) in s.iter_mut().enumerate() {
-                *x = _mm512_loadu_ps(bias.add(j0 + 16 * v));
+                *x = L::load(bias.add(j0 + L::W * v));
             }
         }
         let bj = b.add(j0);
         for t in 0..len {
             let kk = *cols.add(t) as usize;
-            let mut w = [_mm512_setzero_ps(); V];
+            let mut w = [L::zero(); V];
             for (v, x) in w.iter_mut().enumerate() {
-                *x = _mm512_loadu_ps(bj.add(kk * n + 16 * v));
+                *x = L::load(bj.add(kk * n + L::W * v));
             }
             for (r, s) in acc.iter_mut().enumerate() {
-                let x = _mm512_set1_ps(*rows.add(r * k + kk));
+                let x = L::splat(rows.add(r * k + kk));
                 for (v, s) in s.iter_mut().enumerate() {
-                    *s = _mm512_fmadd_ps(x, w[v], *s);
+                    *s = L::fmadd(x, w[v], *s);
                 }
             }
         }
-        let zero = _mm512_setzero_ps();
         for (r, s) in acc.iter().enumerate() {
             for (v, x) in s.iter().enumerate() {
-                let y = if relu { _mm512_max_ps(*x, zero) } else { *x };
-                _mm512_storeu_ps(out.add(r * n + j0 + 16 * v), y);
+                L::store(out.add(r * n + j0 + L::W * v), *x, relu);
             }
         }
     }
 
-    /// `block` with 16-lane vectors: columns j0..j0+16V of one row.
+    /// Columns j0..j0+W*V of one row: each sum from the bias by one FMA
+    /// per nonzero input, in k order.
     #[inline(always)]
-    unsafe fn block512<const V: usize>(x: Row, j0: usize) {
+    unsafe fn block<L: Lanes, const V: usize>(x: Row, j0: usize) {
         let (vals, offs, len, out, (b, bias, relu)) = x;
-        let mut acc = [_mm512_setzero_ps(); V];
+        let mut acc = [L::zero(); V];
         for (v, s) in acc.iter_mut().enumerate() {
-            *s = _mm512_loadu_ps(bias.add(j0 + 16 * v));
+            *s = L::load(bias.add(j0 + L::W * v));
         }
         let bj = b.add(j0);
         for t in 0..len {
-            let x = _mm512_set1_ps(*vals.add(t));
+            let x = L::splat(vals.add(t));
             let w = bj.add(*offs.add(t) as usize);
             for (v, s) in acc.iter_mut().enumerate() {
-                *s = _mm512_fmadd_ps(x, _mm512_loadu_ps(w.add(16 * v)), *s);
+                *s = L::fmadd(x, L::load(w.add(L::W * v)), *s);
             }
         }
-        let zero = _mm512_setzero_ps();
         for (v, s) in acc.iter().enumerate() {
-            let y = if relu { _mm512_max_ps(*s, zero) } else { *s };
-            _mm512_storeu_ps(out.add(j0 + 16 * v), y);
+            L::store(out.add(j0 + L::W * v), *s, relu);
         }
     }
 
@@ -601,7 +610,16 @@ mod tests {
                 for (isa, f) in simd() {
                     let mut skip = vec![f32::NAN; m * n];
                     let mut nz = SkipScratch::default();
-                    skip_with(f, &a, m, k, &b, n, &mut skip, &bias, relu, &mut nz);
+                    let l = Layer {
+                        a: &a,
+                        m,
+                        k,
+                        b: &b,
+                        n,
+                        bias: &bias,
+                        relu,
+                    };
+                    skip_with(f, &l, &mut skip, &mut nz);
                     for (i, (x, y)) in skip.iter().zip(&dense).enumerate() {
                         // Zeros may differ in sign only.
                         let same = x.to_bits() == y.to_bits() || (*x == 0.0 && *y == 0.0);
@@ -629,7 +647,16 @@ mod tests {
         let b: Vec<f32> = (0..k * n).map(|i| val(i + 1)).collect();
         let bias: Vec<f32> = (0..n).map(|i| val(i + 2)).collect();
         let mut c = vec![f32::NAN; m * n];
-        unsafe { sparse_base(&a, m, k, &b, n, &mut c, &bias, false, &mut scratch(k)) };
+        let l = Layer {
+            a: &a,
+            m,
+            k,
+            b: &b,
+            n,
+            bias: &bias,
+            relu: false,
+        };
+        unsafe { sparse_base(&l, &mut c, &mut scratch(k)) };
         for r in 0..m {
             for j in 0..n {
                 let mut s = bias[j];
