@@ -283,8 +283,9 @@ mod x86 {
     /// Four rows by 64 columns (four 16-lane vectors): 16 accumulators of
     /// the 32 zmm registers, each weight row's four vectors feeding four
     /// rows; a row alone 128 columns at a time. Rows in eights by 32
-    /// columns (the dense kernel's block) bring in more inputs that some
-    /// row has nonzero.
+    /// columns (the dense kernel's block) measured the same within the
+    /// noise on a Zen 5 core (a little faster in the forward-pass bench,
+    /// not in a SITL run), so both widths keep one group size.
     impl Width for Avx512 {
         #[inline(always)]
         unsafe fn groups(x: Group, nb: usize) {
