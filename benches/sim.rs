@@ -1,7 +1,8 @@
 //! Simulator and baseline speed: vehicle-steps per second
 //! on one core for the paper's setup, and the cost of one baseline decision.
 //! Run: `cargo bench --bench sim`. Criterion prints "thrpt" in elements/s,
-//! where one element is one vehicle-step.
+//! where one element is one vehicle-step (one slot position in the
+//! `formation` group).
 
 use criterion::{criterion_group, criterion_main, BatchSize, Criterion, Throughput};
 use std::hint::black_box;
@@ -56,6 +57,27 @@ fn bench_env(c: &mut Criterion) {
             black_box(sim::reward(s.pos, Vec2::zeros()))
         })
     });
+    g.finish();
+
+    // Slot positions: one formation expression pair per slot and sample,
+    // the evaluator's cost apart from the controller's.
+    let mut g = c.benchmark_group("formation");
+    let swarm = FormationSet::embedded(SetName::Swarm).unwrap();
+    for (name, n) in [("figure-eight", 250), ("disc", 250), ("ring", 5)] {
+        let f = swarm.get(name).unwrap().with_vehicles(n).unwrap();
+        g.throughput(Throughput::Elements(n as u64));
+        g.bench_function(format!("positions_{name}_{n}"), |b| {
+            let mut t = 0.0;
+            b.iter(|| {
+                t += 0.1;
+                let mut s = Vec2::zeros();
+                for i in 0..n {
+                    s += f.position(i, black_box(t));
+                }
+                black_box(s)
+            })
+        });
+    }
     g.finish();
 }
 

@@ -301,12 +301,15 @@ enum E {
     N,
     Pi,
     Fun(&'static str, Box<E>),
+    Neg(Box<E>),
+    Pow(Box<E>, Box<E>),
     Bin(char, Box<E>, Box<E>),
     MaxMin(&'static str, Box<E>, Box<E>),
 }
 
 fn expr_tree() -> impl Strategy<Value = E> {
-    // Literals often: exmex's flat form misreads some of their neighbours.
+    // Literals often: a parser that folds numbers early misreads some of
+    // their neighbours.
     let leaf = prop_oneof![
         4 => (0u32..40, 0u32..4).prop_map(|(a, b)| E::Num(a as f64 + b as f64 * 0.25)),
         2 => Just(E::T),
@@ -321,6 +324,8 @@ fn expr_tree() -> impl Strategy<Value = E> {
                 inner.clone()
             )
                 .prop_map(|(f, e)| E::Fun(f, Box::new(e))),
+            inner.clone().prop_map(|e| E::Neg(Box::new(e))),
+            (inner.clone(), inner.clone()).prop_map(|(a, b)| E::Pow(Box::new(a), Box::new(b))),
             (
                 prop::sample::select(vec!['+', '-', '*', '/']),
                 inner.clone(),
@@ -341,7 +346,18 @@ fn prec(e: &E) -> u8 {
     match e {
         E::Bin('+' | '-', ..) => 1,
         E::Bin(..) => 2,
-        _ => 3,
+        E::Neg(_) => 3,
+        E::Pow(..) => 4,
+        _ => 5,
+    }
+}
+
+/// `e`'s text, in brackets where it binds looser than `p`.
+fn at_least(e: &E, p: u8) -> String {
+    if prec(e) < p {
+        format!("({})", text(e))
+    } else {
+        text(e)
     }
 }
 
@@ -353,31 +369,23 @@ fn text(e: &E) -> String {
         E::N => "n".into(),
         E::Pi => "pi".into(),
         E::Fun(f, a) => format!("{f}({})", text(a)),
-        // exmex's infix max and min bind tighter than + and *.
-        E::MaxMin(o, a, b) => {
-            let w = |x: &E| {
-                if prec(x) < 3 {
-                    format!("({})", text(x))
-                } else {
-                    text(x)
-                }
-            };
-            format!("({} {o} {})", w(a), w(b))
-        }
+        // Infix max and min bind loosest of all; a sign binds tighter.
+        E::MaxMin(o, a, b) => format!("({} {o} {})", text(a), text(b)),
+        // `-a^b` is -(a^b), as in Python.
+        E::Neg(a) => format!("-{}", at_least(a, 4)),
+        E::Pow(a, b) => format!("{}^{}", at_least(a, 5), at_least(b, 5)),
         E::Bin(o, a, b) => {
             let p = prec(e);
-            let l = if prec(a) < p {
-                format!("({})", text(a))
-            } else {
-                text(a)
+            // `-` binds before `+` and `/` before `*`: a sum left of a `-`
+            // (a product left of a `/`) keeps its brackets, so that the
+            // text is read in the tree's order, to the bit.
+            let l = match (o, &**a) {
+                ('-', E::Bin('+', ..)) | ('/', E::Bin('*', ..)) => format!("({})", text(a)),
+                _ => at_least(a, p),
             };
             // Left to right: a right operand of the same precedence keeps
-            // its brackets (floating-point sums do not re-associate).
-            let r = if prec(b) <= p {
-                format!("({})", text(b))
-            } else {
-                text(b)
-            };
+            // its brackets.
+            let r = at_least(b, p + 1);
             format!("{l} {o} {r}")
         }
     }
@@ -390,6 +398,8 @@ fn value(e: &E, t: f64, i: f64, n: f64) -> f64 {
         E::I => i,
         E::N => n,
         E::Pi => std::f64::consts::PI,
+        E::Neg(a) => -value(a, t, i, n),
+        E::Pow(a, b) => value(a, t, i, n).powf(value(b, t, i, n)),
         E::Fun(f, a) => {
             let x = value(a, t, i, n);
             match *f {
@@ -431,7 +441,7 @@ proptest! {
                 let got = f.position(i, t).x;
                 let want = value(&e, t, i as f64, 3.0);
                 prop_assert!(
-                    got.to_bits() == want.to_bits() || (got - want).abs() <= 1e-9 * (1.0 + want.abs()),
+                    got.to_bits() == want.to_bits() || (got.is_nan() && want.is_nan()),
                     "`{}` at i = {}, t = {}: {} where the text says {}", x, i, t, got, want
                 );
             }

@@ -9,12 +9,12 @@
 //! * `[[keyframe]]`: time-stamped slot positions, interpolated linearly or
 //!   smoothly (zero velocity at each keyframe), optionally repeating.
 //!
-//! Expressions are parsed and evaluated by the `exmex` crate (f64 only, no
-//! integer-division surprises). Allowed names: `t`, `i`, `n`, the file's
-//! `[constants]`, `pi`/`PI`/`π`, `tau`/`TAU`, `E`. Functions: `sin cos tan
-//! asin acos atan sinh cosh tanh exp ln log log2 log10 sqrt cbrt abs signum
-//! floor ceil round trunc fract`; infix `a min b`, `a max b`, `y atan2 x`;
-//! operators `+ - * / ^`.
+//! Expressions are in f64 throughout (no integer-division surprises); the
+//! grammar is in `expr`'s comment. Allowed names: `t`, `i`, `n`, the file's
+//! `[constants]`, `pi`/`PI`/`π`, `tau`/`TAU`/`τ`, `e`/`E`. Functions: `sin
+//! cos tan asin acos atan sinh cosh tanh exp ln log log2 log10 sqrt cbrt abs
+//! signum floor ceil round trunc fract`; infix `a min b`, `a max b`, `y
+//! atan2 x`; operators `+ - * / ^`.
 //!
 //! A formation may be infeasible for the dynamics (sharp corners, speeds
 //! beyond what a_max allows); that is allowed on purpose (the paper's Fig. 5).
@@ -148,11 +148,11 @@ fn compile_constants(
 fn compile_expr(
     e: &Spanned<String>,
     key: String,
-    (constants, n): (&BTreeMap<String, f64>, usize),
+    constants: &BTreeMap<String, f64>,
     src: &Source<'_>,
     errs: &mut Vec<SourceError>,
 ) -> Option<Expr> {
-    match Expr::compile(e.get_ref(), constants, n) {
+    match Expr::compile(e.get_ref(), constants) {
         Ok(x) => Some(x),
         Err(m) => {
             errs.push(src.error(Some(e.span()), key, m));
@@ -209,8 +209,8 @@ fn compile_slots(
     }
     let mut out = Vec::new();
     for (k, s) in slots.iter().enumerate() {
-        let x = compile_expr(&s.x, format!("slot[{k}].x"), (constants, n), src, errs);
-        let y = compile_expr(&s.y, format!("slot[{k}].y"), (constants, n), src, errs);
+        let x = compile_expr(&s.x, format!("slot[{k}].x"), constants, src, errs);
+        let y = compile_expr(&s.y, format!("slot[{k}].y"), constants, src, errs);
         if let (Some(x), Some(y)) = (x, y) {
             out.push((x, y));
         }
@@ -359,7 +359,7 @@ impl Formation {
         }
 
         let compile = |e: &Spanned<String>, key: String, errs: &mut Vec<SourceError>| {
-            compile_expr(e, key, (&constants, n), &src, errs)
+            compile_expr(e, key, &constants, &src, errs)
         };
 
         let mut kind = None;
