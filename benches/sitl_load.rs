@@ -12,7 +12,8 @@
 //!    stream telemetry;
 //! 5. `swarmgate sitl --lockstep` itself (the binary, not the in-process
 //!    loop) at 5, 250 and 1,000 vehicles: vehicle-steps per wall and per CPU second,
-//!    with one datagram per frame (the default) and with `?pack=on`;
+//!    with one datagram per frame (the default) and with `?pack=on`, with
+//!    the shipped model and, packed, with the light one;
 //! 6. 250 vehicles all flying a formation with their agents (`--demo
 //!    --formation disc`) in real time: CPU, RSS, frames/s, and from the
 //!    demo's log the mean and largest distance to the slot and the closest
@@ -353,16 +354,20 @@ async fn realtime(n: usize, secs: f64) {
 /// `swarmgate sitl --lockstep` run to the end under bash's `time`, which
 /// reports the child's own CPU.
 /// `pack`: the endpoint packs a tick's frames into datagrams (`?pack=on`),
-/// a few sends per tick instead of one per frame.
-fn sitl_lockstep(n: usize, sim_secs: f64, pack: bool) {
+/// a few sends per tick instead of one per frame. `model`: another model
+/// file than the shipped default.
+fn sitl_lockstep(n: usize, sim_secs: f64, pack: bool, model: Option<&str>) {
     let bin = env!("CARGO_BIN_EXE_swarmgate");
+    let model_arg = model.map_or(String::new(), |m| {
+        format!("--model {}/{m}", env!("CARGO_MANIFEST_DIR"))
+    });
     let endpoint = if pack {
         "'udpout:127.0.0.1:9?pack=on'"
     } else {
         "udpout:127.0.0.1:9"
     };
     let cmd = format!(
-        "TIMEFORMAT='%R %U %S'; time {bin} sitl --vehicles {n} --demo --lockstep --rollout-horizon 0 --duration {sim_secs} --endpoint {endpoint} --log-level error"
+        "TIMEFORMAT='%R %U %S'; time {bin} sitl --vehicles {n} --demo --lockstep --rollout-horizon 0 --duration {sim_secs} --endpoint {endpoint} {model_arg} --log-level error"
     );
     let out = std::process::Command::new("bash")
         .args(["-c", &cmd])
@@ -381,8 +386,9 @@ fn sitl_lockstep(n: usize, sim_secs: f64, pack: bool) {
     };
     let steps = n as f64 * sim_secs * 10.0;
     println!(
-        "sitl --lockstep, {n:>3} vehicles, {sim_secs} s simulated{}: {:.2} s wall, {:.2} s CPU: {:.0} vehicle-steps per wall second, {:.0} per CPU second (start-up included)",
+        "sitl --lockstep, {n:>3} vehicles, {sim_secs} s simulated{}{}: {:.2} s wall, {:.2} s CPU: {:.0} vehicle-steps per wall second, {:.0} per CPU second (start-up included)",
         if pack { ", frames packed" } else { "" },
+        model.map_or(String::new(), |m| format!(", {m}")),
         t[0],
         t[1] + t[2],
         steps / t[0],
@@ -555,6 +561,9 @@ async fn discover_all(gcss: &[Arc<UdpSocket>], n: usize) -> Vec<(Discovery, usiz
     out
 }
 
+/// The light model for large swarms (the README's "A light model").
+const LIGHT: &str = "models/light-localization.safetensors";
+
 fn main() {
     // `cargo bench` passes --bench; nothing else to parse.
     let secs: f64 = std::env::var("SITL_LOAD_SECS")
@@ -572,8 +581,9 @@ fn main() {
         .unwrap();
     rt.block_on(realtime(250, secs));
     for n in [5, 250, 1000] {
-        sitl_lockstep(n, 600.0, false);
-        sitl_lockstep(n, 600.0, true);
+        sitl_lockstep(n, 600.0, false, None);
+        sitl_lockstep(n, 600.0, true, None);
+        sitl_lockstep(n, 600.0, true, Some(LIGHT));
     }
     rt.block_on(flying(250, secs));
     rt.block_on(networks(1000, secs));

@@ -55,7 +55,8 @@ def check(path, sensor):
 for p, s in [("models/localization.safetensors", "localization"), ("models/landmarks.safetensors", "landmarks"),
              ("models/paper-localization.safetensors", "localization"), ("models/paper-landmarks.safetensors", "landmarks"),
              ("models/paper-relative-localization.safetensors", "localization"),
-             ("models/paper-relative-landmarks.safetensors", "landmarks")]:
+             ("models/paper-relative-landmarks.safetensors", "landmarks"),
+             ("models/light-localization.safetensors", "localization")]:
     check(p, s)
 print("model files OK")
 sys.exit(0)
