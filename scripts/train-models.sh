@@ -15,9 +15,10 @@
 # moved up to 100 m and turned by a quarter turn. The held-out set (seed
 # 9100, scripts/heldout.sh) is not used here. F_test is not used either.
 #
-# models/light-localization.safetensors is the light model for large
-# swarms: the tuned recipe with the 128-64-32 network (config/tuned-light.json)
-# and one member, a seventh of the multiply-adds a decision.
+# models/light-{localization,landmarks}.safetensors are the light models for
+# large swarms: the tuned recipe with the 128-64-32 network
+# (config/tuned-light.json) and one member, a seventh of the multiply-adds a
+# decision.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo build --release --quiet
@@ -30,6 +31,7 @@ tuned=(--preset tuned --set gen:all:1000:100 --validation-set gen:all:2000:20
 light=(--preset config/tuned-light.json --set gen:all:1000:100 --validation-set gen:all:2000:20
   --randomise-shift 100 --randomise-turns --seed 1 --members 1)
 "$bin" train "${light[@]}" --sensor localization --out models/light-localization.safetensors
+"$bin" train "${light[@]}" --sensor landmarks --out models/light-landmarks.safetensors
 "$bin" train --preset paper --sensor localization --seed 1 --out models/paper-localization.safetensors &
 "$bin" train --preset paper --sensor landmarks --seed 1 --out models/paper-landmarks.safetensors &
 wait

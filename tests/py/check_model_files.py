@@ -56,7 +56,8 @@ for p, s in [("models/localization.safetensors", "localization"), ("models/landm
              ("models/paper-localization.safetensors", "localization"), ("models/paper-landmarks.safetensors", "landmarks"),
              ("models/paper-relative-localization.safetensors", "localization"),
              ("models/paper-relative-landmarks.safetensors", "landmarks"),
-             ("models/light-localization.safetensors", "localization")]:
+             ("models/light-localization.safetensors", "localization"),
+             ("models/light-landmarks.safetensors", "landmarks")]:
     check(p, s)
 print("model files OK")
 sys.exit(0)
