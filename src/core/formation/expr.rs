@@ -318,7 +318,8 @@ pub(super) struct Expr {
     pub(super) src: String,
     /// The general tree: constants written in, `n` free.
     tree: Arc<Node>,
-    /// The tree for `count` vehicles (or general), folded.
+    /// The tree for `count` vehicles, folded (the general tree itself
+    /// when there is no count).
     folded: Arc<Node>,
     program: Program,
     /// The count written into the expression, if one is.
@@ -339,11 +340,15 @@ impl Expr {
     }
 
     fn built(src: String, tree: Arc<Node>, count: Option<usize>) -> Expr {
-        let folded = tree.fold(count.map(|n| n as f64));
+        // The parser folded the general tree already; only `n` is new.
+        let folded = match count {
+            Some(n) => Arc::new(tree.fold(Some(n as f64))),
+            None => tree.clone(),
+        };
         Expr {
             src,
             program: Program::of(&folded),
-            folded: Arc::new(folded),
+            folded,
             tree,
             count,
         }
